@@ -1,1 +1,54 @@
-fn main() {}
+//! `ppt`: the command-line front of ppt-ros. Each subcommand lives in its own module under `cmd/`;
+//! this file only parses arguments and dispatches.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Pseudo-labeled trajectories for motion forecasting: import, simulate, track, forecast, record.
+#[derive(Parser)]
+#[command(name = "ppt", version, about)]
+struct Cli {
+    /// Log filter (tracing's env-filter syntax), e.g. `info` or `ppt=debug`.
+    #[arg(long, global = true, default_value = "info", env = "PPT_LOG")]
+    log: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect rosbag2 bags.
+    #[command(subcommand)]
+    Bag(cmd::bag::BagCommand),
+    /// Import datasets into rosbag2 bags.
+    #[command(subcommand)]
+    Import(cmd::import::ImportCommand),
+    /// Evaluate detections, tracks or forecasts against ground truth.
+    #[command(subcommand)]
+    Eval(cmd::eval::EvalCommand),
+    /// Benchmarks that print a table.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new(&cli.log))
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match cli.command {
+        Command::Bag(c) => c.run(),
+        Command::Import(c) => c.run(),
+        Command::Eval(c) => c.run(),
+        Command::Bench(c) => c.run(),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,7 @@
+//! One module per subcommand. Modules adapt files and messages to the domain library and back;
+//! algorithms live in the `lib/` crates.
+
+pub mod bag;
+pub mod bench;
+pub mod eval;
+pub mod import;
