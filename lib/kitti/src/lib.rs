@@ -1,1 +1,28 @@
-//! (work in progress)
+//! Reading the KITTI tracking benchmark: calibration, ego poses (oxts), PointRCNN detections,
+//! human labels and other trackers' results, and the one place where the KITTI camera frame is
+//! converted to and from ROS REP-103 frames.
+//!
+//! Frames:
+//! - `camera`: KITTI's rectified camera frame (x right, y down, z forward); boxes are given by
+//!   their bottom centre and a yaw `ry` about the camera's y axis.
+//! - `base_link`: the vehicle frame, taken to be the IMU/GPS frame of the oxts unit (x forward,
+//!   y left, z up, REP-103).
+//! - `map`: KITTI's world frame (Mercator-projected GPS) translated so that the first frame's
+//!   base_link sits at the origin, keeping coordinates small and axes east/north/up.
+
+mod calib;
+mod error;
+mod objects;
+mod oxts;
+mod sequence;
+
+pub use calib::{Calib, CamBox, IMAGE_HEIGHT, IMAGE_WIDTH};
+pub use error::{KittiError, Parsed, SkippedLine};
+pub use objects::{
+    parse_detections, parse_tracking_file, write_tracking_results, KittiObject, KittiType,
+};
+pub use oxts::{parse_oxts, poses_from_oxts, OxtsRecord};
+pub use sequence::{KittiRoot, Sequence, LABELED_SEQUENCES};
+
+/// Frame interval of KITTI recordings (10 Hz), in nanoseconds.
+pub const FRAME_PERIOD_NS: i64 = 100_000_000;

@@ -1,0 +1,139 @@
+use std::path::{Path, PathBuf};
+
+use ppt_geometry::Pose;
+
+use crate::calib::Calib;
+use crate::error::{KittiError, SkippedLine};
+use crate::objects::{parse_detections, parse_tracking_file, KittiObject};
+use crate::oxts::{parse_oxts, poses_from_oxts, OxtsRecord};
+
+/// The train-split sequences whose labels are available (the others are held out).
+pub const LABELED_SEQUENCES: [u32; 10] = [0, 2, 3, 4, 5, 7, 9, 11, 17, 20];
+
+/// The root of a KITTI tracking data folder laid out as `../shared/data/kitti`.
+#[derive(Debug, Clone)]
+pub struct KittiRoot {
+    root: PathBuf,
+}
+
+/// Everything known about one sequence, in KITTI's own terms plus ego poses.
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    pub id: u32,
+    pub calib: Calib,
+    /// Raw oxts records, one per frame.
+    pub oxts: Vec<OxtsRecord>,
+    /// `map <- base_link` for each frame.
+    pub poses: Vec<Pose>,
+    /// PointRCNN detections of every class file found (Car, Pedestrian, ...), sorted by frame.
+    pub detections: Vec<KittiObject>,
+    /// Human labels, for the train split.
+    pub labels: Option<Vec<KittiObject>>,
+    /// PC3T tracker results (Car), where present.
+    pub pc3t: Option<Vec<KittiObject>>,
+    /// Lines of any file that could not be parsed and were skipped.
+    pub skipped: Vec<SkippedLine>,
+}
+
+impl Sequence {
+    /// Number of frames (one per oxts line).
+    pub fn num_frames(&self) -> usize {
+        self.poses.len()
+    }
+}
+
+impl KittiRoot {
+    /// Wraps a data folder; nothing is read until a sequence is loaded.
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// The folder this reads from.
+    pub fn path(&self) -> &Path {
+        &self.root
+    }
+
+    fn seq_file(&self, dir: &str, seq: u32) -> PathBuf {
+        self.root.join(dir).join(format!("{seq:04}.txt"))
+    }
+
+    /// Sequences that have an oxts file, in order.
+    pub fn sequences(&self) -> Result<Vec<u32>, KittiError> {
+        let dir = self.root.join("oxts");
+        let entries = std::fs::read_dir(&dir).map_err(|e| KittiError::io(&dir, e))?;
+        let mut seqs: Vec<u32> = entries
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                name.strip_suffix(".txt")?.parse().ok()
+            })
+            .collect();
+        seqs.sort_unstable();
+        Ok(seqs)
+    }
+
+    /// Sequences that have a label file.
+    pub fn labeled_sequences(&self) -> Result<Vec<u32>, KittiError> {
+        Ok(self
+            .sequences()?
+            .into_iter()
+            .filter(|&s| self.seq_file("labels", s).exists())
+            .collect())
+    }
+
+    /// Loads calib, poses, detections and, where present, labels and PC3T tracks of a sequence.
+    /// A missing calib or oxts file is an error naming it; missing labels or tracks are `None`.
+    pub fn load_sequence(&self, seq: u32) -> Result<Sequence, KittiError> {
+        let calib = Calib::load(&self.seq_file("calib", seq))?;
+        let oxts_path = self.seq_file("oxts", seq);
+        let oxts = parse_oxts(&oxts_path)?;
+        if !oxts.skipped.is_empty() {
+            // A frame without a pose would shift every later frame: refuse rather than guess.
+            return Err(KittiError::invalid(
+                &oxts_path,
+                format!(
+                    "{} unreadable pose line(s), first: {}",
+                    oxts.skipped.len(),
+                    oxts.skipped[0]
+                ),
+            ));
+        }
+        let mut skipped = Vec::new();
+        let mut detections = Vec::new();
+        let det_root = self.root.join("detections").join("pointrcnn");
+        for class_dir in ["Car", "Pedestrian", "Cyclist"] {
+            let path = det_root.join(class_dir).join(format!("{seq:04}.txt"));
+            if !path.exists() {
+                continue;
+            }
+            let parsed = parse_detections(&path)?;
+            detections.extend(parsed.items);
+            skipped.extend(parsed.skipped);
+        }
+        detections.sort_by_key(|d| d.frame);
+        let mut optional = |path: PathBuf| -> Result<Option<Vec<KittiObject>>, KittiError> {
+            if !path.exists() {
+                return Ok(None);
+            }
+            let parsed = parse_tracking_file(&path)?;
+            skipped.extend(parsed.skipped);
+            Ok(Some(parsed.items))
+        };
+        let labels = optional(self.seq_file("labels", seq))?;
+        let pc3t = optional(
+            self.root
+                .join("tracks/pc3t/Car")
+                .join(format!("{seq:04}.txt")),
+        )?;
+        Ok(Sequence {
+            id: seq,
+            calib,
+            poses: poses_from_oxts(&oxts.items),
+            oxts: oxts.items,
+            detections,
+            labels,
+            pc3t,
+            skipped,
+        })
+    }
+}
