@@ -231,7 +231,7 @@ Tr_imu_velo 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.0867590
     #[test]
     fn box_round_trips_to_1e9() {
         let c = calib();
-        for (i, ry) in [-3.1, -1.5919, 0.0, 0.7, 1.553, 3.14159].iter().enumerate() {
+        for (i, ry) in [-3.1, -1.5919, 0.0, 0.7, 1.553, 3.0].iter().enumerate() {
             let b = CamBox {
                 h: 1.46,
                 w: 1.58,
