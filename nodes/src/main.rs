@@ -2,6 +2,7 @@
 //! this file only parses arguments and dispatches.
 
 mod cmd;
+mod convert;
 
 use clap::{Parser, Subcommand};
 
