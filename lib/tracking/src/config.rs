@@ -1,0 +1,325 @@
+//! Tracker configuration: per-class association, gating, birth/death and motion settings, parsed
+//! from TOML so experiments are files, not code. A stable hash of the parsed configuration goes
+//! into dataset provenance.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use ppt_geometry::ObjectClass;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+/// Why a configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("reading tracker config {path}: {source}")]
+    Io {
+        /// File that failed.
+        path: String,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The TOML did not parse into a configuration.
+    #[error("parsing tracker config {origin}: {source}")]
+    Parse {
+        /// File name or `<string>`.
+        origin: String,
+        /// Underlying error.
+        source: Box<toml::de::Error>,
+    },
+    /// A value is out of its valid range.
+    #[error("invalid tracker config ({class}): {what}")]
+    Invalid {
+        /// Class block (or `kalman`) that is wrong.
+        class: String,
+        /// What is wrong.
+        what: String,
+    },
+}
+
+/// How detections are assigned to tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Matcher {
+    /// Optimal assignment (Kuhn-Munkres), then pairs failing the gate are dropped (AB3DMOT).
+    Hungarian,
+    /// Best pair first.
+    Greedy,
+}
+
+/// The pairwise measure used to associate and gate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    /// 3D IoU; pairs need `iou >= threshold`.
+    #[serde(rename = "iou_3d")]
+    Iou3d,
+    /// AB3DMOT 3D GIoU; pairs need `giou >= threshold`.
+    #[serde(rename = "giou_3d")]
+    Giou3d,
+    /// Euclidean 3D centre distance in metres; pairs need `d <= threshold`.
+    #[serde(rename = "dist_3d")]
+    Dist3d,
+    /// Bird's-eye-view centre distance in metres; pairs need `d <= threshold`.
+    DistBev,
+    /// Mahalanobis distance of the detection to the predicted measurement; `d <= threshold`.
+    Mahalanobis,
+}
+
+impl Metric {
+    /// True when larger values mean a better match (IoU-like), false for distances.
+    pub fn is_similarity(self) -> bool {
+        matches!(self, Metric::Iou3d | Metric::Giou3d)
+    }
+}
+
+/// How a track's state is predicted between frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionModel {
+    /// Constant-velocity Kalman filter over (x, y, z, yaw, l, w, h, vx, vy, vz) (AB3DMOT).
+    Kalman,
+    /// CenterPoint: the box is the last matched detection moved by a velocity estimated from
+    /// consecutive matched centres.
+    Velocity,
+}
+
+/// How the causal track score is formed from matched detection scores.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum ScoreMode {
+    /// Running mean of all matched detection scores so far.
+    Mean,
+    /// Exponential moving average: `s = alpha * det + (1 - alpha) * s`.
+    Ema {
+        /// Weight of the newest score, in (0, 1].
+        alpha: f64,
+    },
+    /// The latest matched detection's score (AB3DMOT's output).
+    Last,
+}
+
+/// Settings for one object class.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClassConfig {
+    /// Assignment algorithm.
+    pub matcher: Matcher,
+    /// Association measure.
+    pub metric: Metric,
+    /// Gate on the measure (minimum for IoU-like, maximum for distances).
+    pub threshold: f64,
+    /// Hits (matched frames including the birth) before a track is output.
+    pub min_hits: u32,
+    /// A track is deleted after this many consecutive frames without a match.
+    pub max_age: u32,
+    /// Detections with a lower score are not used (PointRCNN scores are logits).
+    pub min_score: f64,
+    /// Frames a track may go unmatched and still be output with its predicted box
+    /// (0 = only tracks updated this frame, as AB3DMOT's original release).
+    #[serde(default)]
+    pub max_coast_output: u32,
+    /// Prediction model.
+    pub motion: MotionModel,
+    /// Track score.
+    pub score: ScoreMode,
+}
+
+/// Noise settings of the constant-velocity Kalman filter, per step of `nominal_dt_s`.
+///
+/// State order: x, y, z, yaw, l, w, h, vx, vy, vz (metres, radians, metres per second).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KalmanConfig {
+    /// Frame period the process noise is given for; noise scales with `dt / nominal_dt_s`.
+    pub nominal_dt_s: f64,
+    /// Diagonal process noise variances per nominal step.
+    pub process_noise: [f64; 10],
+    /// Diagonal measurement noise variances of (x, y, z, yaw, l, w, h).
+    pub measurement_noise: [f64; 7],
+    /// Diagonal initial state variances.
+    pub initial_variance: [f64; 10],
+}
+
+/// Settings of the velocity (CenterPoint) motion model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VelocityConfig {
+    /// Weight of the newest finite-difference velocity in its moving average, in (0, 1].
+    pub smoothing: f64,
+    /// Position variance reported for tracks of this model (m^2).
+    pub position_variance: f64,
+    /// Yaw variance reported (rad^2).
+    pub yaw_variance: f64,
+    /// Velocity variance reported ((m/s)^2).
+    pub velocity_variance: f64,
+}
+
+/// A whole tracker configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Human-readable name, written into provenance.
+    pub name: String,
+    /// Settings for classes without their own block.
+    pub default: ClassConfig,
+    /// Per-class overrides, keyed by lower-case class name.
+    #[serde(default)]
+    pub classes: BTreeMap<ObjectClass, ClassConfig>,
+    /// Kalman filter noise.
+    pub kalman: KalmanConfig,
+    /// Velocity model settings.
+    pub velocity: VelocityConfig,
+}
+
+/// The shipped default configuration (`configs/tracker/ab3dmot.toml`).
+pub const AB3DMOT_TOML: &str = include_str!("../../../configs/tracker/ab3dmot.toml");
+/// The shipped CenterPoint-style configuration (`configs/tracker/centerpoint.toml`).
+pub const CENTERPOINT_TOML: &str = include_str!("../../../configs/tracker/centerpoint.toml");
+
+impl TrackerConfig {
+    /// Parses and validates a TOML configuration; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: TrackerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_string(),
+            source: Box::new(e),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The AB3DMOT default shipped with the project.
+    pub fn ab3dmot() -> Result<Self, ConfigError> {
+        Self::from_toml_str(AB3DMOT_TOML, "configs/tracker/ab3dmot.toml")
+    }
+
+    /// The CenterPoint-style configuration shipped with the project.
+    pub fn centerpoint() -> Result<Self, ConfigError> {
+        Self::from_toml_str(CENTERPOINT_TOML, "configs/tracker/centerpoint.toml")
+    }
+
+    /// Settings that apply to `class`.
+    pub fn class(&self, class: ObjectClass) -> &ClassConfig {
+        self.classes.get(&class).unwrap_or(&self.default)
+    }
+
+    /// Checks every value is in range, so the tracker never sees a nonsensical setting.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |class: &str, what: String| ConfigError::Invalid {
+            class: class.to_string(),
+            what,
+        };
+        let blocks = std::iter::once(("default".to_string(), &self.default))
+            .chain(self.classes.iter().map(|(k, v)| (k.name().to_string(), v)));
+        for (name, c) in blocks {
+            if !c.threshold.is_finite() {
+                return Err(bad(&name, "threshold must be finite".into()));
+            }
+            if c.max_age == 0 {
+                return Err(bad(&name, "max_age must be at least 1".into()));
+            }
+            if c.min_hits == 0 {
+                return Err(bad(&name, "min_hits must be at least 1".into()));
+            }
+            if c.min_score.is_nan() {
+                return Err(bad(&name, "min_score must not be NaN".into()));
+            }
+            if c.max_coast_output >= c.max_age {
+                return Err(bad(&name, "max_coast_output must be below max_age".into()));
+            }
+            if let ScoreMode::Ema { alpha } = c.score {
+                if !(alpha > 0.0 && alpha <= 1.0) {
+                    return Err(bad(&name, "score ema alpha must be in (0, 1]".into()));
+                }
+            }
+        }
+        let k = &self.kalman;
+        let positive = k.process_noise.iter().all(|v| v.is_finite() && *v >= 0.0)
+            && k.measurement_noise
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0)
+            && k.initial_variance.iter().all(|v| v.is_finite() && *v > 0.0)
+            && k.nominal_dt_s.is_finite()
+            && k.nominal_dt_s > 0.0;
+        if !positive {
+            return Err(bad(
+                "kalman",
+                "noise must be finite, measurement/initial variances and nominal_dt_s positive"
+                    .into(),
+            ));
+        }
+        let v = &self.velocity;
+        if !(v.smoothing > 0.0 && v.smoothing <= 1.0) {
+            return Err(bad("velocity", "smoothing must be in (0, 1]".into()));
+        }
+        if ![v.position_variance, v.yaw_variance, v.velocity_variance]
+            .iter()
+            .all(|x| x.is_finite() && *x > 0.0)
+        {
+            return Err(bad("velocity", "variances must be positive".into()));
+        }
+        Ok(())
+    }
+
+    /// Canonical TOML of the parsed configuration (independent of comments and key order).
+    pub fn canonical_toml(&self) -> String {
+        // Serialising plain data with string keys cannot fail; fall back to Debug just in case.
+        toml::to_string(self).unwrap_or_else(|_| format!("{self:?}"))
+    }
+
+    /// SHA-256 (hex) of the canonical TOML: identical settings give the identical hash.
+    pub fn stable_hash(&self) -> String {
+        let digest = Sha256::digest(self.canonical_toml().as_bytes());
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_configs_parse_with_paper_values() {
+        let ab = TrackerConfig::ab3dmot().unwrap();
+        let car = ab.class(ObjectClass::Car);
+        assert_eq!(car.matcher, Matcher::Hungarian);
+        assert_eq!(car.metric, Metric::Giou3d);
+        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 3, 2));
+        let ped = ab.class(ObjectClass::Pedestrian);
+        assert_eq!(ped.matcher, Matcher::Greedy);
+        assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 4));
+        let cp = TrackerConfig::centerpoint().unwrap();
+        assert_eq!(cp.class(ObjectClass::Car).motion, MotionModel::Velocity);
+        assert_ne!(ab.stable_hash(), cp.stable_hash());
+    }
+
+    #[test]
+    fn hash_ignores_formatting_but_not_values() {
+        let ab = TrackerConfig::ab3dmot().unwrap();
+        let reformatted = format!("# a comment\n{}", ab.canonical_toml());
+        let again = TrackerConfig::from_toml_str(&reformatted, "test").unwrap();
+        assert_eq!(ab.stable_hash(), again.stable_hash());
+        assert_eq!(ab.stable_hash().len(), 64);
+        let mut changed = ab.clone();
+        changed.default.min_hits += 1;
+        assert_ne!(ab.stable_hash(), changed.stable_hash());
+    }
+
+    #[test]
+    fn rejects_invalid_values() {
+        let mut text = AB3DMOT_TOML.replace("max_age = 2", "max_age = 0");
+        assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
+        text = AB3DMOT_TOML.replace("[classes.car]", "[classes.spaceship]");
+        assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
+    }
+}

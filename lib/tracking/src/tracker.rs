@@ -1,0 +1,371 @@
+//! The multi-object tracker: tracking-by-detection in the `map` frame with AB3DMOT's birth and
+//! death rules, per-class association, input validation and time-jump handling.
+
+use std::collections::BTreeSet;
+
+use ppt_geometry::{Detection, ObjectClass, Pose, StampNs};
+
+use crate::associate::associate;
+use crate::config::{ConfigError, TrackerConfig};
+use crate::track::{Track, TrackOutput};
+
+/// Counters a node can publish or log; they only grow until [`Tracker::reset_stats`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrackerStats {
+    /// Frames processed.
+    pub frames: u64,
+    /// Detections dropped for non-finite fields or non-positive sizes.
+    pub dropped_invalid: u64,
+    /// Detections dropped for scoring below their class's `min_score`.
+    pub dropped_low_score: u64,
+    /// Times the tracker reset itself because a timestamp repeated or went backwards.
+    pub time_resets: u64,
+    /// Tracks created.
+    pub tracks_created: u64,
+}
+
+/// A reset caused by a timestamp that did not move forward.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TimeReset {
+    /// Stamp of the previous frame.
+    pub previous: StampNs,
+    /// Stamp that was not after it.
+    pub current: StampNs,
+}
+
+/// The result of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutcome {
+    /// Tracks confirmed and output this frame, ordered by id.
+    pub tracks: Vec<TrackOutput>,
+    /// Set when this frame's stamp forced a reset before it was processed.
+    pub time_reset: Option<TimeReset>,
+    /// Invalid detections dropped in this frame.
+    pub dropped_invalid: usize,
+}
+
+/// Why ego-motion compensation could not be done.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TrackError {
+    /// The ego pose contains NaN or infinity.
+    #[error("ego pose at stamp {0} ns is not finite")]
+    NonFinitePose(StampNs),
+}
+
+/// Tracking-by-detection over frames of detections in the `map` frame.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    cfg: TrackerConfig,
+    tracks: Vec<Track>,
+    next_id: u64,
+    frame_count: u64,
+    last_stamp: Option<StampNs>,
+    stats: TrackerStats,
+}
+
+impl Tracker {
+    /// A tracker with a validated configuration.
+    pub fn new(cfg: TrackerConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        Ok(Self {
+            cfg,
+            tracks: Vec::new(),
+            next_id: 1,
+            frame_count: 0,
+            last_stamp: None,
+            stats: TrackerStats::default(),
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    /// Counters since construction.
+    pub fn stats(&self) -> TrackerStats {
+        self.stats
+    }
+
+    /// Number of live (confirmed or tentative) tracks.
+    pub fn num_tracks(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// Forgets all tracks and the sequence start (a new sequence begins with the next frame).
+    /// Ids keep counting up so they stay unique for the tracker's lifetime.
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+        self.frame_count = 0;
+        self.last_stamp = None;
+    }
+
+    /// Tracks detections given in `base_link`, with `map_from_base` the ego pose at `stamp`;
+    /// the detections are moved into `map` first, so tracks are world trajectories.
+    pub fn step_base_link(
+        &mut self,
+        stamp: StampNs,
+        map_from_base: &Pose,
+        detections: &[Detection],
+    ) -> Result<StepOutcome, TrackError> {
+        let finite = map_from_base
+            .translation
+            .vector
+            .iter()
+            .all(|v| v.is_finite())
+            && map_from_base.rotation.coords.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(TrackError::NonFinitePose(stamp));
+        }
+        let in_map: Vec<Detection> = detections
+            .iter()
+            .map(|d| Detection {
+                bbox: d.bbox.transformed(map_from_base),
+                class: d.class,
+                score: d.score,
+            })
+            .collect();
+        Ok(self.step(stamp, &in_map))
+    }
+
+    /// Tracks one frame of detections already in the `map` frame.
+    pub fn step(&mut self, stamp: StampNs, detections: &[Detection]) -> StepOutcome {
+        let mut time_reset = None;
+        if let Some(prev) = self.last_stamp {
+            if stamp <= prev {
+                tracing::warn!(
+                    previous = prev,
+                    current = stamp,
+                    "tracker timestamp did not advance; resetting tracks"
+                );
+                self.reset();
+                self.stats.time_resets += 1;
+                time_reset = Some(TimeReset {
+                    previous: prev,
+                    current: stamp,
+                });
+            }
+        }
+        let dt_s = match self.last_stamp {
+            Some(prev) => (stamp - prev) as f64 * 1e-9,
+            None => self.cfg.kalman.nominal_dt_s,
+        };
+        self.last_stamp = Some(stamp);
+        self.frame_count += 1;
+        self.stats.frames += 1;
+
+        let mut dropped_invalid = 0usize;
+        let mut valid: Vec<&Detection> = Vec::with_capacity(detections.len());
+        for d in detections {
+            if d.bbox.validate().is_err() || !d.score.is_finite() {
+                dropped_invalid += 1;
+            } else if d.score < self.cfg.class(d.class).min_score {
+                self.stats.dropped_low_score += 1;
+            } else {
+                valid.push(d);
+            }
+        }
+        self.stats.dropped_invalid += dropped_invalid as u64;
+
+        for t in &mut self.tracks {
+            t.predict(dt_s, &self.cfg.kalman);
+        }
+
+        let classes: BTreeSet<ObjectClass> = valid
+            .iter()
+            .map(|d| d.class)
+            .chain(self.tracks.iter().map(|t| t.class))
+            .collect();
+        for class in classes {
+            self.step_class(class, &valid);
+        }
+
+        let mut tracks: Vec<TrackOutput> = self
+            .tracks
+            .iter()
+            .filter(|t| {
+                let c = self.cfg.class(t.class);
+                t.time_since_update <= c.max_coast_output
+                    && (t.hits >= c.min_hits || self.frame_count <= u64::from(c.min_hits))
+            })
+            .map(|t| t.output(&self.cfg.velocity))
+            .collect();
+        tracks.sort_by_key(|t| t.id);
+        let cfg = &self.cfg;
+        self.tracks
+            .retain(|t| t.time_since_update < cfg.class(t.class).max_age);
+        StepOutcome {
+            tracks,
+            time_reset,
+            dropped_invalid,
+        }
+    }
+
+    /// Associates, updates and creates the tracks of one class.
+    fn step_class(&mut self, class: ObjectClass, valid: &[&Detection]) {
+        let cfg = self.cfg.class(class).clone();
+        let dets: Vec<&Detection> = valid.iter().copied().filter(|d| d.class == class).collect();
+        let boxes: Vec<_> = dets.iter().map(|d| d.bbox).collect();
+        let track_idx: Vec<usize> = (0..self.tracks.len())
+            .filter(|&i| self.tracks.get(i).is_some_and(|t| t.class == class))
+            .collect();
+        let pairs = associate(&self.tracks, &track_idx, &boxes, &cfg, &self.cfg.kalman);
+        let mut det_used = vec![false; dets.len()];
+        for (ti, di) in pairs {
+            let (Some(track), Some(det)) = (self.tracks.get_mut(ti), dets.get(di)) else {
+                continue;
+            };
+            track.update(
+                &det.bbox,
+                det.score,
+                cfg.score,
+                &self.cfg.kalman,
+                &self.cfg.velocity,
+            );
+            if let Some(u) = det_used.get_mut(di) {
+                *u = true;
+            }
+        }
+        for (d, used) in dets.iter().zip(det_used) {
+            if !used {
+                self.tracks.push(Track::new(
+                    self.next_id,
+                    class,
+                    &d.bbox,
+                    d.score,
+                    cfg.motion,
+                    &self.cfg.kalman,
+                ));
+                self.next_id += 1;
+                self.stats.tracks_created += 1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Point3, Vector3};
+    use ppt_geometry::{pose_from_xyz_yaw, Box3};
+
+    const DT: StampNs = 100_000_000;
+
+    fn car(x: f64, y: f64) -> Detection {
+        Detection {
+            bbox: Box3::new(Point3::new(x, y, 0.8), Vector3::new(4.0, 1.8, 1.6), 0.0),
+            class: ObjectClass::Car,
+            score: 5.0,
+        }
+    }
+
+    fn ab() -> Tracker {
+        Tracker::new(TrackerConfig::ab3dmot().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn birth_after_min_hits_and_death_after_max_age() {
+        let mut t = ab();
+        // Frames 1-3: within the first min_hits frames every updated track is output.
+        for k in 0..3 {
+            let out = t.step(k * DT, &[car(k as f64, 0.0)]);
+            assert_eq!(out.tracks.len(), 1);
+            assert_eq!(out.tracks[0].id, 1);
+        }
+        // A new car appearing at frame 4 needs 3 hits.
+        let id_new = |out: &StepOutcome| out.tracks.iter().any(|o| o.id == 2);
+        let out = t.step(3 * DT, &[car(3.0, 0.0), car(3.0, 20.0)]);
+        assert!(!id_new(&out));
+        let out = t.step(4 * DT, &[car(4.0, 0.0), car(3.0, 20.0)]);
+        assert!(!id_new(&out));
+        let out = t.step(5 * DT, &[car(5.0, 0.0), car(3.0, 20.0)]);
+        assert!(id_new(&out));
+        // Car 1 missing: not output (not updated), still alive for max_age=2 frames.
+        let out = t.step(6 * DT, &[car(3.0, 20.0)]);
+        assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![2]);
+        assert_eq!(t.num_tracks(), 2);
+        // Back after one miss: same id, velocity learned (10 m/s).
+        let out = t.step(7 * DT, &[car(7.0, 0.0), car(3.0, 20.0)]);
+        let c1 = out.tracks.iter().find(|o| o.id == 1).unwrap();
+        assert!((c1.velocity.x - 10.0).abs() < 1.0, "{}", c1.velocity.x);
+        assert_eq!(c1.hits, 7);
+        // Two misses kill it.
+        t.step(8 * DT, &[car(3.0, 20.0)]);
+        t.step(9 * DT, &[car(3.0, 20.0)]);
+        assert_eq!(t.num_tracks(), 1);
+        let out = t.step(10 * DT, &[car(10.0, 0.0), car(3.0, 20.0)]);
+        assert!(out.tracks.iter().all(|o| o.id != 1));
+    }
+
+    #[test]
+    fn invalid_detections_and_time_jumps_are_reported() {
+        let mut t = ab();
+        let mut bad = car(0.0, 0.0);
+        bad.bbox.size.y = -1.0;
+        let mut nan = car(0.0, 0.0);
+        nan.score = f64::NAN;
+        let out = t.step(DT, &[car(0.0, 0.0), bad, nan]);
+        assert_eq!(out.dropped_invalid, 2);
+        assert_eq!(out.tracks.len(), 1);
+        let out = t.step(DT, &[car(0.0, 0.0)]);
+        assert_eq!(
+            out.time_reset,
+            Some(TimeReset {
+                previous: DT,
+                current: DT
+            })
+        );
+        assert_eq!(out.tracks[0].id, 2, "ids are never reused");
+        assert_eq!(t.stats().time_resets, 1);
+        assert_eq!(t.stats().dropped_invalid, 2);
+    }
+
+    #[test]
+    fn ego_motion_is_compensated() {
+        // A parked car seen from an ego vehicle driving at 10 m/s: in base_link it moves
+        // backwards, in map it stands still.
+        let mut t = ab();
+        let mut last = None;
+        for k in 0..10 {
+            let ego_x = k as f64;
+            let pose = pose_from_xyz_yaw(ego_x, 0.0, 0.0, 0.3);
+            let in_map = Point3::new(30.0, 5.0, 0.8);
+            let in_base = pose.inverse() * in_map;
+            let mut d = car(in_base.x, in_base.y);
+            d.bbox.yaw = -0.3;
+            let out = t.step_base_link(k * DT, &pose, &[d]).unwrap();
+            last = out.tracks.first().cloned();
+        }
+        let o = last.unwrap();
+        assert_eq!(o.id, 1);
+        assert!((o.bbox.center.x - 30.0).abs() < 1e-6 && (o.bbox.center.y - 5.0).abs() < 1e-6);
+        assert!(o.velocity.norm() < 1e-6);
+        assert!(o.bbox.yaw.abs() < 1e-9);
+    }
+
+    #[test]
+    fn centerpoint_config_tracks_with_velocity() {
+        let mut t = Tracker::new(TrackerConfig::centerpoint().unwrap()).unwrap();
+        for k in 0..5 {
+            // 15 m/s: 1.5 m per frame is inside the 2 m gate only after prediction kicks in.
+            let out = t.step(k * DT, &[car(1.5 * k as f64, 0.0)]);
+            assert_eq!(out.tracks.len(), 1);
+            assert_eq!(out.tracks[0].id, 1);
+        }
+        let out = t.step(5 * DT, &[car(7.5, 0.0)]);
+        assert!((out.tracks[0].velocity.x - 15.0).abs() < 1e-6);
+        // Scores are the latest detection's under this config.
+        assert_eq!(out.tracks[0].score, 5.0);
+    }
+
+    #[test]
+    fn classes_do_not_mix() {
+        let mut t = ab();
+        let mut ped = car(0.0, 0.0);
+        ped.class = ObjectClass::Pedestrian;
+        ped.bbox.size = Vector3::new(0.8, 0.6, 1.7);
+        let out = t.step(DT, &[car(0.0, 0.0), ped]);
+        assert_eq!(out.tracks.len(), 2);
+        assert_ne!(out.tracks[0].class, out.tracks[1].class);
+    }
+}
