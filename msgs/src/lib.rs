@@ -1,1 +1,43 @@
-//! (work in progress)
+//! ROS 2 wire types for ppt-ros, generated at build time from `.msg` files, with CDR
+//! encoding byte-identical to what ROS 2 middlewares and rosbag2 produce.
+//!
+//! # Layout
+//!
+//! - `msgs/msg/<package>/<Type>.msg` — the single source of truth: upstream ROS 2 definitions
+//!   (copied verbatim from `shared/ros_msgs`; licences in `msgs/licenses/`).
+//! - `msgs/build/` — our own small generator (`build.rs`): `parse.rs` reads `.msg` files,
+//!   `definition.rs` builds the rosbag2 schema text, `hash.rs` the RIHS01 hash, and
+//!   `emit.rs` writes `$OUT_DIR/generated.rs`, included below.
+//! - One module per ROS package, one struct per message, e.g. [`std_msgs::Header`],
+//!   [`vision_msgs::Detection3DArray`], [`builtin_interfaces::Time`] `{ sec: i32, nanosec: u32 }`.
+//!   Field names are the `.msg` names (keywords as raw identifiers, e.g. `r#type`), in wire
+//!   order. `.msg` constants are associated consts (`ObjectClassification::PEDESTRIAN == 7`).
+//!   `Default` honours `.msg` defaults (`Quaternion::default().w == 1.0`).
+//! - Type mapping: `bool`→`bool`, `byte`/`char`/`uint8`→`u8`, `intN`/`uintN`→`iN`/`uN`,
+//!   `float32/64`→`f32/f64`, `string`/`string<=N`→`String`, `T[N]`→`[T; N]` (serde-big-array
+//!   above 32), `T[]`/`T[<=N]`→`Vec<T>` (bounds are recorded in [`FieldInfo`], not enforced).
+//!   A message without fields gets rosidl's `structure_needs_at_least_one_member: u8`, so it
+//!   serialises to one byte as in ROS 2.
+//! - [`RosMessage`] gives each type its ROS name, rosbag2 schema text, DDS type name and
+//!   RIHS01 hash; [`registry`] finds the same [`TypeInfo`] by name; [`for_each_message!`]
+//!   expands a macro once per type.
+//! - [`cdr`] encodes/decodes XCDR1 with the encapsulation header.
+//!
+//! ```
+//! use ppt_msgs::{cdr, std_msgs::Header, builtin_interfaces::Time, RosMessage};
+//!
+//! let header = Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "map".into() };
+//! let bytes = cdr::to_bytes(&header)?;
+//! assert_eq!(cdr::from_bytes::<Header>(&bytes)?, header);
+//! assert_eq!(Header::ROS_TYPE, "std_msgs/msg/Header");
+//! assert!(ppt_msgs::registry::lookup("std_msgs/msg/Header").is_some());
+//! # Ok::<(), ppt_msgs::cdr::CdrError>(())
+//! ```
+
+pub mod cdr;
+mod message;
+pub mod registry;
+
+pub use message::{FieldInfo, RosMessage, TypeInfo};
+
+include!(concat!(env!("OUT_DIR"), "/generated.rs"));
