@@ -1,6 +1,7 @@
 //! `ppt`: the command-line front of ppt-ros. Each subcommand lives in its own module under `cmd/`;
 //! this file only parses arguments and dispatches.
 
+mod bagio;
 mod cmd;
 mod convert;
 

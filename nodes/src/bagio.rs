@@ -1,0 +1,128 @@
+//! Typed access to rosbag2 bags: the bag layer deals in CDR bytes, this adds message types from
+//! `ppt-msgs`, registering each topic with its schema and type hash on first use.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use ppt_geometry::StampNs;
+use ppt_msgs::{cdr, RosMessage};
+use ppt_rosbag::{BagSummary, BagWriter, RawMessage, TopicId, TopicInfo, WriterOptions};
+
+/// Offered QoS for latched topics such as `/tf_static` (transient local, keep last 1), so that
+/// `ros2 bag play` republishes them the way late subscribers expect.
+pub const LATCHED_QOS_YAML: &str = "\
+- history: keep_last
+  depth: 1
+  reliability: reliable
+  durability: transient_local
+  deadline:
+    sec: 9223372036
+    nsec: 854775807
+  lifespan:
+    sec: 9223372036
+    nsec: 854775807
+  liveliness: automatic
+  liveliness_lease_duration:
+    sec: 9223372036
+    nsec: 854775807
+  avoid_ros_namespace_conventions: false
+";
+
+/// A bag writer that takes messages rather than bytes.
+pub struct TypedBagWriter {
+    inner: BagWriter,
+    topics: BTreeMap<String, (TopicId, &'static str)>,
+}
+
+impl TypedBagWriter {
+    /// Creates the bag directory `dir`.
+    pub fn create(dir: &Path, options: WriterOptions) -> anyhow::Result<Self> {
+        let inner = BagWriter::create(dir, options)
+            .with_context(|| format!("creating bag {}", dir.display()))?;
+        Ok(Self {
+            inner,
+            topics: BTreeMap::new(),
+        })
+    }
+
+    /// Registers `topic` for `M` with a custom offered QoS (YAML), before its first message.
+    pub fn add_topic_with_qos<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: &str,
+    ) -> anyhow::Result<()> {
+        self.register::<M>(topic, Some(qos.to_string())).map(|_| ())
+    }
+
+    fn register<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: Option<String>,
+    ) -> anyhow::Result<TopicId> {
+        if let Some((id, ros_type)) = self.topics.get(topic) {
+            if *ros_type != M::ROS_TYPE {
+                bail!(
+                    "topic {topic} is {ros_type}, cannot also write {}",
+                    M::ROS_TYPE
+                );
+            }
+            return Ok(*id);
+        }
+        let mut info = TopicInfo::new(topic, M::ROS_TYPE, M::definition());
+        info.type_hash = Some(M::type_hash().to_string());
+        info.qos = qos;
+        let id = self
+            .inner
+            .add_topic(&info)
+            .with_context(|| format!("adding topic {topic}"))?;
+        self.topics.insert(topic.to_string(), (id, M::ROS_TYPE));
+        Ok(id)
+    }
+
+    /// Writes one message with log time `stamp` (ns since the epoch; must not be negative).
+    pub fn write<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        stamp: StampNs,
+        msg: &M,
+    ) -> anyhow::Result<()> {
+        let id = self.register::<M>(topic, None)?;
+        let time =
+            u64::try_from(stamp).with_context(|| format!("negative stamp {stamp} on {topic}"))?;
+        let bytes = cdr::to_bytes(msg)
+            .with_context(|| format!("serializing {} for {topic}", M::ROS_TYPE))?;
+        self.inner
+            .write(id, time, &bytes)
+            .with_context(|| format!("writing {topic}"))?;
+        Ok(())
+    }
+
+    /// Closes the files and writes `metadata.yaml`.
+    pub fn finish(self) -> anyhow::Result<BagSummary> {
+        let dir = self.inner.dir().to_path_buf();
+        self.inner
+            .finish()
+            .with_context(|| format!("finishing bag {}", dir.display()))
+    }
+}
+
+/// Decodes a raw bag message as `M`, checking that the topic's type is `M`'s.
+pub fn decode<M: RosMessage>(raw: &RawMessage) -> anyhow::Result<M> {
+    if &*raw.ros_type != M::ROS_TYPE {
+        bail!(
+            "topic {} holds {}, expected {}",
+            raw.topic,
+            raw.ros_type,
+            M::ROS_TYPE
+        );
+    }
+    cdr::from_bytes(&raw.data).with_context(|| {
+        format!(
+            "decoding {} at {} ns on {}",
+            M::ROS_TYPE,
+            raw.log_time_ns,
+            raw.topic
+        )
+    })
+}

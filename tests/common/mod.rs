@@ -1,0 +1,74 @@
+//! Helpers shared by the integration tests in `tests/`: where the binary, the shared data and
+//! the interop Python live.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The workspace root (the folder holding `Cargo.toml` with `[workspace]`).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `../shared/data/kitti` beside the workspace, or `None` (with a printed SKIP) where absent.
+pub fn kitti_data() -> Option<PathBuf> {
+    let path = workspace_root().join("../shared/data/kitti");
+    if path.join("oxts").is_dir() {
+        Some(path)
+    } else {
+        eprintln!("SKIP: KITTI data not found at {}", path.display());
+        None
+    }
+}
+
+/// The Python interpreter with the interop packages: `$PPT_PYTHON` or `.venv/bin/python`.
+/// Where neither exists the test is skipped, except under CI (`CI` set), where that is a failure.
+pub fn python() -> Option<PathBuf> {
+    let candidate = std::env::var_os("PPT_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
+    if candidate.exists() {
+        return Some(candidate);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "interop Python not found at {} (run scripts/test, which creates .venv)",
+        candidate.display()
+    );
+    eprintln!(
+        "SKIP: interop Python not found at {}; run scripts/test",
+        candidate.display()
+    );
+    None
+}
+
+/// Runs the `ppt` binary with `args`, asserting success, and returns its output.
+pub fn ppt(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args(args)
+        .output()
+        .expect("run ppt");
+    assert!(
+        out.status.success(),
+        "ppt {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs a script of `tests/interop` with the interop Python, asserting success; returns stdout.
+pub fn interop_script(python: &Path, script: &str, args: &[&Path]) -> String {
+    let out = Command::new(python)
+        .arg(workspace_root().join("tests/interop").join(script))
+        .args(args)
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{script} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8 output")
+}
