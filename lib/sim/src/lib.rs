@@ -8,18 +8,33 @@
 //! measure a real detector and to check that a simulated one reproduces it.
 
 mod classes;
+mod detector;
 mod error;
 mod grid;
 mod network;
+mod occlusion;
 mod path;
 mod pedestrian;
+mod profile;
 mod rng;
 mod scenario;
+mod simulation;
+mod stats;
 mod vehicle;
 mod world;
 
 pub use classes::{motion_limits, MotionLimits};
+pub use detector::{ground_truth_in_base, Detector, DetectorFrame};
 pub use error::SimError;
+pub use profile::{builtin_names, ClassProfile, ClutterProfile, DetectorProfile};
 pub use rng::derive_seed;
 pub use scenario::{Scenario, ScenarioConfig};
+pub use simulation::{
+    kitti_like_configs, measure_throughput, simulate_detector_stats, stats_frame, SimOutput,
+    SimThroughput, Simulation,
+};
+pub use stats::{
+    detector_stats, format_table, match_radius, ClassStats, DetectorStats, RangeBin, StatsConfig,
+    StatsFrame, Summary,
+};
 pub use world::{GtObject, SimFrame, World, FRAME_DT, FRAME_NS};
