@@ -1,0 +1,104 @@
+//! AB3DMOT's evaluation driver (`evaluate.py`): a first pass collects the scores of true
+//! positives, 40 recall points turn them into score thresholds, and a pass per threshold gives
+//! MOTA and scaled MOTA; sAMOTA and AMOTA average them over the 40 points. The CLEAR numbers
+//! reported are those at the threshold with the best MOTA, as AB3DMOT reports them.
+
+use serde::{Deserialize, Serialize};
+
+use super::clear::ClearMetrics;
+use super::hota::{hota, HotaMetrics};
+use super::kitti::kitti_clear;
+use super::{EvalConfig, EvalSequence};
+
+/// Recall sample points including 0 (AB3DMOT `num_sample_pts`); 40 are used.
+pub const NUM_RECALL_POINTS: usize = 41;
+
+/// Full KITTI 3D MOT result for one class.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSummary {
+    /// Scaled AMOTA (AB3DMOT), in [0, 1].
+    pub samota: f64,
+    /// AMOTA: mean MOTA over the recall points.
+    pub amota: f64,
+    /// AMOTP: mean MOTP over the recall points.
+    pub amotp: f64,
+    /// Score threshold of the best MOTA.
+    pub best_threshold: f64,
+    /// CLEAR MOT at the best threshold.
+    pub clear: ClearMetrics,
+    /// HOTA at the best threshold.
+    pub hota: HotaMetrics,
+    /// CLEAR MOT with every tracker object kept.
+    pub clear_all: ClearMetrics,
+    /// Recall points actually reached (at most 40).
+    pub num_thresholds: usize,
+}
+
+/// AB3DMOT's `getThresholds`: from the true-positive scores and the number of ground-truth
+/// objects, the score thresholds that reach recalls 1/40, 2/40, ... and those recalls.
+pub fn recall_thresholds(tp_scores: &[f64], num_gt: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut scores = tp_scores.to_vec();
+    scores.sort_by(|a, b| b.total_cmp(a));
+    let n = num_gt as f64;
+    let step = 1.0 / (NUM_RECALL_POINTS as f64 - 1.0);
+    let mut current = 0.0;
+    let mut thresholds = Vec::new();
+    let mut recalls = Vec::new();
+    let last = scores.len().saturating_sub(1);
+    for (i, &s) in scores.iter().enumerate() {
+        let l_recall = (i + 1) as f64 / n;
+        let r_recall = if i < last {
+            (i + 2) as f64 / n
+        } else {
+            l_recall
+        };
+        if (r_recall - current) < (current - l_recall) && i < last {
+            continue;
+        }
+        thresholds.push(s);
+        recalls.push(current);
+        current += step;
+    }
+    if !thresholds.is_empty() {
+        thresholds.remove(0);
+        recalls.remove(0);
+    }
+    (thresholds, recalls)
+}
+
+/// Evaluates one class over sequences with the KITTI protocol, sAMOTA/AMOTA and HOTA.
+pub fn evaluate(seqs: &[EvalSequence], cfg: &EvalConfig) -> EvalSummary {
+    let first = kitti_clear(seqs, cfg, f64::NEG_INFINITY);
+    let (thresholds, recalls) = recall_thresholds(&first.tp_scores, first.clear.num_gt);
+    let denom = (NUM_RECALL_POINTS - 1) as f64;
+    let (mut s_sum, mut m_sum, mut p_sum) = (0.0, 0.0, 0.0);
+    let mut best: Option<(f64, f64)> = None; // (mota, threshold)
+    for (&th, &r) in thresholds.iter().zip(&recalls) {
+        let pass = kitti_clear(seqs, cfg, th);
+        s_sum += pass.clear.smota(r);
+        m_sum += pass.clear.mota();
+        p_sum += pass.clear.motp();
+        if best.is_none_or(|(m, _)| pass.clear.mota() > m) {
+            best = Some((pass.clear.mota(), th));
+        }
+    }
+    let best_threshold = match best {
+        Some((m, th)) if m > first.clear.mota() => th,
+        _ => f64::NEG_INFINITY,
+    };
+    let final_pass = if best_threshold == f64::NEG_INFINITY {
+        first.clone()
+    } else {
+        kitti_clear(seqs, cfg, best_threshold)
+    };
+    EvalSummary {
+        samota: s_sum / denom,
+        amota: m_sum / denom,
+        amotp: p_sum / denom,
+        best_threshold,
+        clear: final_pass.clear,
+        hota: hota(seqs, &final_pass.kept),
+        clear_all: first.clear,
+        num_thresholds: thresholds.len(),
+    }
+}
