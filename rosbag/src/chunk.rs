@@ -20,7 +20,15 @@ pub(crate) struct ChunkRef {
     pub start: u64,
     /// Channels with messages inside, when known (`None`: unknown, must be read).
     pub channels: Option<std::collections::BTreeSet<u16>>,
+    /// Decompressed size according to the (CRC-checked) summary, when there is one.
+    pub uncompressed_size: Option<u64>,
 }
+
+/// Largest decompressed chunk accepted from a file without a summary to vouch for it.
+const MAX_UNINDEXED_CHUNK: u64 = 1 << 30;
+
+/// zstd cannot expand data by more than this factor (RLE blocks: 128 KiB from 4 bytes).
+const MAX_EXPANSION: u64 = 1 << 15;
 
 /// A message decoded from a chunk, before it is attached to its topic.
 #[derive(Debug, Clone)]
@@ -96,6 +104,7 @@ pub(crate) fn read_chunk_record(file: &mut File, path: &Path, chunk: &ChunkRef) 
 pub(crate) fn decode_chunk(
     path: &Path,
     offset: u64,
+    expected_uncompressed: Option<u64>,
     body: &[u8],
     mut on_definition: impl FnMut(Definition),
     mut on_message: impl FnMut(DecodedMessage),
@@ -113,9 +122,51 @@ pub(crate) fn decode_chunk(
             reason: "record is not a chunk".into(),
         });
     };
-    let reader = mcap::read::ChunkReader::new(header, &data).map_err(mcap_err)?;
-    for record in reader {
-        match record.map_err(mcap_err)? {
+    let size = header.uncompressed_size;
+    let plausible = match expected_uncompressed {
+        Some(expected) => size == expected,
+        None if header.compression.is_empty() => size == header.compressed_size,
+        None => {
+            size <= MAX_UNINDEXED_CHUNK
+                && size <= header.compressed_size.saturating_mul(MAX_EXPANSION) + (1 << 20)
+        }
+    };
+    if !plausible {
+        return Err(BagError::Corrupt {
+            path: path.to_path_buf(),
+            offset,
+            reason: format!(
+                "implausible decompressed chunk size {size} (compressed {} bytes, index says {expected_uncompressed:?})",
+                header.compressed_size
+            ),
+        });
+    }
+    let corrupt = |reason: String| BagError::Corrupt {
+        path: path.to_path_buf(),
+        offset,
+        reason,
+    };
+    let plain = decompress(&header, &data).map_err(mcap_err)?;
+    if header.uncompressed_crc != 0 && crc32fast::hash(&plain) != header.uncompressed_crc {
+        return Err(corrupt("chunk CRC mismatch".into()));
+    }
+    let mut rest: &[u8] = &plain;
+    while !rest.is_empty() {
+        let Some((&[opcode], after_op)) = rest.split_first_chunk::<1>() else {
+            break;
+        };
+        let Some((len, after_len)) = after_op.split_first_chunk::<8>() else {
+            return Err(corrupt("chunk ends inside a record header".into()));
+        };
+        let len = usize::try_from(u64::from_le_bytes(*len)).unwrap_or(usize::MAX);
+        if len > after_len.len() {
+            return Err(corrupt(format!(
+                "record of {len} bytes inside the chunk exceeds the chunk"
+            )));
+        }
+        let (record, tail) = after_len.split_at(len);
+        rest = tail;
+        match mcap::parse_record(opcode, record).map_err(mcap_err)? {
             Record::Message { header, data } => on_message(DecodedMessage {
                 channel: header.channel_id,
                 log_time: header.log_time,
@@ -133,4 +184,25 @@ pub(crate) fn decode_chunk(
         }
     }
     Ok(())
+}
+
+/// Decompresses a whole chunk into a buffer of its declared size (already bounded by the
+/// caller), so records are only parsed from fully decoded, CRC-checked data.
+fn decompress(header: &mcap::records::ChunkHeader, data: &[u8]) -> mcap::McapResult<Vec<u8>> {
+    let size = usize::try_from(header.uncompressed_size)
+        .map_err(|_| mcap::McapError::ChunkTooLarge(header.uncompressed_size))?;
+    match header.compression.as_str() {
+        "" => Ok(data.to_vec()),
+        "zstd" => {
+            let out = zstd::bulk::decompress(data, size)?;
+            if out.len() != size {
+                return Err(mcap::McapError::DecompressionError(format!(
+                    "chunk decompressed to {} bytes, header says {size}",
+                    out.len()
+                )));
+            }
+            Ok(out)
+        }
+        other => Err(mcap::McapError::UnsupportedCompression(other.to_string())),
+    }
 }

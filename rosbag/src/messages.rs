@@ -137,7 +137,14 @@ impl<'a> Messages<'a> {
         self.chunks_decompressed += 1;
         let wanted = self.wanted.get(file_idx);
         let mut decoded = Vec::new();
-        decode_chunk(path, chunk.offset, &body, |_| {}, |m| decoded.push(m))?;
+        decode_chunk(
+            path,
+            chunk.offset,
+            chunk.uncompressed_size,
+            &body,
+            |_| {},
+            |m| decoded.push(m),
+        )?;
         for (pos, m) in decoded.iter().enumerate() {
             if let Some(message) = wanted.and_then(|w| to_raw(file, w, m)) {
                 self.heap.push(Reverse(Queued {

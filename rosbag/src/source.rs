@@ -142,7 +142,7 @@ pub(crate) fn index_file(path: &Path) -> Result<FileIndex> {
     // A summary that fails to parse or does not fit the file is ignored: the linear scan
     // finds the same data without trusting it.
     if let Ok(Some(summary)) = read_summary(&mut file, size) {
-        if from_summary(&mut index, &summary) {
+        if summary_crc_matches(&mut file, size) && from_summary(&mut index, &summary) {
             return Ok(index);
         }
         index = FileIndex {
@@ -179,6 +179,54 @@ fn read_summary(file: &mut File, size: u64) -> mcap::McapResult<Option<mcap::Sum
     Ok(reader.finish())
 }
 
+/// Checks the footer's summary CRC (the `mcap` summary reader does not), so a corrupted
+/// summary is never trusted. A CRC of 0 means the writer did not compute one.
+fn summary_crc_matches(file: &mut File, size: u64) -> bool {
+    const FOOTER_AND_MAGIC: u64 = 29 + 8;
+    let Some(footer_at) = size.checked_sub(FOOTER_AND_MAGIC) else {
+        return false;
+    };
+    let mut tail = [0u8; FOOTER_AND_MAGIC as usize];
+    if file.seek(std::io::SeekFrom::Start(footer_at)).is_err()
+        || file.read_exact(&mut tail).is_err()
+    {
+        return false;
+    }
+    let u64_at = |i: usize| {
+        tail.get(i..i + 8)
+            .and_then(|b| <[u8; 8]>::try_from(b).ok())
+            .map(u64::from_le_bytes)
+    };
+    let summary_start = u64_at(9).unwrap_or_default();
+    let crc = tail
+        .get(25..29)
+        .and_then(|b| <[u8; 4]>::try_from(b).ok())
+        .map(u32::from_le_bytes)
+        .unwrap_or_default();
+    if crc == 0 {
+        return true;
+    }
+    // The CRC covers the summary section and the footer up to (excluding) the CRC field.
+    let crc_end = footer_at + 25;
+    if summary_start < 8 || summary_start > crc_end {
+        return false;
+    }
+    let mut hasher = crc32fast::Hasher::new();
+    if file.seek(std::io::SeekFrom::Start(summary_start)).is_err() {
+        return false;
+    }
+    let mut region = file.take(crc_end - summary_start);
+    let mut buf = [0u8; 1 << 14];
+    loop {
+        match region.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => hasher.update(buf.get(..n).unwrap_or_default()),
+            Err(_) => return false,
+        }
+    }
+    hasher.finalize() == crc
+}
+
 /// Fills `index` from a summary; returns false when the summary is not usable for indexed
 /// reading (no statistics, unchunked messages, or chunk indexes pointing outside the file).
 fn from_summary(index: &mut FileIndex, summary: &mcap::Summary) -> bool {
@@ -202,6 +250,7 @@ fn from_summary(index: &mut FileIndex, summary: &mcap::Summary) -> bool {
             start: chunk.message_start_time,
             channels: (!chunk.message_index_offsets.is_empty())
                 .then(|| chunk.message_index_offsets.keys().copied().collect()),
+            uncompressed_size: Some(chunk.uncompressed_size),
         });
     }
     for (id, channel) in &summary.channels {
@@ -331,6 +380,7 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
             let decoded = decode_chunk(
                 &path,
                 offset,
+                None,
                 &body,
                 |def| state.define(index, def),
                 |m| messages.push(m),
@@ -350,6 +400,7 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
                     length: record_len,
                     start,
                     channels: Some(channels),
+                    uncompressed_size: None,
                 });
             }
         } else {
