@@ -32,6 +32,8 @@ enum Command {
     /// Benchmarks that print a table.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
+    /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
+    Track(cmd::kitti_tracking::TrackArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -45,6 +47,7 @@ fn main() -> std::process::ExitCode {
         Command::Import(c) => c.run(),
         Command::Eval(c) => c.run(),
         Command::Bench(c) => c.run(),
+        Command::Track(c) => c.run(),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -4,11 +4,16 @@ use clap::Subcommand;
 
 /// What to benchmark.
 #[derive(Subcommand)]
-pub enum BenchCommand {}
+pub enum BenchCommand {
+    /// Tracker frames/s and per-frame latency on KITTI and synthetic scenes.
+    Tracker(super::bench_tracker::BenchTrackerArgs),
+}
 
 impl BenchCommand {
     /// Runs the chosen benchmark.
     pub fn run(self) -> anyhow::Result<()> {
-        match self {}
+        match self {
+            BenchCommand::Tracker(a) => a.run(),
+        }
     }
 }

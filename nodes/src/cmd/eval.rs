@@ -4,11 +4,16 @@ use clap::Subcommand;
 
 /// What to evaluate.
 #[derive(Subcommand)]
-pub enum EvalCommand {}
+pub enum EvalCommand {
+    /// KITTI 3D MOT evaluation of tracking results (sAMOTA, CLEAR MOT, HOTA).
+    Tracking(super::eval_tracking::EvalTrackingArgs),
+}
 
 impl EvalCommand {
     /// Runs the chosen evaluation.
     pub fn run(self) -> anyhow::Result<()> {
-        match self {}
+        match self {
+            EvalCommand::Tracking(a) => a.run(),
+        }
     }
 }

@@ -3,5 +3,8 @@
 
 pub mod bag;
 pub mod bench;
+pub mod bench_tracker;
 pub mod eval;
+pub mod eval_tracking;
 pub mod import;
+pub mod kitti_tracking;

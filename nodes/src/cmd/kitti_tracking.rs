@@ -1,0 +1,145 @@
+//! `ppt track --kitti DATA --kitti-out DIR`: runs the tracker over KITTI sequences of PointRCNN
+//! detections in the `map` frame (ego motion compensated with the oxts poses) and writes KITTI
+//! tracking result files, boxes back in each frame's camera frame with their image boxes.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ppt_geometry::{wrap_angle, Detection, StampNs};
+use ppt_kitti::{write_tracking_results, KittiObject, KittiRoot, KittiType, Sequence};
+use ppt_tracking::{Tracker, TrackerConfig};
+use rayon::prelude::*;
+
+/// KITTI frame period (10 Hz).
+const FRAME_NS: StampNs = 100_000_000;
+
+/// Arguments of `ppt track` in KITTI mode.
+#[derive(Args)]
+pub struct TrackArgs {
+    /// KITTI tracking data folder (detections, calib, oxts), e.g. ../shared/data/kitti.
+    #[arg(long)]
+    pub kitti: PathBuf,
+    /// Sequences to track (comma-separated); default: every sequence with detections.
+    #[arg(long, value_delimiter = ',')]
+    pub seqs: Vec<u32>,
+    /// Folder for the KITTI result files (`NNNN.txt`, one per sequence).
+    #[arg(long)]
+    pub kitti_out: PathBuf,
+    /// Tracker configuration TOML; default: the shipped configs/tracker/ab3dmot.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+impl TrackArgs {
+    /// Tracks the sequences in parallel (one tracker per sequence) and writes the results.
+    pub fn run(self) -> Result<()> {
+        let cfg = match &self.config {
+            Some(p) => TrackerConfig::from_file(p)?,
+            None => TrackerConfig::ab3dmot()?,
+        };
+        let root = KittiRoot::new(&self.kitti);
+        let seqs = if self.seqs.is_empty() {
+            root.sequences()
+                .with_context(|| format!("listing sequences in {}", self.kitti.display()))?
+        } else {
+            self.seqs.clone()
+        };
+        std::fs::create_dir_all(&self.kitti_out)
+            .with_context(|| format!("creating {}", self.kitti_out.display()))?;
+        tracing::info!(config = %cfg.name, hash = %cfg.stable_hash(), "tracking {} sequences", seqs.len());
+        let bar = ProgressBar::new(seqs.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} sequences {elapsed}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        let results: Vec<Result<(u32, usize)>> = seqs
+            .par_iter()
+            .map(|&seq| {
+                let r = track_one(&root, seq, &cfg, &self.kitti_out);
+                bar.inc(1);
+                r.map(|n| (seq, n))
+            })
+            .collect();
+        bar.finish_and_clear();
+        for r in results {
+            let (seq, n) = r?;
+            tracing::info!("sequence {seq:04}: {n} track boxes written");
+        }
+        Ok(())
+    }
+}
+
+fn track_one(root: &KittiRoot, seq: u32, cfg: &TrackerConfig, out: &Path) -> Result<usize> {
+    let sequence = root
+        .load_sequence(seq)
+        .with_context(|| format!("loading KITTI sequence {seq:04}"))?;
+    for s in &sequence.skipped {
+        tracing::warn!("skipped {s}");
+    }
+    let objects = track_sequence(&sequence, cfg)?;
+    let path = out.join(format!("{seq:04}.txt"));
+    std::fs::write(&path, write_tracking_results(&objects))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(objects.len())
+}
+
+/// Tracks one loaded sequence and returns the tracks as KITTI result objects (camera frame).
+///
+/// Track boxes that do not project into image 2 are left out: KITTI scores only what the
+/// camera sees.
+pub fn track_sequence(seq: &Sequence, cfg: &TrackerConfig) -> Result<Vec<KittiObject>> {
+    let mut tracker = Tracker::new(cfg.clone())?;
+    let mut out = Vec::new();
+    let mut next = 0usize;
+    for (f, pose) in seq.poses.iter().enumerate() {
+        let frame = u32::try_from(f).context("frame index overflows u32")?;
+        let mut dets = Vec::new();
+        while let Some(o) = seq.detections.get(next).filter(|o| o.frame <= frame) {
+            next += 1;
+            if o.frame != frame {
+                continue;
+            }
+            let (Some(class), Some(score)) = (o.kind.object_class(), o.score) else {
+                continue;
+            };
+            dets.push(Detection {
+                bbox: seq.calib.cam_box_to_base(&o.cam).transformed(pose),
+                class,
+                score,
+            });
+        }
+        let step = tracker.step(f as StampNs * FRAME_NS, &dets);
+        let base_from_map = pose.inverse();
+        for t in step.tracks {
+            let cam = seq
+                .calib
+                .base_box_to_cam(&t.bbox.transformed(&base_from_map));
+            let Some(bbox2d) = seq.calib.project_to_image(&cam) else {
+                continue;
+            };
+            out.push(KittiObject {
+                frame,
+                track_id: i64::try_from(t.id).ok(),
+                kind: KittiType::from_class(t.class),
+                truncated: 0.0,
+                occluded: 0,
+                alpha: wrap_angle(cam.ry - cam.x.atan2(cam.z)),
+                bbox2d,
+                cam,
+                score: Some(t.score),
+            });
+        }
+    }
+    let stats = tracker.stats();
+    if stats.dropped_invalid > 0 || stats.time_resets > 0 {
+        tracing::warn!(
+            seq = seq.id,
+            dropped = stats.dropped_invalid,
+            resets = stats.time_resets,
+            "tracker input problems"
+        );
+    }
+    Ok(out)
+}
