@@ -19,23 +19,48 @@ use parse::{BaseType, MsgSpec};
 
 fn main() -> Result<(), Box<dyn Error>> {
     let manifest_dir = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR")?);
-    let msg_dir = manifest_dir.join("msg");
+    let out_dir = PathBuf::from(std::env::var("OUT_DIR")?);
     println!("cargo:rerun-if-changed=msg");
     println!("cargo:rerun-if-changed=build");
+    println!("cargo:rerun-if-changed={FIXTURE_DIR}");
 
-    let specs = load_all(&msg_dir)?;
-    check_references(&specs)?;
+    let specs = load_all(&manifest_dir.join("msg"))?;
+    check_references(&specs, &specs)?;
+    fs::write(
+        out_dir.join("generated.rs"),
+        generate(&specs, &specs, "msgs/msg")?,
+    )?;
 
+    // Test-only fixture package exercising .msg features the real messages do not use
+    // (bounded sequences and strings, array and string defaults, keyword field names, ...).
+    // It may reference the real packages; only the fixture types are emitted.
+    let fixture = load_all(&manifest_dir.join(FIXTURE_DIR))?;
+    let mut combined = specs.clone();
+    combined.extend(fixture.clone());
+    check_references(&fixture, &combined)?;
+    fs::write(
+        out_dir.join("fixture.rs"),
+        generate(&fixture, &combined, &format!("msgs/{FIXTURE_DIR}"))?,
+    )?;
+    Ok(())
+}
+
+/// `.msg` files of the generator's own test fixture, relative to the manifest.
+const FIXTURE_DIR: &str = "tests/fixtures/msg";
+
+/// Emits code for `emit` (read from `source`), resolving dependencies of definitions and hashes in `all`.
+fn generate(
+    emit: &BTreeMap<String, MsgSpec>,
+    all: &BTreeMap<String, MsgSpec>,
+    source: &str,
+) -> Result<String, Box<dyn Error>> {
     let mut metas = BTreeMap::new();
-    for key in specs.keys() {
-        let definition = definition::full_definition(key, &specs)?;
-        let hash = hash::type_hash(key, &specs)?;
+    for key in emit.keys() {
+        let definition = definition::full_definition(key, all)?;
+        let hash = hash::type_hash(key, all)?;
         metas.insert(key.clone(), emit::TypeMeta { definition, hash });
     }
-    let code = emit::emit_all(&specs, &metas)?;
-    let out_dir = PathBuf::from(std::env::var("OUT_DIR")?);
-    fs::write(out_dir.join("generated.rs"), code)?;
-    Ok(())
+    Ok(emit::emit_all(emit, &metas, source)?)
 }
 
 /// Reads and parses every `msg/<package>/<Type>.msg`, keyed by `pkg/Type`.
@@ -84,13 +109,16 @@ fn file_name(path: &Path) -> Result<String, Box<dyn Error>> {
         .to_string())
 }
 
-/// Every nested type a field names must be one of the parsed messages.
-fn check_references(specs: &BTreeMap<String, MsgSpec>) -> Result<(), Box<dyn Error>> {
+/// Every nested type a field of `specs` names must be one of `known`.
+fn check_references(
+    specs: &BTreeMap<String, MsgSpec>,
+    known: &BTreeMap<String, MsgSpec>,
+) -> Result<(), Box<dyn Error>> {
     for spec in specs.values() {
         for field in &spec.fields {
             if let BaseType::Nested { package, name } = &field.ty.base {
                 let key = format!("{package}/{name}");
-                if !specs.contains_key(&key) {
+                if !known.contains_key(&key) {
                     return Err(format!(
                         "msg/{}/{}.msg field {}: unknown type {key}",
                         spec.package, spec.name, field.name
