@@ -10,7 +10,9 @@ use ppt_msgs::builtin_interfaces::Time;
 use ppt_msgs::geometry_msgs;
 use ppt_msgs::std_msgs::Header;
 use ppt_msgs::unique_identifier_msgs::UUID;
-use ppt_msgs::vision_msgs::{BoundingBox3D, Detection3D, Detection3DArray, ObjectHypothesis, ObjectHypothesisWithPose};
+use ppt_msgs::vision_msgs::{
+    BoundingBox3D, Detection3D, Detection3DArray, ObjectHypothesis, ObjectHypothesisWithPose,
+};
 
 /// Why a message (or one object inside it) could not be turned into a domain value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -53,8 +55,17 @@ pub fn pose_msg(pose: &Pose) -> geometry_msgs::Pose {
     let t = pose.translation.vector;
     let q = pose.rotation.quaternion();
     geometry_msgs::Pose {
-        position: geometry_msgs::Point { x: t.x, y: t.y, z: t.z },
-        orientation: geometry_msgs::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w },
+        position: geometry_msgs::Point {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        },
+        orientation: geometry_msgs::Quaternion {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        },
     }
 }
 
@@ -71,13 +82,19 @@ fn unit_quaternion(q: &geometry_msgs::Quaternion) -> Result<UnitQuaternion<f64>,
 
 fn finite_point(p: &geometry_msgs::Point, what: &'static str) -> Result<Point3<f64>, ConvertError> {
     let v = Point3::new(p.x, p.y, p.z);
-    v.iter().all(|c| c.is_finite()).then_some(v).ok_or(ConvertError::NonFinite(what))
+    v.iter()
+        .all(|c| c.is_finite())
+        .then_some(v)
+        .ok_or(ConvertError::NonFinite(what))
 }
 
 /// `geometry_msgs/Pose` to a rigid pose; the quaternion is normalised, non-finite values rejected.
 pub fn pose_of(msg: &geometry_msgs::Pose) -> Result<Pose, ConvertError> {
     let p = finite_point(&msg.position, "position")?;
-    Ok(Pose::from_parts(Translation3::from(p.coords), unit_quaternion(&msg.orientation)?))
+    Ok(Pose::from_parts(
+        Translation3::from(p.coords),
+        unit_quaternion(&msg.orientation)?,
+    ))
 }
 
 /// A `geometry_msgs/Transform` as a pose.
@@ -86,27 +103,44 @@ pub fn pose_of_transform(t: &geometry_msgs::Transform) -> Result<Pose, ConvertEr
     if !v.iter().all(|c| c.is_finite()) {
         return Err(ConvertError::NonFinite("translation"));
     }
-    Ok(Pose::from_parts(Translation3::from(v), unit_quaternion(&t.rotation)?))
+    Ok(Pose::from_parts(
+        Translation3::from(v),
+        unit_quaternion(&t.rotation)?,
+    ))
 }
 
 /// A `parent <- child` pose as a `geometry_msgs/TransformStamped`.
-pub fn transform_msg(stamp: StampNs, parent: &str, child: &str, pose: &Pose) -> geometry_msgs::TransformStamped {
+pub fn transform_msg(
+    stamp: StampNs,
+    parent: &str,
+    child: &str,
+    pose: &Pose,
+) -> geometry_msgs::TransformStamped {
     let p = pose_msg(pose);
     geometry_msgs::TransformStamped {
         header: header(stamp, parent),
         child_frame_id: child.to_string(),
         transform: geometry_msgs::Transform {
-            translation: geometry_msgs::Vector3 { x: p.position.x, y: p.position.y, z: p.position.z },
+            translation: geometry_msgs::Vector3 {
+                x: p.position.x,
+                y: p.position.y,
+                z: p.position.z,
+            },
             rotation: p.orientation,
         },
     }
 }
 
 fn box_pose_msg(b: &Box3) -> geometry_msgs::Pose {
-    pose_msg(&ppt_geometry::pose_from_xyz_yaw(b.center.x, b.center.y, b.center.z, b.yaw))
+    pose_msg(&ppt_geometry::pose_from_xyz_yaw(
+        b.center.x, b.center.y, b.center.z, b.yaw,
+    ))
 }
 
-fn box_of(center: &geometry_msgs::Pose, size: &geometry_msgs::Vector3) -> Result<Box3, ConvertError> {
+fn box_of(
+    center: &geometry_msgs::Pose,
+    size: &geometry_msgs::Vector3,
+) -> Result<Box3, ConvertError> {
     let pose = pose_of(center)?;
     let heading = pose.rotation * Vector3::x();
     let b = Box3::new(
@@ -120,7 +154,11 @@ fn box_of(center: &geometry_msgs::Pose, size: &geometry_msgs::Vector3) -> Result
 
 /// One frame of detections as a `vision_msgs/Detection3DArray`: one hypothesis per detection,
 /// `class_id` the lower-case class name, `score` the detector's.
-pub fn detection_array_msg(stamp: StampNs, frame_id: &str, detections: &[Detection]) -> Detection3DArray {
+pub fn detection_array_msg(
+    stamp: StampNs,
+    frame_id: &str,
+    detections: &[Detection],
+) -> Detection3DArray {
     let header = header(stamp, frame_id);
     Detection3DArray {
         header: header.clone(),
@@ -142,7 +180,11 @@ pub fn detection_array_msg(stamp: StampNs, frame_id: &str, detections: &[Detecti
                     }],
                     bbox: BoundingBox3D {
                         center,
-                        size: geometry_msgs::Vector3 { x: d.bbox.size.x, y: d.bbox.size.y, z: d.bbox.size.z },
+                        size: geometry_msgs::Vector3 {
+                            x: d.bbox.size.x,
+                            y: d.bbox.size.y,
+                            z: d.bbox.size.z,
+                        },
                     },
                     id: String::new(),
                 }
@@ -202,9 +244,9 @@ pub fn id_of_uuid(uuid: &UUID) -> u64 {
         u64::from_be_bytes(tail)
     } else {
         // FNV-1a: stable across runs and platforms.
-        uuid.uuid
-            .iter()
-            .fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+        uuid.uuid.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        })
     }
 }
 
@@ -212,11 +254,18 @@ pub fn id_of_uuid(uuid: &UUID) -> u64 {
 /// (linear.x along its heading), as autoware publishes it.
 pub fn tracked_object_msg(s: &TrackedState) -> TrackedObject {
     let (sin, cos) = s.bbox.yaw.sin_cos();
-    let local = Vector3::new(cos * s.velocity.x + sin * s.velocity.y, -sin * s.velocity.x + cos * s.velocity.y, s.velocity.z);
+    let local = Vector3::new(
+        cos * s.velocity.x + sin * s.velocity.y,
+        -sin * s.velocity.x + cos * s.velocity.y,
+        s.velocity.z,
+    );
     TrackedObject {
         object_id: uuid_of_id(s.id),
         existence_probability: s.score as f32,
-        classification: vec![ObjectClassification { label: s.class.label(), probability: 1.0 }],
+        classification: vec![ObjectClassification {
+            label: s.class.label(),
+            probability: 1.0,
+        }],
         kinematics: TrackedObjectKinematics {
             pose_with_covariance: geometry_msgs::PoseWithCovariance {
                 pose: box_pose_msg(&s.bbox),
@@ -224,7 +273,11 @@ pub fn tracked_object_msg(s: &TrackedState) -> TrackedObject {
             },
             twist_with_covariance: geometry_msgs::TwistWithCovariance {
                 twist: geometry_msgs::Twist {
-                    linear: geometry_msgs::Vector3 { x: local.x, y: local.y, z: local.z },
+                    linear: geometry_msgs::Vector3 {
+                        x: local.x,
+                        y: local.y,
+                        z: local.z,
+                    },
                     angular: geometry_msgs::Vector3::default(),
                 },
                 covariance: s.twist_covariance,
@@ -236,13 +289,21 @@ pub fn tracked_object_msg(s: &TrackedState) -> TrackedObject {
         shape: Shape {
             r#type: Shape::BOUNDING_BOX,
             footprint: Default::default(),
-            dimensions: geometry_msgs::Vector3 { x: s.bbox.size.x, y: s.bbox.size.y, z: s.bbox.size.z },
+            dimensions: geometry_msgs::Vector3 {
+                x: s.bbox.size.x,
+                y: s.bbox.size.y,
+                z: s.bbox.size.z,
+            },
         },
     }
 }
 
 /// A frame of tracked states as `TrackedObjects`.
-pub fn tracked_objects_msg(stamp: StampNs, frame_id: &str, states: &[TrackedState]) -> TrackedObjects {
+pub fn tracked_objects_msg(
+    stamp: StampNs,
+    frame_id: &str,
+    states: &[TrackedState],
+) -> TrackedObjects {
     TrackedObjects {
         header: header(stamp, frame_id),
         objects: states.iter().map(tracked_object_msg).collect(),
@@ -280,22 +341,46 @@ mod tests {
     use super::*;
 
     fn sample_box() -> Box3 {
-        Box3::new(Point3::new(10.0, -2.0, 0.8), Vector3::new(4.2, 1.8, 1.6), 2.5)
+        Box3::new(
+            Point3::new(10.0, -2.0, 0.8),
+            Vector3::new(4.2, 1.8, 1.6),
+            2.5,
+        )
     }
 
     #[test]
     fn time_round_trips_including_negative() {
-        for ns in [0, 1, 999_999_999, 1_700_000_000_123_456_789, -1, -1_500_000_000] {
+        for ns in [
+            0,
+            1,
+            999_999_999,
+            1_700_000_000_123_456_789,
+            -1,
+            -1_500_000_000,
+        ] {
             assert_eq!(stamp_of(&time_msg(ns)), ns);
         }
-        assert_eq!(time_msg(-1), Time { sec: -1, nanosec: 999_999_999 });
+        assert_eq!(
+            time_msg(-1),
+            Time {
+                sec: -1,
+                nanosec: 999_999_999
+            }
+        );
     }
 
     #[test]
     fn detections_round_trip() {
-        let d = Detection { bbox: sample_box(), class: ObjectClass::Pedestrian, score: 7.5 };
+        let d = Detection {
+            bbox: sample_box(),
+            class: ObjectClass::Pedestrian,
+            score: 7.5,
+        };
         let msg = detection_array_msg(5, "base_link", std::slice::from_ref(&d));
-        assert_eq!(msg.detections[0].results[0].hypothesis.class_id, "pedestrian");
+        assert_eq!(
+            msg.detections[0].results[0].hypothesis.class_id,
+            "pedestrian"
+        );
         let back = detection_of(&msg.detections[0]).unwrap();
         assert_eq!(back.class, d.class);
         assert!((back.bbox.center - d.bbox.center).norm() < 1e-12);
@@ -304,14 +389,23 @@ mod tests {
 
     #[test]
     fn bad_detections_are_rejected() {
-        let d = Detection { bbox: sample_box(), class: ObjectClass::Car, score: 1.0 };
-        let mut msg = detection_array_msg(0, "base_link", &[d]).detections.remove(0);
+        let d = Detection {
+            bbox: sample_box(),
+            class: ObjectClass::Car,
+            score: 1.0,
+        };
+        let mut msg = detection_array_msg(0, "base_link", &[d])
+            .detections
+            .remove(0);
         let mut nan = msg.clone();
         nan.bbox.center.position.x = f64::NAN;
         assert_eq!(detection_of(&nan), Err(ConvertError::NonFinite("position")));
         let mut unknown = msg.clone();
         unknown.results[0].hypothesis.class_id = "ufo".into();
-        assert!(matches!(detection_of(&unknown), Err(ConvertError::UnknownClass(_))));
+        assert!(matches!(
+            detection_of(&unknown),
+            Err(ConvertError::UnknownClass(_))
+        ));
         msg.bbox.size.y = -1.0;
         assert!(matches!(detection_of(&msg), Err(ConvertError::BadBox(_))));
     }

@@ -32,6 +32,8 @@ enum Command {
     /// Benchmarks that print a table.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
+    /// Simulate a drive with a suite of detectors and write it as a bag.
+    Sim(cmd::sim::SimArgs),
     /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
     Track(cmd::kitti_tracking::TrackArgs),
 }
@@ -47,6 +49,7 @@ fn main() -> std::process::ExitCode {
         Command::Import(c) => c.run(),
         Command::Eval(c) => c.run(),
         Command::Bench(c) => c.run(),
+        Command::Sim(c) => c.run(),
         Command::Track(c) => c.run(),
     };
     match result {

@@ -8,3 +8,4 @@ pub mod eval;
 pub mod eval_tracking;
 pub mod import;
 pub mod kitti_tracking;
+pub mod sim;
