@@ -31,10 +31,10 @@ pub use rng::derive_seed;
 pub use scenario::{Scenario, ScenarioConfig};
 pub use simulation::{
     kitti_like_configs, measure_throughput, simulate_detector_stats, stats_frame, SimOutput,
-    SimThroughput, Simulation,
+    SimThroughput, Simulation, KITTI_LABEL_MAX_OCCLUSION,
 };
 pub use stats::{
-    detector_stats, format_table, match_radius, ClassStats, DetectorStats, RangeBin, StatsConfig,
-    StatsFrame, Summary,
+    compare_stats, detector_stats, format_table, match_radius, ClassStats, DetectorStats,
+    FigureComparison, RangeBin, StatsConfig, StatsFrame, Summary,
 };
 pub use world::{GtObject, SimFrame, World, FRAME_DT, FRAME_NS};

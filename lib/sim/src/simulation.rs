@@ -1,9 +1,10 @@
 //! A world plus a set of detectors stepped together, and the helpers that measure a simulated
 //! detector with the same statistics as a real one.
 
-use ppt_geometry::Detection;
+use ppt_geometry::{Box3, Detection};
 
 use crate::detector::{ground_truth_in_base, Detector, DetectorFrame};
+use crate::occlusion::occluded_fractions;
 use crate::profile::DetectorProfile;
 use crate::scenario::{Scenario, ScenarioConfig};
 use crate::stats::{detector_stats, DetectorStats, StatsConfig, StatsFrame};
@@ -76,11 +77,24 @@ impl Simulation {
 }
 
 /// A measurement frame from a simulated frame and detections in `base_link` at the same time.
-pub fn stats_frame(frame: &SimFrame, detections: Vec<Detection>) -> StatsFrame {
+///
+/// Like a human annotator working from the ego's sensors, the ground truth keeps only objects
+/// whose occluded fraction (seen from the ego) is below `label_max_occlusion`; pass a value
+/// above 1 to keep every object.
+pub fn stats_frame(
+    frame: &SimFrame,
+    detections: Vec<Detection>,
+    label_max_occlusion: f64,
+) -> StatsFrame {
+    let gt = ground_truth_in_base(frame);
+    let boxes: Vec<Box3> = gt.iter().map(|g| g.2).collect();
+    let occlusion = occluded_fractions(&boxes);
     StatsFrame {
-        ground_truth: ground_truth_in_base(frame)
+        ground_truth: gt
             .into_iter()
-            .map(|(_, c, b)| (c, b))
+            .zip(occlusion)
+            .filter(|(_, occ)| *occ < label_max_occlusion)
+            .map(|((_, c, b), _)| (c, b))
             .collect(),
         detections,
     }
@@ -90,21 +104,26 @@ pub fn stats_frame(frame: &SimFrame, detections: Vec<Detection>) -> StatsFrame {
 /// pedestrians, some faster arterial/highway driving.
 pub fn kitti_like_configs(seed: u64) -> Vec<ScenarioConfig> {
     let mut urban = ScenarioConfig::new(Scenario::Urban, seed);
-    urban.agents = Some(220);
+    urban.agents = Some(300);
     let mut junction = ScenarioConfig::new(Scenario::Intersection, seed.wrapping_add(1));
-    junction.agents = Some(90);
+    junction.agents = Some(120);
     let highway = ScenarioConfig::new(Scenario::Highway, seed.wrapping_add(2));
     vec![urban, junction, highway]
 }
 
-/// Runs each config for `frames` frames with one detector and measures it: the simulated
-/// counterpart of `ppt eval detections` on real data.
+/// Occluded fraction above which KITTI annotators did not label an object (they labelled what
+/// they could see in the camera image).
+pub const KITTI_LABEL_MAX_OCCLUSION: f64 = 0.8;
+
+/// Runs each config for `frames` frames with one detector and measures it (ground truth
+/// filtered as in [`stats_frame`]): the simulated counterpart of `ppt eval detections`.
 pub fn simulate_detector_stats(
     configs: &[ScenarioConfig],
     name: &str,
     profile: &DetectorProfile,
     frames: usize,
     stats: &StatsConfig,
+    label_max_occlusion: f64,
 ) -> Result<DetectorStats, SimError> {
     let mut all = Vec::with_capacity(configs.len() * frames);
     for config in configs {
@@ -113,7 +132,7 @@ pub fn simulate_detector_stats(
         for _ in 0..frames {
             let frame = world.step();
             let dets = detector.observe(&frame);
-            all.push(stats_frame(&frame, dets));
+            all.push(stats_frame(&frame, dets, label_max_occlusion));
         }
     }
     Ok(detector_stats(&all, stats))

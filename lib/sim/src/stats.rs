@@ -486,3 +486,60 @@ mod tests {
         assert!((car.by_range[1].recall - 1.0).abs() < 1e-12);
     }
 }
+
+/// One figure of a class in a reference measurement and a candidate one.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FigureComparison {
+    /// The class.
+    pub class: ObjectClass,
+    /// Figure name (`recall`, `fp_per_frame`, `pos_err_mean`, ...).
+    pub figure: &'static str,
+    /// Value in the reference (e.g. real data).
+    pub reference: f64,
+    /// Value in the candidate (e.g. simulation).
+    pub candidate: f64,
+    /// (candidate - reference) / reference.
+    pub relative_diff: f64,
+}
+
+fn figures(c: &ClassStats) -> [(&'static str, f64); 10] {
+    [
+        ("recall", c.recall),
+        ("fp_per_frame", c.fp_per_frame),
+        ("pos_err_mean", c.pos_err.mean),
+        ("pos_err_median", c.pos_err.p50),
+        ("yaw_err_median", c.yaw_err_deg.p50),
+        ("flip_rate", c.flip_rate),
+        ("size_err_l", c.size_err[0]),
+        ("size_err_w", c.size_err[1]),
+        ("size_err_h", c.size_err[2]),
+        ("precision", c.precision),
+    ]
+}
+
+/// Compares the headline figures of `classes` between two measurements (a class missing from
+/// the candidate compares as NaN, which fails any tolerance).
+pub fn compare_stats(
+    reference: &DetectorStats,
+    candidate: &DetectorStats,
+    classes: &[ObjectClass],
+) -> Vec<FigureComparison> {
+    let mut out = Vec::new();
+    for &class in classes {
+        let Some(r) = reference.class(class) else {
+            continue;
+        };
+        let cand = candidate.class(class).map(figures);
+        for (k, (figure, rv)) in figures(r).into_iter().enumerate() {
+            let cv = cand.and_then(|c| c.get(k).map(|f| f.1)).unwrap_or(f64::NAN);
+            out.push(FigureComparison {
+                class,
+                figure,
+                reference: rv,
+                candidate: cv,
+                relative_diff: (cv - rv) / rv,
+            });
+        }
+    }
+    out
+}

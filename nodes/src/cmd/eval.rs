@@ -7,6 +7,8 @@ use clap::Subcommand;
 pub enum EvalCommand {
     /// KITTI 3D MOT evaluation of tracking results (sAMOTA, CLEAR MOT, HOTA).
     Tracking(super::eval_tracking::EvalTrackingArgs),
+    /// Detector statistics of PointRCNN on KITTI (and optionally a simulated profile).
+    Detections(super::eval_detections::EvalDetectionsArgs),
 }
 
 impl EvalCommand {
@@ -14,6 +16,7 @@ impl EvalCommand {
     pub fn run(self) -> anyhow::Result<()> {
         match self {
             EvalCommand::Tracking(a) => a.run(),
+            EvalCommand::Detections(a) => a.run(),
         }
     }
 }

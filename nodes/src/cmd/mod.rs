@@ -5,6 +5,7 @@ pub mod bag;
 pub mod bench;
 pub mod bench_tracker;
 pub mod eval;
+pub mod eval_detections;
 pub mod eval_tracking;
 pub mod import;
 pub mod kitti_tracking;
