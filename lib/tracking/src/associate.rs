@@ -8,11 +8,38 @@ use crate::config::{ClassConfig, KalmanConfig, Matcher, Metric};
 use crate::iou::{giou_3d, iou_3d};
 use crate::track::Track;
 
+/// Per-box quantities the gate proof needs, computed once per box rather than once per pair.
+#[derive(Debug, Clone, Copy)]
+struct Footprint {
+    x: f64,
+    y: f64,
+    half_diag: f64,
+    inscribed: f64,
+    z0: f64,
+    z1: f64,
+    volume: f64,
+}
+
+impl Footprint {
+    fn of(b: &Box3) -> Self {
+        let (z0, z1) = b.z_range();
+        Self {
+            x: b.center.x,
+            y: b.center.y,
+            half_diag: 0.5 * (b.size.x * b.size.x + b.size.y * b.size.y).sqrt(),
+            inscribed: 0.5 * b.size.x.min(b.size.y),
+            z0,
+            z1,
+            volume: b.volume(),
+        }
+    }
+}
+
 /// True when the pair can be shown to fail an IoU/GIoU gate without computing the overlap.
-fn surely_below_overlap_gate(a: &Box3, b: &Box3, metric: Metric, threshold: f64) -> bool {
-    let d = ((a.center.x - b.center.x).powi(2) + (a.center.y - b.center.y).powi(2)).sqrt();
-    let half_diag = |x: &Box3| 0.5 * (x.size.x.hypot(x.size.y));
-    if d <= half_diag(a) + half_diag(b) {
+fn surely_below_overlap_gate(a: &Footprint, b: &Footprint, metric: Metric, threshold: f64) -> bool {
+    let d2 = (a.x - b.x).powi(2) + (a.y - b.y).powi(2);
+    let reach = a.half_diag + b.half_diag;
+    if d2 <= reach * reach {
         return false; // footprints may overlap
     }
     match metric {
@@ -20,12 +47,10 @@ fn surely_below_overlap_gate(a: &Box3, b: &Box3, metric: Metric, threshold: f64)
         _ => {
             // Disjoint footprints: GIoU = U/C - 1. The hull contains a strip of width
             // 2*r (r the smaller inscribed radius) and length d, so C >= 2 r d h_union.
-            let r = 0.5 * a.size.x.min(a.size.y).min(b.size.x.min(b.size.y));
-            let (a0, a1) = a.z_range();
-            let (b0, b1) = b.z_range();
-            let h_union = a1.max(b1) - a0.min(b0);
-            let c_lower = 2.0 * r * d * h_union;
-            c_lower > 0.0 && (a.volume() + b.volume()) / c_lower - 1.0 < threshold
+            let r = a.inscribed.min(b.inscribed);
+            let h_union = a.z1.max(b.z1) - a.z0.min(b.z0);
+            let c_lower = 2.0 * r * d2.sqrt() * h_union;
+            c_lower > 0.0 && a.volume + b.volume < (1.0 + threshold) * c_lower
         }
     }
 }
@@ -47,6 +72,8 @@ pub(crate) fn associate(
         .filter_map(|&i| all_tracks.get(i).map(Track::bbox))
         .collect();
     let similarity = cfg.metric.is_similarity();
+    let pred_fp: Vec<Footprint> = predicted.iter().map(Footprint::of).collect();
+    let det_fp: Vec<Footprint> = dets.iter().map(Footprint::of).collect();
     // Cost: negative similarity or distance; NaN marks pairs that fail the gate.
     let cost = CostMatrix::from_fn(predicted.len(), dets.len(), |r, c| {
         let (Some(t), Some(d)) = (predicted.get(r), dets.get(c)) else {
@@ -54,8 +81,10 @@ pub(crate) fn associate(
         };
         let value = match cfg.metric {
             Metric::Iou3d | Metric::Giou3d => {
-                if surely_below_overlap_gate(t, d, cfg.metric, cfg.threshold) {
-                    return f64::NAN;
+                if let (Some(ft), Some(fd)) = (pred_fp.get(r), det_fp.get(c)) {
+                    if surely_below_overlap_gate(ft, fd, cfg.metric, cfg.threshold) {
+                        return f64::NAN;
+                    }
                 }
                 if cfg.metric == Metric::Iou3d {
                     iou_3d(t, d)
@@ -120,10 +149,11 @@ mod tests {
             };
             let (a, b) = (mk(), mk());
             for t in [-0.6, -0.4, -0.2, 0.0, 0.1] {
-                if surely_below_overlap_gate(&a, &b, Metric::Giou3d, t) {
+                let (fa, fb) = (Footprint::of(&a), Footprint::of(&b));
+                if surely_below_overlap_gate(&fa, &fb, Metric::Giou3d, t) {
                     assert!(giou_3d(&a, &b) < t);
                 }
-                if surely_below_overlap_gate(&a, &b, Metric::Iou3d, t) {
+                if surely_below_overlap_gate(&fa, &fb, Metric::Iou3d, t) {
                     assert!(iou_3d(&a, &b) < t);
                 }
             }
