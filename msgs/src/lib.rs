@@ -22,6 +22,17 @@
 //!   RIHS01 hash; [`registry`] finds the same [`TypeInfo`] by name; [`for_each_message!`]
 //!   expands a macro once per type.
 //! - [`cdr`] encodes/decodes XCDR1 with the encapsulation header.
+//! - Tests: `tests/fixtures/msg` is a test-only package that exercises generator features
+//!   the real messages do not use; `tests/rosbags_interop.rs` checks every type against the
+//!   independent Python `rosbags` (byte-identical re-encoding, same RIHS01).
+//!
+//! # Known limits
+//!
+//! - Bounds of `T[<=N]` and `string<=N` are not checked when encoding.
+//! - The decoder (cdr-encoding) accepts a string whose last byte is not NUL, dropping that byte.
+//! - `wstring` fields are rejected by the generator (none of the shipped messages use them).
+//! - RIHS01 treats `.msg` `char` as `uint8`, as rosidl does; `rosbags` differs for
+//!   `std_msgs/msg/Char` only.
 //!
 //! ```
 //! use ppt_msgs::{cdr, std_msgs::Header, builtin_interfaces::Time, RosMessage};
