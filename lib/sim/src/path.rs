@@ -102,6 +102,7 @@ impl Path {
     }
 
     /// Signed lateral offset of `p` from the path at arc length `s` (positive to the left).
+    #[cfg(test)]
     pub fn lateral_offset(&self, p: Vector2<f64>, s: f64) -> f64 {
         let q = self.point_at(s);
         let h = self.heading_at(s);

@@ -55,7 +55,7 @@ impl Pedestrian {
         for q in neighbours {
             let d = self.pos - q;
             let dist = d.norm();
-            if dist < 1e-6 || dist > NEIGHBOUR_RADIUS {
+            if !(1e-6..=NEIGHBOUR_RADIUS).contains(&dist) {
                 continue;
             }
             let n = d / dist;

@@ -119,8 +119,7 @@ impl World {
         };
         let (ego_lane, ego_s) = scenario.ego_start(&world.net);
         world.spawn_vehicle(ObjectClass::Car, Some((ego_lane, ego_s)))?;
-        let mut placed = 0;
-        for c in classes {
+        for (placed, c) in classes.into_iter().enumerate() {
             let ok = if c == ObjectClass::Pedestrian {
                 world.spawn_pedestrian()
             } else {
@@ -133,7 +132,6 @@ impl World {
                     placed,
                 });
             }
-            placed += 1;
         }
         world.spawn_parked(parked_wanted);
         Ok(world)
@@ -467,7 +465,7 @@ impl World {
                 }
             }
         });
-        let lane_change = if (self.frame + i as u64) % LANE_CHANGE_PERIOD == 0 {
+        let lane_change = if (self.frame + i as u64).is_multiple_of(LANE_CHANGE_PERIOD) {
             self.lane_change(i, v0)
         } else {
             None

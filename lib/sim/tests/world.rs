@@ -118,3 +118,31 @@ fn five_hundred_agents_run_far_faster_than_real_time() {
         );
     }
 }
+
+#[test]
+fn throughput_is_reported_in_agent_steps_per_second() {
+    let mut config = ScenarioConfig::new(Scenario::Urban, 2);
+    config.agents = Some(500);
+    let t = ppt_sim::measure_throughput(config, 200).unwrap();
+    eprintln!("urban, 500 agents: {t:?}");
+    assert_eq!(t.steps, 200);
+    assert!(t.moving_agents > 300 && t.moving_agents <= 501, "{t:?}");
+    assert!(t.real_time_factor > 20.0, "{t:?}");
+    assert!(
+        (t.agent_steps_per_second - t.moving_agents as f64 * 200.0 / t.seconds).abs()
+            < 1e-6 * t.agent_steps_per_second
+    );
+}
+
+/// One simulated hour with 500 agents stays plausible end to end (slow: run with --ignored).
+#[test]
+#[ignore = "long: one simulated hour of 500 agents"]
+fn one_hour_of_five_hundred_agents() {
+    for scenario in Scenario::ALL {
+        let mut config = ScenarioConfig::new(scenario, 3);
+        config.agents = Some(500);
+        let t = ppt_sim::measure_throughput(config, 36_000).unwrap();
+        eprintln!("{scenario}: {t:?}");
+        assert!(t.real_time_factor > 10.0);
+    }
+}
