@@ -1,0 +1,472 @@
+//! [`RosNode`]: one ROS 2 node per process (several ros2-client nodes in one process break
+//! match counting), with `/rosout`, parameter services, raw-CDR topics and diagnostics.
+//!
+//! The node is polled: [`RosNode::wait`] returns whatever arrived on any subscription, so a
+//! stage loop is a plain `loop { for m in node.wait(..) { ... } node.tick() }` with no async
+//! code in the stages.
+
+use std::cell::Cell;
+use std::marker::PhantomData;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use ppt_msgs::rosgraph_msgs::Clock;
+use ppt_msgs::{cdr, RosMessage, TypeInfo};
+use ros2_client::log::LogLevel;
+use ros2_client::rosout::{NodeLoggingHandle, RosoutRaw};
+use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
+use rustdds::no_key::{DataWriter, SimpleDataReader};
+use rustdds::{DataWriterStatus, QosPolicyBuilder, StatusEvented};
+
+use crate::args::RosArgs;
+use crate::diagnostics::Diagnostics;
+use crate::env::RosEnv;
+use crate::names::Names;
+use crate::params::{ParamDecl, ParamSet, ParameterValue};
+use crate::qos;
+use crate::raw::{RawAdapter, RawCdr};
+use crate::RosError;
+
+/// Parameters every node has, besides its own.
+pub fn builtin_params() -> Vec<ParamDecl> {
+    vec![
+        ParamDecl::new(
+            "use_sim_time",
+            ParameterValue::Boolean(false),
+            "take the time from /clock (rosgraph_msgs/Clock) instead of the system clock",
+        ),
+        ParamDecl::new(
+            "qos_depth",
+            ParameterValue::Integer(1000),
+            "keep-last history depth of every reliable topic",
+        ),
+        ParamDecl::new(
+            "diagnostics_period_s",
+            ParameterValue::Double(5.0),
+            "seconds between diagnostics lines (0: never)",
+        ),
+    ]
+}
+
+/// Handle of one subscription of a [`RosNode`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct SubId(pub usize);
+
+/// One received payload.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Incoming {
+    /// The subscription it came on.
+    pub sub: SubId,
+    /// The payload, header included.
+    pub payload: RawCdr,
+}
+
+/// A publisher of raw payloads on one topic.
+pub struct RawPublisher {
+    topic: String,
+    writer: DataWriter<RawCdr, RawAdapter>,
+    matched: Cell<i32>,
+}
+
+impl RawPublisher {
+    /// The resolved topic name.
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+
+    /// Number of subscriptions currently matched, from the writer's status events.
+    pub fn matched(&self) -> usize {
+        while let Some(status) = self.writer.try_recv_status() {
+            if let DataWriterStatus::PublicationMatched { current, .. } = status {
+                self.matched.set(current.count());
+            }
+        }
+        usize::try_from(self.matched.get()).unwrap_or(0)
+    }
+}
+
+/// A publisher of one message type.
+pub struct TypedPublisher<M> {
+    raw: RawPublisher,
+    _type: PhantomData<fn(M)>,
+}
+
+impl<M> TypedPublisher<M> {
+    /// The untyped publisher underneath.
+    pub fn raw(&self) -> &RawPublisher {
+        &self.raw
+    }
+}
+
+struct Sub {
+    topic: String,
+    reader: SimpleDataReader<RawCdr, RawAdapter>,
+}
+
+/// A ROS 2 node.
+pub struct RosNode {
+    names: Names,
+    params: ParamSet,
+    node: Node,
+    dds_pub: rustdds::Publisher,
+    dds_sub: rustdds::Subscriber,
+    subs: Vec<Sub>,
+    clock: Option<SubId>,
+    sim_now: Option<i64>,
+    logger: NodeLoggingHandle,
+    diagnostics: Diagnostics,
+    diagnostics_period: Option<Duration>,
+    last_diagnostics: Instant,
+    depth: usize,
+    _spinner: JoinHandle<()>,
+}
+
+fn message_type_name(info: &TypeInfo) -> Result<MessageTypeName, RosError> {
+    let mut parts = info.ros_type.split('/');
+    match (parts.next(), parts.next(), parts.next(), parts.next()) {
+        (Some(pkg), Some("msg"), Some(ty), None) => Ok(MessageTypeName::new(pkg, ty)),
+        _ => Err(RosError::Name {
+            name: info.ros_type.to_string(),
+            reason: "not a pkg/msg/Type message type".into(),
+        }),
+    }
+}
+
+impl RosNode {
+    /// Creates the node `default_name` (overridable with `-r __node:=`) with the parameters
+    /// `decls` plus [`builtin_params`], resolved from `args`, on the participant `env` gives.
+    pub fn new(
+        default_name: &str,
+        decls: &[ParamDecl],
+        args: &RosArgs,
+        env: &RosEnv,
+    ) -> Result<Self, RosError> {
+        let names = Names::new(
+            args.namespace.as_deref().unwrap_or("/"),
+            args.node_name.as_deref().unwrap_or(default_name),
+            args.remaps.clone(),
+        )?;
+        let mut all = builtin_params();
+        all.extend(decls.iter().cloned());
+        let params = ParamSet::resolve(
+            &all,
+            &names.fully_qualified(),
+            &args.params_files,
+            &args.params,
+        )?;
+        let participant = env.participant()?;
+        let ctx = Context::from_domain_participant(participant.clone())
+            .map_err(|e| RosError::dds("ROS context", e))?;
+        let mut options = NodeOptions::new()
+            .enable_rosout(!args.disable_rosout)
+            .start_parameter_services(true);
+        for (name, value) in params.iter() {
+            options = options.declare_parameter(name, value.clone());
+        }
+        let node_name =
+            NodeName::new(names.namespace(), names.node()).map_err(|e| RosError::Name {
+                name: names.fully_qualified(),
+                reason: format!("{e:?}"),
+            })?;
+        let mut node = ctx
+            .new_node(node_name, options)
+            .map_err(|e| RosError::dds("node", format!("{e:?}")))?;
+        let spinner = node
+            .spinner()
+            .map_err(|e| RosError::dds("node spinner", e))?;
+        let spin = std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                if let Err(e) = futures::executor::block_on(spinner.spin()) {
+                    tracing::error!("ROS spinner stopped: {e:?}");
+                }
+            })
+            .map_err(|e| RosError::dds("spinner thread", e))?;
+        let policies = QosPolicyBuilder::new().build();
+        let dds_pub = participant
+            .create_publisher(&policies)
+            .map_err(|e| RosError::dds("DDS publisher", e))?;
+        let dds_sub = participant
+            .create_subscriber(&policies)
+            .map_err(|e| RosError::dds("DDS subscriber", e))?;
+        let period = params.double("diagnostics_period_s")?;
+        let depth = params.count("qos_depth")?;
+        let logger = node.logging_handle();
+        let mut this = Self {
+            names,
+            params,
+            node,
+            dds_pub,
+            dds_sub,
+            subs: Vec::new(),
+            clock: None,
+            sim_now: None,
+            logger,
+            diagnostics: Diagnostics::default(),
+            diagnostics_period: (period > 0.0 && period.is_finite())
+                .then(|| Duration::from_secs_f64(period)),
+            last_diagnostics: Instant::now(),
+            depth,
+            _spinner: spin,
+        };
+        if this.params.bool("use_sim_time")? {
+            let id = this.subscribe("/clock", Clock::INFO, &qos::reliable(10))?;
+            this.clock = Some(id);
+        }
+        Ok(this)
+    }
+
+    /// The resolved parameters.
+    pub fn params(&self) -> &ParamSet {
+        &self.params
+    }
+
+    /// Name resolution of this node (namespace, remaps).
+    pub fn names(&self) -> &Names {
+        &self.names
+    }
+
+    /// The `qos_depth` parameter.
+    pub fn depth(&self) -> usize {
+        self.depth
+    }
+
+    /// The counters, for stages that add their own drop reasons.
+    pub fn diagnostics_mut(&mut self) -> &mut Diagnostics {
+        &mut self.diagnostics
+    }
+
+    /// The counters.
+    pub fn diagnostics(&self) -> &Diagnostics {
+        &self.diagnostics
+    }
+
+    fn topic(
+        &self,
+        name: &str,
+        info: &TypeInfo,
+        qos: &QosProfile,
+    ) -> Result<(String, rustdds::Topic), RosError> {
+        let resolved = self.names.resolve(name)?;
+        let ros_name = Name::parse(&resolved).map_err(|e| RosError::Name {
+            name: resolved.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        let topic = self
+            .node
+            .create_topic(&ros_name, message_type_name(info)?, qos)
+            .map_err(|e| RosError::dds(format!("topic {resolved}"), e))?;
+        Ok((resolved, topic))
+    }
+
+    /// Subscribes to `name` (resolved through namespace and remaps) carrying `info`'s type.
+    pub fn subscribe(
+        &mut self,
+        name: &str,
+        info: TypeInfo,
+        qos: &QosProfile,
+    ) -> Result<SubId, RosError> {
+        let (resolved, topic) = self.topic(name, &info, qos)?;
+        let reader = self
+            .dds_sub
+            .create_simple_datareader_no_key::<RawCdr, RawAdapter>(
+                &topic,
+                Some(qos::dds_policies(qos)),
+            )
+            .map_err(|e| RosError::dds(format!("reader on {resolved}"), e))?;
+        self.subs.push(Sub {
+            topic: resolved,
+            reader,
+        });
+        Ok(SubId(self.subs.len() - 1))
+    }
+
+    /// The resolved topic of a subscription.
+    pub fn sub_topic(&self, id: SubId) -> &str {
+        self.subs.get(id.0).map_or("", |s| s.topic.as_str())
+    }
+
+    /// A publisher of raw payloads of type `info` on `name`.
+    pub fn raw_publisher(
+        &mut self,
+        name: &str,
+        info: TypeInfo,
+        qos: &QosProfile,
+    ) -> Result<RawPublisher, RosError> {
+        let (resolved, topic) = self.topic(name, &info, qos)?;
+        let writer = self
+            .dds_pub
+            .create_datawriter_no_key::<RawCdr, RawAdapter>(&topic, Some(qos::dds_policies(qos)))
+            .map_err(|e| RosError::dds(format!("writer on {resolved}"), e))?;
+        Ok(RawPublisher {
+            topic: resolved,
+            writer,
+            matched: Cell::new(0),
+        })
+    }
+
+    /// A publisher of `M` on `name`.
+    pub fn publisher<M: RosMessage>(
+        &mut self,
+        name: &str,
+        qos: &QosProfile,
+    ) -> Result<TypedPublisher<M>, RosError> {
+        Ok(TypedPublisher {
+            raw: self.raw_publisher(name, M::INFO, qos)?,
+            _type: PhantomData,
+        })
+    }
+
+    /// Publishes a raw payload.
+    pub fn publish_raw(&mut self, p: &RawPublisher, payload: RawCdr) -> Result<(), RosError> {
+        p.writer
+            .write(payload, None)
+            .map_err(|e| RosError::dds(format!("publishing on {}", p.topic), format!("{e:?}")))?;
+        self.diagnostics.published(&p.topic);
+        Ok(())
+    }
+
+    /// Publishes a message.
+    pub fn publish<M: RosMessage>(
+        &mut self,
+        p: &TypedPublisher<M>,
+        msg: &M,
+    ) -> Result<(), RosError> {
+        let bytes = cdr::to_bytes(msg).map_err(|source| RosError::Encode {
+            topic: p.raw.topic.clone(),
+            source,
+        })?;
+        self.publish_raw(&p.raw, RawCdr(bytes))
+    }
+
+    /// Everything that arrived since the last call, in per-subscription arrival order.
+    /// `/clock` (with `use_sim_time`) is consumed here and never returned.
+    pub fn poll(&mut self) -> Vec<Incoming> {
+        let mut out = Vec::new();
+        for (i, sub) in self.subs.iter().enumerate() {
+            loop {
+                match sub.reader.try_take_one() {
+                    Ok(Some(change)) => {
+                        self.diagnostics.received(&sub.topic);
+                        out.push(Incoming {
+                            sub: SubId(i),
+                            payload: change.into_value(),
+                        });
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::warn!(topic = %sub.topic, "read error: {e:?}");
+                        self.diagnostics.dropped("read_error", 1);
+                        break;
+                    }
+                }
+            }
+        }
+        if let Some(clock) = self.clock {
+            let mut rest = Vec::with_capacity(out.len());
+            for m in out {
+                if m.sub != clock {
+                    rest.push(m);
+                } else if let Some(c) = self.decode::<Clock>(&m) {
+                    self.sim_now =
+                        Some(i64::from(c.clock.sec) * 1_000_000_000 + i64::from(c.clock.nanosec));
+                }
+            }
+            out = rest;
+        }
+        out
+    }
+
+    /// Polls until something arrives or `timeout` passes.
+    pub fn wait(&mut self, timeout: Duration) -> Vec<Incoming> {
+        let start = Instant::now();
+        loop {
+            let got = self.poll();
+            if !got.is_empty() || start.elapsed() >= timeout {
+                return got;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Decodes a payload as `M`; a malformed one is counted as `malformed_cdr`, logged and
+    /// dropped.
+    pub fn decode<M: RosMessage>(&mut self, m: &Incoming) -> Option<M> {
+        match cdr::from_bytes::<M>(&m.payload.0) {
+            Ok(v) => Some(v),
+            Err(e) => {
+                self.diagnostics.dropped("malformed_cdr", 1);
+                let topic = self.sub_topic(m.sub).to_string();
+                tracing::debug!(%topic, "dropping malformed payload: {e}");
+                None
+            }
+        }
+    }
+
+    /// Nanoseconds since the epoch: `/clock` with `use_sim_time` (`None` before the first
+    /// clock message), else the system clock.
+    pub fn now_ns(&self) -> Option<i64> {
+        if self.clock.is_some() {
+            return self.sim_now;
+        }
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        i64::try_from(now.as_nanos()).ok()
+    }
+
+    fn log(&self, level: LogLevel, msg: &str) {
+        match level {
+            LogLevel::Fatal | LogLevel::Error => {
+                tracing::error!(node = %self.names.node(), "{msg}")
+            }
+            LogLevel::Warn => tracing::warn!(node = %self.names.node(), "{msg}"),
+            LogLevel::Info => tracing::info!(node = %self.names.node(), "{msg}"),
+            LogLevel::Debug => tracing::debug!(node = %self.names.node(), "{msg}"),
+        }
+        let stamp = ros2_client::builtin_interfaces::Time::from_nanos(self.now_ns().unwrap_or(0));
+        // Publishing the log line is best effort; rosout_raw also emits a tracing event.
+        if let Some(w) = self.logger.rosout_writer().as_ref() {
+            let _ = w.publish(ros2_client::Log {
+                stamp,
+                level: level as u8,
+                name: self.names.fully_qualified(),
+                msg: msg.to_string(),
+                file: file!().to_string(),
+                function: String::new(),
+                line: line!(),
+            });
+        }
+    }
+
+    /// Logs at info level to stderr and `/rosout`.
+    pub fn info(&self, msg: &str) {
+        self.log(LogLevel::Info, msg);
+    }
+
+    /// Logs at warn level to stderr and `/rosout`.
+    pub fn warn(&self, msg: &str) {
+        self.log(LogLevel::Warn, msg);
+    }
+
+    /// Logs the diagnostics line (with `extra` appended) when the period has passed.
+    pub fn tick(&mut self, extra: &str) {
+        let Some(period) = self.diagnostics_period else {
+            return;
+        };
+        if self.last_diagnostics.elapsed() >= period {
+            self.last_diagnostics = Instant::now();
+            self.log_diagnostics(extra);
+        }
+    }
+
+    /// Logs the diagnostics line now.
+    pub fn log_diagnostics(&self, extra: &str) {
+        let line = self.diagnostics.line();
+        if extra.is_empty() {
+            self.info(&line);
+        } else {
+            self.info(&format!("{line}; {extra}"));
+        }
+    }
+}
