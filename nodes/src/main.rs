@@ -36,6 +36,11 @@ enum Command {
     Sim(cmd::sim::SimArgs),
     /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
     Track(cmd::kitti_tracking::TrackArgs),
+    /// Train (pretrain or finetune) the motion forecaster on trajectory datasets.
+    Train(cmd::train::TrainArgs),
+    /// Build trajectory datasets (Parquet + manifest) from KITTI or CSV/TSV tables.
+    #[command(subcommand)]
+    Dataset(cmd::dataset::DatasetCommand),
 }
 
 fn main() -> std::process::ExitCode {
@@ -51,6 +56,8 @@ fn main() -> std::process::ExitCode {
         Command::Bench(c) => c.run(),
         Command::Sim(c) => c.run(),
         Command::Track(c) => c.run(),
+        Command::Train(c) => cmd::train::run(c),
+        Command::Dataset(c) => c.run(),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -7,6 +7,8 @@ use clap::Subcommand;
 pub enum BenchCommand {
     /// Tracker frames/s and per-frame latency on KITTI and synthetic scenes.
     Tracker(super::bench_tracker::BenchTrackerArgs),
+    /// Forecaster inference latency (1 and 64 agents) and training samples/s.
+    Forecaster(super::bench_forecaster::BenchForecasterArgs),
 }
 
 impl BenchCommand {
@@ -14,6 +16,7 @@ impl BenchCommand {
     pub fn run(self) -> anyhow::Result<()> {
         match self {
             BenchCommand::Tracker(a) => a.run(),
+            BenchCommand::Forecaster(a) => super::bench_forecaster::run(a),
         }
     }
 }

@@ -9,6 +9,8 @@ pub enum EvalCommand {
     Tracking(super::eval_tracking::EvalTrackingArgs),
     /// Detector statistics of PointRCNN on KITTI (and optionally a simulated profile).
     Detections(super::eval_detections::EvalDetectionsArgs),
+    /// Forecasting metrics (minADE6, minFDE6, MR@2m, Brier-minFDE) of a model or `cv`.
+    Forecast(super::eval_forecast::EvalForecastArgs),
 }
 
 impl EvalCommand {
@@ -17,6 +19,7 @@ impl EvalCommand {
         match self {
             EvalCommand::Tracking(a) => a.run(),
             EvalCommand::Detections(a) => a.run(),
+            EvalCommand::Forecast(a) => super::eval_forecast::run(a),
         }
     }
 }

@@ -3,10 +3,14 @@
 
 pub mod bag;
 pub mod bench;
+pub mod bench_forecaster;
 pub mod bench_tracker;
+pub mod dataset;
 pub mod eval;
 pub mod eval_detections;
+pub mod eval_forecast;
 pub mod eval_tracking;
 pub mod import;
 pub mod kitti_tracking;
 pub mod sim;
+pub mod train;

@@ -1,0 +1,279 @@
+//! Import of plain CSV/TSV trajectory files from other datasets (ETH/UCY-style `frame id x y`),
+//! so that their trajectories can join the same tables as KITTI labels and pseudo-labels.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::str::FromStr;
+
+use ppt_geometry::{wrap_angle, ObjectClass};
+
+use crate::{fill_velocities, DatasetError, State, Track, TrajectoryTable};
+
+/// What one column of an imported table holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TableColumn {
+    /// Frame number (may be fractional); time = frame / rate.
+    Frame,
+    /// Track identifier.
+    Id,
+    /// Position in metres.
+    X,
+    Y,
+    Z,
+    /// Heading, radians.
+    Yaw,
+    /// Class name (e.g. `car`, `pedestrian`).
+    Class,
+    /// A column to ignore.
+    Skip,
+}
+
+/// The ordered meaning of the columns, parsed from e.g. `frame,id,x,y,class`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ColumnSpec(pub Vec<TableColumn>);
+
+impl FromStr for ColumnSpec {
+    type Err = DatasetError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let cols = s
+            .split(',')
+            .map(|c| match c.trim().to_ascii_lowercase().as_str() {
+                "frame" => Ok(TableColumn::Frame),
+                "id" => Ok(TableColumn::Id),
+                "x" => Ok(TableColumn::X),
+                "y" => Ok(TableColumn::Y),
+                "z" => Ok(TableColumn::Z),
+                "yaw" => Ok(TableColumn::Yaw),
+                "class" => Ok(TableColumn::Class),
+                "_" | "skip" => Ok(TableColumn::Skip),
+                other => Err(DatasetError::Argument(format!(
+                    "unknown column {other:?} (known: frame, id, x, y, z, yaw, class, _)"
+                ))),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        for needed in [
+            TableColumn::Frame,
+            TableColumn::Id,
+            TableColumn::X,
+            TableColumn::Y,
+        ] {
+            if !cols.contains(&needed) {
+                return Err(DatasetError::Argument(format!(
+                    "column spec {s:?} lacks {needed:?}; frame, id, x and y are required"
+                )));
+            }
+        }
+        Ok(ColumnSpec(cols))
+    }
+}
+
+/// How to turn a table file into tracks.
+#[derive(Debug, Clone)]
+pub struct TableImportOptions {
+    /// Column meanings in file order.
+    pub columns: ColumnSpec,
+    /// Frames per second of the `frame` column.
+    pub hz: f64,
+    /// Source name stored in every row.
+    pub source: String,
+    /// Log name stored in every row (usually the file stem).
+    pub log: String,
+    /// Class for rows without a class column.
+    pub default_class: ObjectClass,
+}
+
+/// Typical box size (l, w, h) of a class, for tables that give positions only.
+fn default_size(class: ObjectClass) -> (f64, f64, f64) {
+    match class {
+        ObjectClass::Pedestrian => (0.6, 0.6, 1.7),
+        ObjectClass::Bicycle | ObjectClass::Motorcycle => (1.8, 0.7, 1.6),
+        ObjectClass::Truck | ObjectClass::Bus | ObjectClass::Trailer => (10.0, 2.6, 3.2),
+        ObjectClass::Car | ObjectClass::Unknown => (4.5, 1.8, 1.6),
+    }
+}
+
+fn split_fields(line: &str) -> Vec<&str> {
+    if line.contains(',') {
+        line.split(',').map(str::trim).collect()
+    } else {
+        line.split_whitespace().collect()
+    }
+}
+
+/// Parses a CSV/TSV/space-separated trajectory file. A first line whose frame is not a number
+/// is taken as a header; `#` lines and blank lines are skipped. Velocities come from finite
+/// differences; a missing heading follows the direction of motion.
+pub fn parse_table(
+    path: &Path,
+    opts: &TableImportOptions,
+) -> Result<TrajectoryTable, DatasetError> {
+    if !(opts.hz.is_finite() && opts.hz > 0.0) {
+        return Err(DatasetError::Argument(format!(
+            "rate must be positive, got {}",
+            opts.hz
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))?;
+    let cell = |line: usize, problem: String| DatasetError::Cell {
+        path: path.to_path_buf(),
+        line,
+        problem,
+    };
+    let mut tracks: BTreeMap<i64, (ObjectClass, Vec<(State, bool)>)> = BTreeMap::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let line = raw.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields = split_fields(line);
+        if fields.len() < opts.columns.0.len() {
+            return Err(cell(
+                line_no,
+                format!(
+                    "{} fields, the column spec needs {}",
+                    fields.len(),
+                    opts.columns.0.len()
+                ),
+            ));
+        }
+        let frame_field = opts
+            .columns
+            .0
+            .iter()
+            .zip(&fields)
+            .find(|(c, _)| **c == TableColumn::Frame)
+            .map(|(_, f)| *f);
+        let Some(frame) = frame_field.and_then(|f| f.parse::<f64>().ok()) else {
+            if tracks.is_empty() {
+                continue; // header line
+            }
+            return Err(cell(line_no, "frame is not a number".into()));
+        };
+        let (mut id, mut class) = (None, opts.default_class);
+        let (mut x, mut y, mut z, mut yaw) = (f64::NAN, f64::NAN, 0.0, None);
+        for (col, field) in opts.columns.0.iter().zip(&fields) {
+            let num = || field.parse::<f64>();
+            match col {
+                TableColumn::Frame => {}
+                TableColumn::Id => id = num().ok().filter(|v| v.fract() == 0.0).map(|v| v as i64),
+                TableColumn::X => {
+                    x = num().map_err(|e| cell(line_no, format!("x {field:?}: {e}")))?
+                }
+                TableColumn::Y => {
+                    y = num().map_err(|e| cell(line_no, format!("y {field:?}: {e}")))?
+                }
+                TableColumn::Z => {
+                    z = num().map_err(|e| cell(line_no, format!("z {field:?}: {e}")))?
+                }
+                TableColumn::Yaw => {
+                    yaw = Some(num().map_err(|e| cell(line_no, format!("yaw {field:?}: {e}")))?)
+                }
+                TableColumn::Class => {
+                    class =
+                        ObjectClass::from_name(field).map_err(|e| cell(line_no, e.to_string()))?
+                }
+                TableColumn::Skip => {}
+            }
+        }
+        let id = id.ok_or_else(|| cell(line_no, "id is not an integer".into()))?;
+        let stamp_ns = (frame / opts.hz * 1e9).round() as i64;
+        let (l, w, h) = default_size(class);
+        let state = State {
+            stamp_ns,
+            x,
+            y,
+            z,
+            yaw: yaw.map(wrap_angle).unwrap_or(0.0),
+            l,
+            w,
+            h,
+            vx: 0.0,
+            vy: 0.0,
+            score: 1.0,
+        };
+        tracks
+            .entry(id)
+            .or_insert_with(|| (class, Vec::new()))
+            .1
+            .push((state, yaw.is_some()));
+    }
+    let mut table = TrajectoryTable::default();
+    for (id, (class, mut rows)) in tracks {
+        rows.sort_by_key(|(s, _)| s.stamp_ns);
+        let has_yaw = rows.iter().all(|(_, y)| *y);
+        let mut track = Track {
+            source: opts.source.clone(),
+            log: opts.log.clone(),
+            track_id: id,
+            class,
+            states: rows.into_iter().map(|(s, _)| s).collect(),
+        };
+        fill_velocities(&mut track);
+        if !has_yaw {
+            let mut last = 0.0;
+            for s in &mut track.states {
+                if s.vx.hypot(s.vy) > 0.2 {
+                    last = s.vy.atan2(s.vx);
+                }
+                s.yaw = last;
+            }
+        }
+        table.tracks.push(track);
+    }
+    Ok(table)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn column_spec_needs_the_basics() {
+        let spec: ColumnSpec = "frame,id,x,y,class".parse().unwrap();
+        assert_eq!(spec.0.len(), 5);
+        assert!("frame,x,y".parse::<ColumnSpec>().is_err());
+        assert!("frame,id,x,y,colour".parse::<ColumnSpec>().is_err());
+    }
+
+    #[test]
+    fn parses_eth_style_tsv_with_header() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("biwi.txt");
+        std::fs::write(
+            &p,
+            "frame\tped\tx\ty\n0\t1\t0.0\t0.0\n10\t1\t0.0\t1.0\n20\t1\t0.0\t2.0\n10\t2\t5.0\t5.0\n",
+        )
+        .unwrap();
+        let opts = TableImportOptions {
+            columns: "frame,id,x,y".parse().unwrap(),
+            hz: 25.0,
+            source: "eth".into(),
+            log: "biwi".into(),
+            default_class: ObjectClass::Pedestrian,
+        };
+        let t = parse_table(&p, &opts).unwrap();
+        assert_eq!(t.tracks.len(), 2);
+        let a = &t.tracks[0];
+        assert_eq!(a.states[1].stamp_ns, 400_000_000);
+        assert!((a.states[1].vy - 2.5).abs() < 1e-9, "{}", a.states[1].vy);
+        assert!((a.states[1].yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        assert_eq!(a.class, ObjectClass::Pedestrian);
+    }
+
+    #[test]
+    fn reports_line_of_bad_cell() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.csv");
+        std::fs::write(&p, "0,1,0.0,0.0,car\n1,1,zz,0.0,car\n").unwrap();
+        let opts = TableImportOptions {
+            columns: "frame,id,x,y,class".parse().unwrap(),
+            hz: 10.0,
+            source: "x".into(),
+            log: "t".into(),
+            default_class: ObjectClass::Car,
+        };
+        let msg = parse_table(&p, &opts).unwrap_err().to_string();
+        assert!(msg.contains("t.csv:2") && msg.contains("zz"), "{msg}");
+    }
+}

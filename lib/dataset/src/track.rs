@@ -1,0 +1,144 @@
+use ppt_geometry::{ObjectClass, StampNs};
+
+/// One observed state of a track: a box and its velocity in the `map` frame at one timestamp.
+///
+/// Flat `f64` fields, not a `Box3`, because this is the row layout of the Parquet table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct State {
+    /// Time of the observation, nanoseconds.
+    pub stamp_ns: StampNs,
+    /// Geometric centre, metres, `map` frame.
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    /// Heading about +z, radians, wrapped to (-pi, pi].
+    pub yaw: f64,
+    /// Box length, width and height, metres.
+    pub l: f64,
+    pub w: f64,
+    pub h: f64,
+    /// Velocity in the `map` frame, m/s.
+    pub vx: f64,
+    pub vy: f64,
+    /// Confidence of the state (1 for ground truth).
+    pub score: f64,
+}
+
+impl State {
+    /// True when every numeric field is finite, the condition for a state to be kept.
+    pub fn is_finite(&self) -> bool {
+        [
+            self.x, self.y, self.z, self.yaw, self.l, self.w, self.h, self.vx, self.vy, self.score,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    }
+}
+
+/// A track: the time-ordered states of one object in one log of one source.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    /// Who produced the track, e.g. `kitti-gt`, `pc3t`, `ppt-tracker`.
+    pub source: String,
+    /// The log (sequence, scene, bag) the track belongs to; neighbours are searched within a log.
+    pub log: String,
+    /// Track identifier, unique within (source, log).
+    pub track_id: i64,
+    /// Semantic class of the object.
+    pub class: ObjectClass,
+    /// States ordered by `stamp_ns`.
+    pub states: Vec<State>,
+}
+
+/// All tracks of a dataset, the in-memory twin of the Parquet table.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrajectoryTable {
+    /// Tracks in file order.
+    pub tracks: Vec<Track>,
+}
+
+impl TrajectoryTable {
+    /// Number of rows (states) the table has, as written to Parquet.
+    pub fn num_rows(&self) -> usize {
+        self.tracks.iter().map(|t| t.states.len()).sum()
+    }
+
+    /// Names of the logs present, sorted and unique.
+    pub fn logs(&self) -> Vec<String> {
+        let mut logs: Vec<String> = self.tracks.iter().map(|t| t.log.clone()).collect();
+        logs.sort();
+        logs.dedup();
+        logs
+    }
+
+    /// Appends the tracks of another table (e.g. several sources for pretraining).
+    pub fn extend(&mut self, other: TrajectoryTable) {
+        self.tracks.extend(other.tracks);
+    }
+}
+
+/// Sets `vx`, `vy` of every state from neighbouring positions (central differences, one-sided at
+/// the ends), for sources that give positions only. A single-state track gets zero velocity.
+pub fn fill_velocities(track: &mut Track) {
+    let n = track.states.len();
+    let pos: Vec<(StampNs, f64, f64)> = track
+        .states
+        .iter()
+        .map(|s| (s.stamp_ns, s.x, s.y))
+        .collect();
+    for (i, state) in track.states.iter_mut().enumerate() {
+        let a = pos.get(i.saturating_sub(1)).copied();
+        let b = pos.get((i + 1).min(n.saturating_sub(1))).copied();
+        let (vx, vy) = match (a, b) {
+            (Some((ta, xa, ya)), Some((tb, xb, yb))) if tb > ta => {
+                let dt = (tb - ta) as f64 * 1e-9;
+                ((xb - xa) / dt, (yb - ya) / dt)
+            }
+            _ => (0.0, 0.0),
+        };
+        state.vx = vx;
+        state.vy = vy;
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A state at `t` seconds at (x, y), unit box, zero velocity.
+    pub(crate) fn state(t: f64, x: f64, y: f64) -> State {
+        State {
+            stamp_ns: (t * 1e9).round() as i64,
+            x,
+            y,
+            z: 0.0,
+            yaw: 0.0,
+            l: 4.0,
+            w: 2.0,
+            h: 1.5,
+            vx: 0.0,
+            vy: 0.0,
+            score: 1.0,
+        }
+    }
+
+    #[test]
+    fn velocities_from_central_differences() {
+        let mut t = Track {
+            source: "s".into(),
+            log: "l".into(),
+            track_id: 1,
+            class: ObjectClass::Car,
+            states: vec![
+                state(0.0, 0.0, 0.0),
+                state(0.1, 1.0, 0.0),
+                state(0.2, 3.0, 0.5),
+            ],
+        };
+        fill_velocities(&mut t);
+        let v: Vec<(f64, f64)> = t.states.iter().map(|s| (s.vx, s.vy)).collect();
+        assert!((v[0].0 - 10.0).abs() < 1e-9 && v[0].1.abs() < 1e-9);
+        assert!((v[1].0 - 15.0).abs() < 1e-9 && (v[1].1 - 2.5).abs() < 1e-9);
+        assert!((v[2].0 - 20.0).abs() < 1e-9 && (v[2].1 - 5.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,189 @@
+//! Padding a set of scenes into dense tensors for the model.
+
+use candle_core::{Device, Tensor};
+use ppt_geometry::ObjectClass;
+
+use crate::scene::{Scene, PAST_FEATURES};
+use crate::{ForecastError, SampleConfig};
+
+/// Metres per network unit: positions and velocities are divided by this on the way in.
+pub const POS_SCALE: f32 = 10.0;
+/// Per-step input width: the past features plus the observed flag.
+pub const STEP_INPUT: usize = PAST_FEATURES + 1;
+/// Width of the relative-pose features of an agent pair: x, y, cos, sin of relative yaw, distance.
+pub const PAIR_FEATURES: usize = 5;
+/// Number of classes in the one-hot class input.
+pub const NUM_CLASSES: usize = ObjectClass::ALL.len();
+
+/// Dense, padded tensors of `B` scenes with up to `A` agents each.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// `[B, A, P, STEP_INPUT]` scaled past features and observed flag.
+    pub past: Tensor,
+    /// `[B*A, 1, P]` additive attention bias: 0 where observed, -1e9 where masked.
+    pub past_bias: Tensor,
+    /// `[B, A, NUM_CLASSES]` class one-hot.
+    pub class: Tensor,
+    /// `[B, A, A, PAIR_FEATURES]` pose of agent j in agent i's frame, scaled.
+    pub pairs: Tensor,
+    /// `[B, A, 1, A]` additive bias: 0 for the neighbours i attends to (itself included).
+    pub pair_bias: Tensor,
+    /// `[B, A, F, 2]` constant-velocity extrapolation in metres (the prior the model refines).
+    pub cv: Tensor,
+    /// `[B, A, F, 2]` ground-truth future in metres, zero for non-targets.
+    pub future: Tensor,
+    /// `[B, A]` 1 for targets, 0 otherwise.
+    pub target_mask: Tensor,
+    /// Host copy of the ground-truth futures, for picking the winning mode.
+    pub future_host: Vec<f32>,
+    /// Host copy of the target mask.
+    pub target_host: Vec<bool>,
+    /// Scenes and agents padded to.
+    pub num_scenes: usize,
+    pub num_agents: usize,
+}
+
+/// Constant-velocity extrapolation of an agent in its own frame, metres: velocity from the last
+/// two observed positions, or from the state velocity when only `t0` is observed.
+pub fn constant_velocity(agent: &crate::SceneAgent, cfg: &SampleConfig) -> Vec<[f64; 2]> {
+    let dt = cfg.dt();
+    let obs: Vec<(usize, &[f32; PAST_FEATURES])> = agent
+        .past
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| agent.past_mask.get(*k).copied().unwrap_or(false))
+        .collect();
+    let (vx, vy) = match obs.as_slice() {
+        [.., (ka, a), (kb, b)] => {
+            let span = (*kb - *ka) as f64 * dt;
+            (f64::from(b[0] - a[0]) / span, f64::from(b[1] - a[1]) / span)
+        }
+        [(_, b)] => (f64::from(b[4]), f64::from(b[5])),
+        [] => (0.0, 0.0),
+    };
+    (1..=cfg.future_steps)
+        .map(|k| [vx * k as f64 * dt, vy * k as f64 * dt])
+        .collect()
+}
+
+impl Batch {
+    /// Pads scenes into tensors on `device`.
+    pub fn new(
+        scenes: &[&Scene],
+        cfg: &SampleConfig,
+        device: &Device,
+    ) -> Result<Self, ForecastError> {
+        let b = scenes.len();
+        let a = scenes
+            .iter()
+            .map(|s| s.agents.len())
+            .max()
+            .unwrap_or(0)
+            .max(1);
+        let p = cfg.past_steps.max(1);
+        let f = cfg.future_steps;
+        let mut past = vec![0f32; b * a * p * STEP_INPUT];
+        let mut past_bias = vec![-1e9f32; b * a * p];
+        let mut class = vec![0f32; b * a * NUM_CLASSES];
+        let mut pairs = vec![0f32; b * a * a * PAIR_FEATURES];
+        let mut pair_bias = vec![-1e9f32; b * a * a];
+        let mut cv = vec![0f32; b * a * f * 2];
+        let mut future = vec![0f32; b * a * f * 2];
+        let mut target = vec![0f32; b * a];
+        for (si, scene) in scenes.iter().enumerate() {
+            for (ai, agent) in scene.agents.iter().enumerate().take(a) {
+                let base = si * a + ai;
+                for (k, row) in agent.past.iter().enumerate().take(p) {
+                    let observed = agent.past_mask.get(k).copied().unwrap_or(false);
+                    let o = (base * p + k) * STEP_INPUT;
+                    if let Some(dst) = past.get_mut(o..o + STEP_INPUT) {
+                        let scaled = [
+                            row[0] / POS_SCALE,
+                            row[1] / POS_SCALE,
+                            row[2],
+                            row[3],
+                            row[4] / POS_SCALE,
+                            row[5] / POS_SCALE,
+                            f32::from(u8::from(observed)),
+                        ];
+                        dst.copy_from_slice(&scaled);
+                    }
+                    if observed {
+                        if let Some(v) = past_bias.get_mut(base * p + k) {
+                            *v = 0.0;
+                        }
+                    }
+                }
+                if let Some(v) = class.get_mut(base * NUM_CLASSES + agent.class.label() as usize) {
+                    *v = 1.0;
+                }
+                for (k, q) in constant_velocity(agent, cfg).iter().enumerate() {
+                    let o = (base * f + k) * 2;
+                    if let Some(dst) = cv.get_mut(o..o + 2) {
+                        dst.copy_from_slice(&[q[0] as f32, q[1] as f32]);
+                    }
+                }
+                if let Some(fut) = &agent.future {
+                    if let Some(t) = target.get_mut(base) {
+                        *t = 1.0;
+                    }
+                    for (k, q) in fut.iter().enumerate().take(f) {
+                        let o = (base * f + k) * 2;
+                        if let Some(dst) = future.get_mut(o..o + 2) {
+                            dst.copy_from_slice(&[q[0] as f32, q[1] as f32]);
+                        }
+                    }
+                }
+                // Neighbours: itself plus the nearest within the radius.
+                let mut near: Vec<(f64, usize, [f64; 3])> = (0..scene.agents.len().min(a))
+                    .filter_map(|j| {
+                        let r = scene.relative_pose(ai, j)?;
+                        let d = r[0].hypot(r[1]);
+                        (j == ai || d <= cfg.neighbour_radius_m).then_some((d, j, r))
+                    })
+                    .collect();
+                near.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                for (d, j, r) in near.into_iter().take(cfg.max_neighbours + 1) {
+                    let o = (base * a + j) * PAIR_FEATURES;
+                    if let Some(dst) = pairs.get_mut(o..o + PAIR_FEATURES) {
+                        dst.copy_from_slice(&[
+                            (r[0] / f64::from(POS_SCALE)) as f32,
+                            (r[1] / f64::from(POS_SCALE)) as f32,
+                            r[2].cos() as f32,
+                            r[2].sin() as f32,
+                            (d / f64::from(POS_SCALE)) as f32,
+                        ]);
+                    }
+                    if let Some(v) = pair_bias.get_mut(base * a + j) {
+                        *v = 0.0;
+                    }
+                }
+            }
+            // Padding agents attend to themselves only, so no row of the softmax is empty.
+            for ai in scene.agents.len()..a {
+                let base = si * a + ai;
+                if let Some(v) = pair_bias.get_mut(base * a + ai) {
+                    *v = 0.0;
+                }
+                if let Some(v) = past_bias.get_mut(base * p + p - 1) {
+                    *v = 0.0;
+                }
+            }
+        }
+        let t = |data: &[f32], shape: &[usize]| Tensor::from_slice(data, shape, device);
+        Ok(Self {
+            past: t(&past, &[b, a, p, STEP_INPUT])?,
+            past_bias: t(&past_bias, &[b * a, 1, p])?,
+            class: t(&class, &[b, a, NUM_CLASSES])?,
+            pairs: t(&pairs, &[b, a, a, PAIR_FEATURES])?,
+            pair_bias: t(&pair_bias, &[b, a, 1, a])?,
+            cv: t(&cv, &[b, a, f, 2])?,
+            future: t(&future, &[b, a, f, 2])?,
+            target_mask: t(&target, &[b, a])?,
+            future_host: future,
+            target_host: target.iter().map(|v| *v > 0.5).collect(),
+            num_scenes: b,
+            num_agents: a,
+        })
+    }
+}

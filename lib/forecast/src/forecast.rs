@@ -1,0 +1,135 @@
+//! The forecasting interface shared by the learned model and the baseline.
+
+use candle_core::Device;
+use ppt_geometry::ObjectClass;
+
+use crate::batch::{constant_velocity, Batch};
+use crate::model::ForecastModel;
+use crate::scene::{Pose2, SampleConfig, Scene};
+use crate::ForecastError;
+
+/// K trajectories and their probabilities for one agent, in the agent's own frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentForecast {
+    /// Track id of the agent.
+    pub track_id: i64,
+    /// Its class.
+    pub class: ObjectClass,
+    /// Its pose at `t0`: the frame of `modes`.
+    pub origin: Pose2,
+    /// K trajectories of `future_steps` positions, metres.
+    pub modes: Vec<Vec<[f64; 2]>>,
+    /// Probability of each mode, summing to 1.
+    pub probabilities: Vec<f64>,
+}
+
+/// Anything that forecasts every agent of a scene.
+pub trait Forecaster {
+    /// One forecast per agent of each scene, in agent order.
+    fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError>;
+}
+
+/// The constant-velocity baseline: one mode with probability 1.
+pub struct ConstantVelocity {
+    /// Window lengths and rate.
+    pub sample: SampleConfig,
+}
+
+impl Forecaster for ConstantVelocity {
+    fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
+        Ok(scenes
+            .iter()
+            .map(|s| {
+                s.agents
+                    .iter()
+                    .map(|a| AgentForecast {
+                        track_id: a.track_id,
+                        class: a.class,
+                        origin: a.origin,
+                        modes: vec![constant_velocity(a, &self.sample)],
+                        probabilities: vec![1.0],
+                    })
+                    .collect()
+            })
+            .collect())
+    }
+}
+
+/// The learned model as a [`Forecaster`], running scenes in batches.
+pub struct ModelForecaster<'a> {
+    /// The network.
+    pub model: &'a ForecastModel,
+    /// Window lengths it was trained with.
+    pub sample: SampleConfig,
+    /// Scenes per forward pass.
+    pub batch_scenes: usize,
+}
+
+impl ModelForecaster<'_> {
+    /// Forecasts one batch of scenes.
+    fn forecast_batch(&self, scenes: &[&Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
+        let batch = Batch::new(scenes, &self.sample, &Device::Cpu)?;
+        let out = self.model.forward(&batch)?;
+        let probs = ForecastModel::probabilities(&out)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let traj = out.traj.flatten_all()?.to_vec1::<f32>()?;
+        let (a, k, f) = (
+            batch.num_agents,
+            self.model.config.modes,
+            self.model.config.future_steps,
+        );
+        Ok(scenes
+            .iter()
+            .enumerate()
+            .map(|(si, s)| {
+                s.agents
+                    .iter()
+                    .enumerate()
+                    .map(|(ai, agent)| {
+                        let idx = si * a + ai;
+                        let modes = (0..k)
+                            .map(|m| {
+                                let o = (idx * k + m) * f * 2;
+                                traj.get(o..o + f * 2)
+                                    .unwrap_or_default()
+                                    .chunks(2)
+                                    .map(|c| {
+                                        [
+                                            f64::from(c.first().copied().unwrap_or(0.0)),
+                                            f64::from(c.get(1).copied().unwrap_or(0.0)),
+                                        ]
+                                    })
+                                    .collect()
+                            })
+                            .collect();
+                        let probabilities = probs
+                            .get(idx * k..(idx + 1) * k)
+                            .unwrap_or_default()
+                            .iter()
+                            .map(|p| f64::from(*p))
+                            .collect();
+                        AgentForecast {
+                            track_id: agent.track_id,
+                            class: agent.class,
+                            origin: agent.origin,
+                            modes,
+                            probabilities,
+                        }
+                    })
+                    .collect()
+            })
+            .collect())
+    }
+}
+
+impl Forecaster for ModelForecaster<'_> {
+    fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
+        let refs: Vec<&Scene> = scenes.iter().collect();
+        let mut out = Vec::with_capacity(scenes.len());
+        for chunk in refs.chunks(self.batch_scenes.max(1)) {
+            out.extend(self.forecast_batch(chunk)?);
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,32 @@
+//! Multi-modal motion forecasting for ppt-ros: scenes cut from trajectory tables, a small
+//! transformer forecaster in candle (CPU), its training (pretraining on pseudo-labels and
+//! finetuning on labels), AV2-style metrics and a constant-velocity baseline.
+
+pub mod batch;
+pub mod bench;
+mod checkpoint;
+mod error;
+mod forecast;
+pub mod metrics;
+pub mod model;
+pub mod nn;
+pub mod params;
+mod plot;
+mod predictions;
+pub mod scene;
+pub mod split;
+pub mod train;
+
+pub use batch::{constant_velocity, Batch};
+/// The candle device type, re-exported so that callers need no candle dependency.
+pub use candle_core::Device;
+pub use checkpoint::{load_model, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE};
+pub use error::ForecastError;
+pub use forecast::{AgentForecast, ConstantVelocity, Forecaster, ModelForecaster};
+pub use metrics::{evaluate, MetricsReport, MetricsRow};
+pub use model::{ForecastModel, ModelConfig};
+pub use plot::plot_curves;
+pub use predictions::write_predictions;
+pub use scene::{build_scenes, Pose2, SampleConfig, Scene, SceneAgent};
+pub use split::{pick_val_logs, select_tracks, split_by_logs};
+pub use train::{train, EpochStats, TrainConfig, TrainReport};

@@ -1,0 +1,192 @@
+//! Forecasting metrics with the Argoverse 2 definitions: the best of K modes is the one with
+//! the smallest final displacement; minADE is that mode's average displacement, minFDE its final
+//! one, a miss is minFDE > 2 m, and Brier-minFDE adds (1 - p)^2 of that mode.
+
+use std::collections::BTreeMap;
+
+use ppt_geometry::ObjectClass;
+use serde::Serialize;
+
+use crate::forecast::Forecaster;
+use crate::scene::Scene;
+use crate::ForecastError;
+
+/// Miss threshold of AV2 and UniTraj, metres.
+pub const MISS_THRESHOLD_M: f64 = 2.0;
+/// Number of modes scored (the most probable ones when a model emits more).
+pub const SCORED_MODES: usize = 6;
+
+/// Average displacement error of one trajectory (AV2 `compute_ade` for one mode).
+pub fn ade(pred: &[[f64; 2]], gt: &[[f64; 2]]) -> f64 {
+    let n = pred.len().min(gt.len());
+    if n == 0 {
+        return f64::NAN;
+    }
+    pred.iter()
+        .zip(gt)
+        .map(|(p, g)| (p[0] - g[0]).hypot(p[1] - g[1]))
+        .sum::<f64>()
+        / n as f64
+}
+
+/// Final displacement error of one trajectory (AV2 `compute_fde` for one mode).
+pub fn fde(pred: &[[f64; 2]], gt: &[[f64; 2]]) -> f64 {
+    let n = pred.len().min(gt.len());
+    match (pred.get(n.wrapping_sub(1)), gt.get(n.wrapping_sub(1))) {
+        (Some(p), Some(g)) => (p[0] - g[0]).hypot(p[1] - g[1]),
+        _ => f64::NAN,
+    }
+}
+
+/// Scores of one forecast against its ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleScore {
+    /// ADE of the best (min-FDE) mode.
+    pub min_ade: f64,
+    /// FDE of the best mode.
+    pub min_fde: f64,
+    /// minFDE above the miss threshold.
+    pub missed: bool,
+    /// minFDE + (1 - p_best)^2.
+    pub brier_min_fde: f64,
+}
+
+/// Scores K modes with probabilities against the truth; keeps the [`SCORED_MODES`] most probable.
+pub fn score(
+    modes: &[Vec<[f64; 2]>],
+    probabilities: &[f64],
+    gt: &[[f64; 2]],
+) -> Option<SampleScore> {
+    let mut order: Vec<usize> = (0..modes.len()).collect();
+    order.sort_by(|&a, &b| {
+        let pa = probabilities.get(a).copied().unwrap_or(0.0);
+        let pb = probabilities.get(b).copied().unwrap_or(0.0);
+        pb.total_cmp(&pa).then(a.cmp(&b))
+    });
+    order.truncate(SCORED_MODES);
+    let best = order
+        .iter()
+        .filter_map(|&m| modes.get(m).map(|t| (m, fde(t, gt))))
+        .filter(|(_, e)| e.is_finite())
+        .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))?;
+    let traj = modes.get(best.0)?;
+    let p = probabilities.get(best.0).copied().unwrap_or(0.0);
+    Some(SampleScore {
+        min_ade: ade(traj, gt),
+        min_fde: best.1,
+        missed: best.1 > MISS_THRESHOLD_M,
+        brier_min_fde: best.1 + (1.0 - p).powi(2),
+    })
+}
+
+/// Mean scores over a set of targets.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct MetricsRow {
+    /// Number of targets scored.
+    pub count: usize,
+    pub min_ade: f64,
+    pub min_fde: f64,
+    pub miss_rate: f64,
+    pub brier_min_fde: f64,
+}
+
+#[derive(Default)]
+struct Acc {
+    n: usize,
+    ade: f64,
+    fde: f64,
+    miss: usize,
+    brier: f64,
+}
+
+impl Acc {
+    fn add(&mut self, s: &SampleScore) {
+        self.n += 1;
+        self.ade += s.min_ade;
+        self.fde += s.min_fde;
+        self.miss += usize::from(s.missed);
+        self.brier += s.brier_min_fde;
+    }
+
+    fn row(&self) -> MetricsRow {
+        let n = self.n.max(1) as f64;
+        MetricsRow {
+            count: self.n,
+            min_ade: self.ade / n,
+            min_fde: self.fde / n,
+            miss_rate: self.miss as f64 / n,
+            brier_min_fde: self.brier / n,
+        }
+    }
+}
+
+/// Metrics over all targets and per class.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct MetricsReport {
+    /// Over every target.
+    pub overall: MetricsRow,
+    /// Per class, in class label order.
+    pub per_class: Vec<(ObjectClass, MetricsRow)>,
+}
+
+/// Runs a forecaster on scenes and scores every target (agents with a ground-truth future).
+pub fn evaluate(
+    forecaster: &dyn Forecaster,
+    scenes: &[Scene],
+) -> Result<MetricsReport, ForecastError> {
+    let forecasts = forecaster.forecast(scenes)?;
+    let mut all = Acc::default();
+    let mut by_class: BTreeMap<ObjectClass, Acc> = BTreeMap::new();
+    for (scene, fc) in scenes.iter().zip(&forecasts) {
+        for (agent, f) in scene.agents.iter().zip(fc) {
+            let Some(gt) = &agent.future else { continue };
+            if let Some(s) = score(&f.modes, &f.probabilities, gt) {
+                all.add(&s);
+                by_class.entry(agent.class).or_default().add(&s);
+            }
+        }
+    }
+    Ok(MetricsReport {
+        overall: all.row(),
+        per_class: by_class.into_iter().map(|(c, a)| (c, a.row())).collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hand_computed_case() {
+        // Truth: straight along x, 1 m per step for 3 steps.
+        let gt = [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]];
+        // Mode 0: offset 1 m in y everywhere -> ADE 1, FDE 1.
+        let m0 = vec![[1.0, 1.0], [2.0, 1.0], [3.0, 1.0]];
+        // Mode 1: perfect until the end, which is 3 m off -> ADE 1, FDE 3.
+        let m1 = vec![[1.0, 0.0], [2.0, 0.0], [3.0, 3.0]];
+        // Mode 2: exact first steps, 0.5 m off at the end but 4 m off in the middle.
+        let m2 = vec![[1.0, 0.0], [2.0, 4.0], [3.5, 0.0]];
+        let s = score(&[m0, m1, m2], &[0.2, 0.7, 0.1], &gt).unwrap();
+        // Best by FDE is mode 2 (0.5 m), not mode 0 with the best ADE.
+        assert!((s.min_fde - 0.5).abs() < 1e-12);
+        assert!((s.min_ade - 1.5).abs() < 1e-12); // (0 + 4 + 0.5) / 3
+        assert!(!s.missed);
+        assert!((s.brier_min_fde - (0.5 + 0.81)).abs() < 1e-12);
+        let far = vec![[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]];
+        let s = score(&[far], &[1.0], &gt).unwrap();
+        assert!(
+            s.missed && (s.min_fde - 3.0).abs() < 1e-12 && (s.brier_min_fde - 3.0).abs() < 1e-12
+        );
+    }
+
+    #[test]
+    fn only_the_six_most_probable_modes_count() {
+        let gt = [[1.0, 0.0]];
+        let mut modes = vec![vec![[5.0, 0.0]]; 6];
+        modes.push(vec![[1.0, 0.0]]); // perfect but least probable of 7
+        let mut probs = vec![0.15; 6];
+        probs.push(0.1);
+        let s = score(&modes, &probs, &gt).unwrap();
+        assert!((s.min_fde - 4.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,342 @@
+//! The forecaster: a small transformer of the AutoBot/Wayformer family.
+//!
+//! per-step MLP -> attention over time per agent -> attention across agents with pair-pose terms
+//! -> K learned mode queries cross-attending to the agent's context -> K trajectories + K logits.
+//! Trajectories are residuals on a constant-velocity extrapolation, in the agent's own frame.
+
+use candle_core::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::batch::{Batch, NUM_CLASSES, PAIR_FEATURES, POS_SCALE, STEP_INPUT};
+use crate::nn::{log_softmax, softmax, Attention, LayerNorm, Linear, Mlp, PairAttention};
+use crate::params::ParamStore;
+use crate::{ForecastError, SampleConfig};
+
+type Result<T> = std::result::Result<T, ForecastError>;
+
+/// Sizes of the network. Saved beside the weights; loading checks they agree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Embedding width.
+    pub d_model: usize,
+    /// Attention heads (must divide `d_model`).
+    pub heads: usize,
+    /// Number of forecast modes K.
+    pub modes: usize,
+    /// Self-attention layers over time.
+    pub temporal_layers: usize,
+    /// Attention layers across agents.
+    pub social_layers: usize,
+    /// Past steps the time embedding covers.
+    pub past_steps: usize,
+    /// Future steps the decoder emits.
+    pub future_steps: usize,
+}
+
+impl ModelConfig {
+    /// Default sizes for the window lengths of `sample`.
+    pub fn for_samples(sample: &SampleConfig) -> Self {
+        Self {
+            d_model: 64,
+            heads: 4,
+            modes: 6,
+            temporal_layers: 1,
+            social_layers: 1,
+            past_steps: sample.past_steps,
+            future_steps: sample.future_steps,
+        }
+    }
+}
+
+/// Pre-norm residual block: attention then feed-forward.
+struct Block<A> {
+    ln1: LayerNorm,
+    /// Separate normalisation of keys/values, for cross-attention only.
+    ln_kv: Option<LayerNorm>,
+    att: A,
+    ln2: LayerNorm,
+    ffn: Mlp,
+}
+
+impl<A> Block<A> {
+    fn parts(p: &mut ParamStore, name: &str, d: usize, att: A, cross: bool) -> Result<Self> {
+        Ok(Self {
+            ln1: LayerNorm::new(p, &format!("{name}.ln1"), d)?,
+            ln_kv: if cross {
+                Some(LayerNorm::new(p, &format!("{name}.ln_kv"), d)?)
+            } else {
+                None
+            },
+            att,
+            ln2: LayerNorm::new(p, &format!("{name}.ln2"), d)?,
+            ffn: Mlp::new(p, &format!("{name}.ffn"), d, 2 * d, d)?,
+        })
+    }
+
+    fn feed_forward(&self, x: Tensor) -> Result<Tensor> {
+        let y = self.ffn.forward(&self.ln2.forward(&x)?)?;
+        Ok((x + y)?)
+    }
+}
+
+/// Model outputs for a batch.
+pub struct ModelOutput {
+    /// `[B, A, K, F, 2]` trajectories in metres, each agent's own frame.
+    pub traj: Tensor,
+    /// `[B, A, K]` mode logits.
+    pub logits: Tensor,
+}
+
+/// The network and its parameters.
+pub struct ForecastModel {
+    /// Sizes it was built with.
+    pub config: ModelConfig,
+    /// Its parameters (seeded, name-ordered).
+    pub params: ParamStore,
+    input: Mlp,
+    time: Tensor,
+    class: Linear,
+    temporal: Vec<Block<Attention>>,
+    pair: Mlp,
+    social: Vec<Block<PairAttention>>,
+    mode_queries: Tensor,
+    decoder: Block<Attention>,
+    traj_head: Mlp,
+    logit_head: Linear,
+}
+
+impl ForecastModel {
+    /// Builds a freshly initialised model; the same seed gives the same weights.
+    pub fn new(config: ModelConfig, seed: u64, device: &Device) -> Result<Self> {
+        if config.heads == 0 || config.d_model % config.heads != 0 || config.modes == 0 {
+            return Err(ForecastError::Data(format!(
+                "invalid model config {config:?}: heads must divide d_model and modes > 0"
+            )));
+        }
+        let d = config.d_model;
+        let mut p = ParamStore::new(seed, device);
+        let input = Mlp::new(&mut p, "input", STEP_INPUT, d, d)?;
+        let time = p.uniform("time_embedding", &[config.past_steps.max(1), d], 0.1)?;
+        let class = Linear::new(&mut p, "class_embedding", NUM_CLASSES, d)?;
+        let temporal = (0..config.temporal_layers)
+            .map(|i| {
+                let att = Attention::new(&mut p, &format!("temporal{i}.att"), d, config.heads)?;
+                Block::parts(&mut p, &format!("temporal{i}"), d, att, false)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let pair = Mlp::new(
+            &mut p,
+            "pair",
+            PAIR_FEATURES,
+            d,
+            2 * d * config.social_layers.max(1),
+        )?;
+        let social = (0..config.social_layers)
+            .map(|i| {
+                let att = PairAttention::new(&mut p, &format!("social{i}.att"), d, config.heads)?;
+                Block::parts(&mut p, &format!("social{i}"), d, att, false)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mode_queries = p.uniform("mode_queries", &[config.modes, d], 1.0)?;
+        let dec_att = Attention::new(&mut p, "decoder.att", d, config.heads)?;
+        let decoder = Block::parts(&mut p, "decoder", d, dec_att, true)?;
+        let traj_head = Mlp::new(&mut p, "traj_head", d, 2 * d, config.future_steps * 2)?;
+        let logit_head = Linear::new(&mut p, "logit_head", d, 1)?;
+        Ok(Self {
+            config,
+            params: p,
+            input,
+            time,
+            class,
+            temporal,
+            pair,
+            social,
+            mode_queries,
+            decoder,
+            traj_head,
+            logit_head,
+        })
+    }
+
+    /// Runs the network on a batch.
+    pub fn forward(&self, batch: &Batch) -> Result<ModelOutput> {
+        let (b, a) = (batch.num_scenes, batch.num_agents);
+        let (d, k, f) = (
+            self.config.d_model,
+            self.config.modes,
+            self.config.future_steps,
+        );
+        let p = self.config.past_steps.max(1);
+        // Per-step encoding plus time and class embeddings.
+        let x = self.input.forward(&batch.past)?; // [B, A, P, d]
+        let x = x.broadcast_add(&self.time)?;
+        let cls = self.class.forward(&batch.class)?.unsqueeze(2)?; // [B, A, 1, d]
+        let mut x = x.broadcast_add(&cls)?.reshape((b * a, p, d))?;
+        for blk in &self.temporal {
+            let n = blk.ln1.forward(&x)?;
+            x = (&x + blk.att.forward(&n, &n, &batch.past_bias)?)?;
+            x = blk.feed_forward(x)?;
+        }
+        // Agent embedding: the token at t0 (always observed).
+        let mut h = x.narrow(1, p - 1, 1)?.reshape((b, a, d))?;
+        let pair = self.pair.forward(&batch.pairs)?; // [B, A, A, 2*d*layers]
+        for (i, blk) in self.social.iter().enumerate() {
+            let ek = pair.narrow(3, 2 * d * i, d)?.contiguous()?;
+            let ev = pair.narrow(3, 2 * d * i + d, d)?.contiguous()?;
+            let n = blk.ln1.forward(&h)?;
+            h = (&h + blk.att.forward(&n, &ek, &ev, &batch.pair_bias)?)?;
+            h = blk.feed_forward(h)?;
+        }
+        // Mode queries attend to the agent's temporal tokens and its social embedding.
+        let h_flat = h.reshape((b * a, 1, d))?;
+        let ctx = Tensor::cat(&[&x, &h_flat], 1)?; // [B*A, P+1, d]
+        let dev = batch.past.device();
+        let ctx_bias = Tensor::cat(
+            &[
+                &batch.past_bias,
+                &Tensor::zeros((b * a, 1, 1), candle_core::DType::F32, dev)?,
+            ],
+            2,
+        )?;
+        let mut q = self.mode_queries.unsqueeze(0)?.broadcast_add(&h_flat)?; // [B*A, K, d]
+        let n = self.decoder.ln1.forward(&q)?;
+        let kv = match &self.decoder.ln_kv {
+            Some(ln) => ln.forward(&ctx)?,
+            None => ctx,
+        };
+        q = (&q + self.decoder.att.forward(&n, &kv, &ctx_bias)?)?;
+        q = self.decoder.feed_forward(q)?;
+        let residual =
+            (self.traj_head.forward(&q)? * f64::from(POS_SCALE))?.reshape((b, a, k, f, 2))?;
+        let traj = residual.broadcast_add(&batch.cv.unsqueeze(2)?)?;
+        let logits = self.logit_head.forward(&q)?.reshape((b, a, k))?;
+        Ok(ModelOutput { traj, logits })
+    }
+
+    /// Winner-takes-all Smooth-L1 regression on the mode closest to the truth (by ADE) plus
+    /// cross-entropy pushing the logits towards that mode, averaged over targets.
+    /// Returns the loss and the number of targets.
+    pub fn loss(&self, batch: &Batch, out: &ModelOutput) -> Result<(Tensor, usize)> {
+        let (b, a) = (batch.num_scenes, batch.num_agents);
+        let (k, f) = (self.config.modes, self.config.future_steps);
+        let traj_host = out.traj.flatten_all()?.to_vec1::<f32>()?;
+        let mut winner = vec![0f32; b * a * k];
+        let mut targets = 0usize;
+        for (idx, is_target) in batch.target_host.iter().enumerate() {
+            if !is_target {
+                continue;
+            }
+            targets += 1;
+            let gt = batch
+                .future_host
+                .get(idx * f * 2..(idx + 1) * f * 2)
+                .unwrap_or_default();
+            let best = (0..k)
+                .map(|m| {
+                    let o = (idx * k + m) * f * 2;
+                    let pred = traj_host.get(o..o + f * 2).unwrap_or_default();
+                    let err: f32 = pred
+                        .chunks(2)
+                        .zip(gt.chunks(2))
+                        .map(|(p, g)| {
+                            let dx = p.first().unwrap_or(&0.0) - g.first().unwrap_or(&0.0);
+                            let dy = p.get(1).unwrap_or(&0.0) - g.get(1).unwrap_or(&0.0);
+                            dx.hypot(dy)
+                        })
+                        .sum();
+                    (m, err)
+                })
+                .min_by(|x, y| x.1.total_cmp(&y.1))
+                .map(|(m, _)| m)
+                .unwrap_or(0);
+            if let Some(w) = winner.get_mut(idx * k + best) {
+                *w = 1.0;
+            }
+        }
+        if targets == 0 {
+            return Err(ForecastError::Data(
+                "batch has no forecasting target".into(),
+            ));
+        }
+        let dev = out.traj.device();
+        let w = Tensor::from_vec(winner, (b, a, k), dev)?;
+        let diff = out.traj.broadcast_sub(&batch.future.unsqueeze(2)?)?.abs()?; // [B,A,K,F,2]
+        let clipped = diff.clamp(0f32, 1f32)?;
+        let smooth = ((clipped.sqr()? * 0.5)? + (diff - clipped)?)?;
+        let reg = smooth.sum(4)?.mean(3)?; // [B, A, K]
+        let reg = (reg * &w)?.sum_all()?;
+        let ce = (log_softmax(&out.logits)? * &w)?.sum_all()?.neg()?;
+        let loss = ((reg + ce)? / targets as f64)?;
+        Ok((loss, targets))
+    }
+
+    /// Mode probabilities `[B, A, K]` from the logits.
+    pub fn probabilities(out: &ModelOutput) -> Result<Tensor> {
+        softmax(&out.logits)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{build_scenes, tests::straight_track};
+    use ppt_dataset::TrajectoryTable;
+
+    pub(crate) fn tiny_setup() -> (SampleConfig, Vec<crate::Scene>) {
+        let cfg = SampleConfig {
+            past_steps: 4,
+            future_steps: 3,
+            ..Default::default()
+        };
+        let mut curving = straight_track(3, 12, 0.0, 4.0, 2.0, 0.0);
+        for (i, s) in curving.states.iter_mut().enumerate() {
+            s.y += 0.05 * (i * i) as f64;
+        }
+        let table = TrajectoryTable {
+            tracks: vec![
+                straight_track(1, 12, 0.0, 0.0, 3.0, 0.0),
+                straight_track(2, 12, 10.0, 0.0, 0.0, 1.0),
+                curving,
+            ],
+        };
+        (cfg, build_scenes(&table, &cfg))
+    }
+
+    #[test]
+    fn every_parameter_receives_a_gradient() {
+        let (cfg, scenes) = tiny_setup();
+        let model = ForecastModel::new(
+            ModelConfig {
+                temporal_layers: 1,
+                social_layers: 2,
+                ..ModelConfig::for_samples(&cfg)
+            },
+            1,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let refs: Vec<&crate::Scene> = scenes.iter().take(3).collect();
+        let batch = Batch::new(&refs, &cfg, &Device::Cpu).unwrap();
+        let out = model.forward(&batch).unwrap();
+        assert_eq!(out.traj.dims(), &[3, 3, 6, 3, 2]);
+        let (loss, n) = model.loss(&batch, &out).unwrap();
+        assert!(n >= 3);
+        let grads = loss.backward().unwrap();
+        for (name, var) in model.params.named() {
+            let g = grads
+                .get(var.as_tensor())
+                .unwrap_or_else(|| panic!("{name} has no gradient"));
+            let norm = g
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(
+                norm > 0.0 && norm.is_finite(),
+                "{name}: gradient norm {norm}"
+            );
+        }
+    }
+}

@@ -1,0 +1,176 @@
+//! A seeded, name-ordered parameter store. candle's `VarMap` initialises from an unseeded RNG and
+//! keeps variables in hash order, so two runs differ; here every tensor is drawn from a ChaCha
+//! stream in creation order and exposed sorted by name.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor, Var};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::ForecastError;
+
+/// Named trainable tensors plus the RNG that initialised them.
+pub struct ParamStore {
+    vars: BTreeMap<String, Var>,
+    rng: ChaCha8Rng,
+    device: Device,
+}
+
+impl ParamStore {
+    /// An empty store whose initialisation is fully determined by `seed`.
+    pub fn new(seed: u64, device: &Device) -> Self {
+        Self {
+            vars: BTreeMap::new(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            device: device.clone(),
+        }
+    }
+
+    fn insert(
+        &mut self,
+        name: &str,
+        data: Vec<f32>,
+        shape: &[usize],
+    ) -> Result<Tensor, ForecastError> {
+        let var = Var::from_tensor(&Tensor::from_vec(data, shape, &self.device)?)?;
+        let t = var.as_tensor().clone();
+        self.vars.insert(name.to_string(), var);
+        Ok(t)
+    }
+
+    /// A tensor drawn uniformly from `[-bound, bound]`.
+    pub fn uniform(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        bound: f32,
+    ) -> Result<Tensor, ForecastError> {
+        let n: usize = shape.iter().product();
+        let data = (0..n)
+            .map(|_| self.rng.random_range(-bound..=bound))
+            .collect();
+        self.insert(name, data, shape)
+    }
+
+    /// A tensor filled with `value`.
+    pub fn constant(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        value: f32,
+    ) -> Result<Tensor, ForecastError> {
+        let n: usize = shape.iter().product();
+        self.insert(name, vec![value; n], shape)
+    }
+
+    /// The variables sorted by name, for the optimiser.
+    pub fn vars(&self) -> Vec<Var> {
+        self.vars.values().cloned().collect()
+    }
+
+    /// (name, variable) pairs sorted by name.
+    pub fn named(&self) -> impl Iterator<Item = (&String, &Var)> {
+        self.vars.iter()
+    }
+
+    /// Total number of scalar parameters.
+    pub fn num_parameters(&self) -> usize {
+        self.vars.values().map(|v| v.as_tensor().elem_count()).sum()
+    }
+
+    /// Copies of the current values, e.g. to keep the best epoch's weights.
+    pub fn snapshot(&self) -> Result<HashMap<String, Tensor>, ForecastError> {
+        self.vars
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?)))
+            .collect()
+    }
+
+    /// Sets every variable from `values`, which must hold exactly the same names and shapes.
+    pub fn restore(
+        &self,
+        values: &HashMap<String, Tensor>,
+        path: &Path,
+    ) -> Result<(), ForecastError> {
+        let mismatch = |problem: String| ForecastError::WeightMismatch {
+            path: path.to_path_buf(),
+            problem,
+        };
+        for (name, var) in &self.vars {
+            let t = values
+                .get(name)
+                .ok_or_else(|| mismatch(format!("tensor {name:?} is missing")))?;
+            if t.dims() != var.as_tensor().dims() {
+                return Err(mismatch(format!(
+                    "tensor {name:?} has shape {:?}, the config needs {:?}",
+                    t.dims(),
+                    var.as_tensor().dims()
+                )));
+            }
+            var.set(&t.to_dtype(DType::F32)?)?;
+        }
+        if let Some(extra) = values.keys().find(|k| !self.vars.contains_key(*k)) {
+            return Err(mismatch(format!("unexpected tensor {extra:?}")));
+        }
+        Ok(())
+    }
+
+    /// Writes the weights as safetensors.
+    pub fn save(&self, path: &Path) -> Result<(), ForecastError> {
+        let map: HashMap<String, Tensor> = self
+            .vars
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect();
+        candle_core::safetensors::save(&map, path)?;
+        Ok(())
+    }
+
+    /// Reads safetensors weights into this store (names and shapes must match).
+    pub fn load(&self, path: &Path) -> Result<(), ForecastError> {
+        let values = candle_core::safetensors::load(path, &self.device)?;
+        self.restore(&values, path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_values_and_name_order() {
+        let dev = Device::Cpu;
+        let mut a = ParamStore::new(7, &dev);
+        let mut b = ParamStore::new(7, &dev);
+        let mut c = ParamStore::new(8, &dev);
+        for s in [&mut a, &mut b, &mut c] {
+            s.uniform("z.w", &[3, 2], 0.5).unwrap();
+            s.uniform("a.w", &[4], 0.5).unwrap();
+        }
+        let names: Vec<&String> = a.named().map(|(k, _)| k).collect();
+        assert_eq!(names, vec!["a.w", "z.w"]);
+        let va = a.vars()[1]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let vb = b.vars()[1]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let vc = c.vars()[1]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert_eq!(va, vb);
+        assert_ne!(va, vc);
+        assert!(va.iter().all(|v| v.abs() <= 0.5));
+    }
+}

@@ -1,0 +1,321 @@
+//! Samples: scenes cut from tracks at one timestamp of one log. Every agent observed at `t0`
+//! carries its past (up to `past_steps`, missing steps masked, never filled from the future) in
+//! its own frame (its pose at `t0`); agents with a complete future are forecasting targets.
+//! Each agent's history is therefore encoded once per scene, and the pose of any neighbour in a
+//! target's frame is available through [`Scene::relative_pose`].
+
+use std::collections::{BTreeMap, HashMap};
+
+use ppt_dataset::{State, TrajectoryTable};
+use ppt_geometry::{wrap_angle, ObjectClass, StampNs};
+use serde::{Deserialize, Serialize};
+
+/// Per-step features of an agent's past: x, y, cos(dyaw), sin(dyaw), vx, vy in its own frame.
+pub const PAST_FEATURES: usize = 6;
+
+/// How scenes are cut from tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SampleConfig {
+    /// Sampling rate of the windows, Hz (the tracks may be denser).
+    pub hz: f64,
+    /// Past steps including the current one (2 s at 10 Hz = 20).
+    pub past_steps: usize,
+    /// Future steps to forecast (3 s at 10 Hz = 30; up to 6 s).
+    pub future_steps: usize,
+    /// Most neighbours each target attends to (nearest first).
+    pub max_neighbours: usize,
+    /// Neighbours farther than this from the target are ignored, metres.
+    pub neighbour_radius_m: f64,
+    /// Most agents kept in one scene (nearest to the first target).
+    pub max_agents: usize,
+    /// Distance between consecutive scene times, in steps.
+    pub stride: usize,
+    /// Fewest observed past steps (including `t0`) a target needs.
+    pub min_past_observed: usize,
+}
+
+impl Default for SampleConfig {
+    fn default() -> Self {
+        Self {
+            hz: 10.0,
+            past_steps: 20,
+            future_steps: 30,
+            max_neighbours: 16,
+            neighbour_radius_m: 50.0,
+            max_agents: 64,
+            stride: 1,
+            min_past_observed: 2,
+        }
+    }
+}
+
+impl SampleConfig {
+    /// Grid step in nanoseconds.
+    pub fn step_ns(&self) -> i64 {
+        (1e9 / self.hz).round() as i64
+    }
+
+    /// Seconds per step.
+    pub fn dt(&self) -> f64 {
+        1.0 / self.hz
+    }
+}
+
+/// An agent planar pose: position and heading in the `map` frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose2 {
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+
+impl Pose2 {
+    /// Expresses a map point in this pose's frame.
+    pub fn to_local(&self, x: f64, y: f64) -> [f64; 2] {
+        let (s, c) = self.yaw.sin_cos();
+        let (dx, dy) = (x - self.x, y - self.y);
+        [c * dx + s * dy, -s * dx + c * dy]
+    }
+
+    /// Expresses a point of this pose's frame in the map.
+    pub fn to_map(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = self.yaw.sin_cos();
+        [self.x + c * p[0] - s * p[1], self.y + s * p[0] + c * p[1]]
+    }
+}
+
+/// One agent of a scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneAgent {
+    /// Track id within the log.
+    pub track_id: i64,
+    /// Semantic class.
+    pub class: ObjectClass,
+    /// Pose at `t0` in the map: the origin of this agent's frame.
+    pub origin: Pose2,
+    /// `past_steps` feature rows in the agent's frame, oldest first; zero where masked.
+    pub past: Vec<[f32; PAST_FEATURES]>,
+    /// Which past steps were observed (the last one, `t0`, always is).
+    pub past_mask: Vec<bool>,
+    /// For targets: the future positions in the agent's frame, `future_steps` long.
+    pub future: Option<Vec<[f64; 2]>>,
+}
+
+/// All agents observed at one time of one log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// Log the scene was cut from.
+    pub log: String,
+    /// Time of the current step.
+    pub t0_ns: StampNs,
+    /// Agents, targets first.
+    pub agents: Vec<SceneAgent>,
+}
+
+impl Scene {
+    /// Pose of agent `j` in agent `i`'s frame: (x, y, relative yaw), or `None` if out of range.
+    pub fn relative_pose(&self, i: usize, j: usize) -> Option<[f64; 3]> {
+        let a = self.agents.get(i)?.origin;
+        let b = self.agents.get(j)?.origin;
+        let [x, y] = a.to_local(b.x, b.y);
+        Some([x, y, wrap_angle(b.yaw - a.yaw)])
+    }
+
+    /// Number of forecasting targets.
+    pub fn num_targets(&self) -> usize {
+        self.agents.iter().filter(|a| a.future.is_some()).count()
+    }
+}
+
+/// A track's states indexed by grid step.
+type Grid<'a> = HashMap<i64, &'a State>;
+
+fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
+    let mut g = HashMap::new();
+    for s in states {
+        let idx = (s.stamp_ns as f64 / step_ns as f64).round() as i64;
+        if (s.stamp_ns - idx * step_ns).abs() <= step_ns / 4 {
+            g.entry(idx).or_insert(s);
+        }
+    }
+    g
+}
+
+fn past_row(origin: &Pose2, s: &State) -> [f32; PAST_FEATURES] {
+    let [x, y] = origin.to_local(s.x, s.y);
+    let dyaw = wrap_angle(s.yaw - origin.yaw);
+    let (sn, c) = origin.yaw.sin_cos();
+    let (vx, vy) = (c * s.vx + sn * s.vy, -sn * s.vx + c * s.vy);
+    [
+        x as f32,
+        y as f32,
+        dyaw.cos() as f32,
+        dyaw.sin() as f32,
+        vx as f32,
+        vy as f32,
+    ]
+}
+
+/// Cuts every scene of a table. Scenes are ordered by log then time; tracks of different
+/// sources that share a log name are treated as the same scene.
+pub fn build_scenes(table: &TrajectoryTable, cfg: &SampleConfig) -> Vec<Scene> {
+    let step = cfg.step_ns().max(1);
+    let past = cfg.past_steps.max(1) as i64;
+    let fut = cfg.future_steps as i64;
+    let mut by_log: BTreeMap<&str, Vec<(usize, Grid<'_>)>> = BTreeMap::new();
+    for (i, t) in table.tracks.iter().enumerate() {
+        by_log
+            .entry(t.log.as_str())
+            .or_default()
+            .push((i, to_grid(&t.states, step)));
+    }
+    let mut scenes = Vec::new();
+    for (log, tracks) in by_log {
+        let mut times: Vec<i64> = tracks.iter().flat_map(|(_, g)| g.keys().copied()).collect();
+        times.sort_unstable();
+        times.dedup();
+        for t0 in times {
+            if t0.rem_euclid(cfg.stride.max(1) as i64) != 0 {
+                continue;
+            }
+            let mut agents = Vec::new();
+            for (ti, grid) in &tracks {
+                let (Some(track), Some(now)) = (table.tracks.get(*ti), grid.get(&t0)) else {
+                    continue;
+                };
+                let origin = Pose2 {
+                    x: now.x,
+                    y: now.y,
+                    yaw: now.yaw,
+                };
+                let mut rows = Vec::with_capacity(past as usize);
+                let mut mask = Vec::with_capacity(past as usize);
+                for k in (t0 - past + 1)..=t0 {
+                    match grid.get(&k) {
+                        Some(s) => {
+                            rows.push(past_row(&origin, s));
+                            mask.push(true);
+                        }
+                        None => {
+                            rows.push([0.0; PAST_FEATURES]);
+                            mask.push(false);
+                        }
+                    }
+                }
+                let observed = mask.iter().filter(|m| **m).count();
+                let future = if fut > 0 && observed >= cfg.min_past_observed {
+                    ((t0 + 1)..=(t0 + fut))
+                        .map(|k| grid.get(&k).map(|s| origin.to_local(s.x, s.y)))
+                        .collect::<Option<Vec<_>>>()
+                } else {
+                    None
+                };
+                agents.push(SceneAgent {
+                    track_id: track.track_id,
+                    class: track.class,
+                    origin,
+                    past: rows,
+                    past_mask: mask,
+                    future,
+                });
+            }
+            let Some(anchor) = agents.iter().find(|a| a.future.is_some()).map(|a| a.origin) else {
+                continue;
+            };
+            // Targets first, then nearest to the first target; keep at most max_agents.
+            agents.sort_by(|a, b| {
+                let da = (a.origin.x - anchor.x).hypot(a.origin.y - anchor.y);
+                let db = (b.origin.x - anchor.x).hypot(b.origin.y - anchor.y);
+                b.future
+                    .is_some()
+                    .cmp(&a.future.is_some())
+                    .then(da.total_cmp(&db))
+                    .then(a.track_id.cmp(&b.track_id))
+            });
+            agents.truncate(cfg.max_agents.max(1));
+            scenes.push(Scene {
+                log: log.to_string(),
+                t0_ns: t0 * step,
+                agents,
+            });
+        }
+    }
+    scenes
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use ppt_dataset::Track;
+
+    pub(crate) fn straight_track(id: i64, n: usize, x0: f64, y0: f64, vx: f64, vy: f64) -> Track {
+        Track {
+            source: "test".into(),
+            log: "log".into(),
+            track_id: id,
+            class: ObjectClass::Car,
+            states: (0..n)
+                .map(|k| {
+                    let t = k as f64 * 0.1;
+                    State {
+                        stamp_ns: k as i64 * 100_000_000,
+                        x: x0 + vx * t,
+                        y: y0 + vy * t,
+                        z: 0.0,
+                        yaw: vy.atan2(vx),
+                        l: 4.0,
+                        w: 2.0,
+                        h: 1.5,
+                        vx,
+                        vy,
+                        score: 1.0,
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    fn small_cfg() -> SampleConfig {
+        SampleConfig {
+            past_steps: 3,
+            future_steps: 2,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn scene_is_in_target_frame_and_masks_missing_past() {
+        // Target moves along +y at 1 m/s: in its own frame the future is along +x.
+        let mut target = straight_track(1, 10, 5.0, 5.0, 0.0, 1.0);
+        target.states.remove(3); // step 3 missing: must be masked, not interpolated
+        let other = straight_track(2, 10, 5.0, 15.0, 0.0, 1.0);
+        let table = TrajectoryTable {
+            tracks: vec![target, other],
+        };
+        let scenes = build_scenes(&table, &small_cfg());
+        let s = scenes.iter().find(|s| s.t0_ns == 400_000_000).unwrap();
+        let a = &s.agents[0];
+        assert_eq!(a.track_id, 1);
+        assert_eq!(a.past_mask, vec![true, false, true]);
+        assert_eq!(a.past[1], [0.0; PAST_FEATURES]);
+        let fut = a.future.as_ref().unwrap();
+        assert!((fut[0][0] - 0.1).abs() < 1e-9 && fut[0][1].abs() < 1e-9);
+        assert!((fut[1][0] - 0.2).abs() < 1e-9);
+        // Past step t0-2 is 0.2 m behind; velocity along +x in own frame.
+        assert!((a.past[0][0] + 0.2).abs() < 1e-6 && (a.past[0][4] - 1.0).abs() < 1e-6);
+        // The neighbour 10 m ahead in map +y is 10 m ahead along the target's +x.
+        let rel = s.relative_pose(0, 1).unwrap();
+        assert!((rel[0] - 10.0).abs() < 1e-9 && rel[1].abs() < 1e-9 && rel[2].abs() < 1e-9);
+    }
+
+    #[test]
+    fn targets_need_full_future_and_scenes_need_a_target() {
+        let table = TrajectoryTable {
+            tracks: vec![straight_track(1, 5, 0.0, 0.0, 1.0, 0.0)],
+        };
+        let scenes = build_scenes(&table, &small_cfg());
+        // Steps 0..4: t0 = 1 and 2 have two future steps and >= 2 observed past steps.
+        let t0s: Vec<i64> = scenes.iter().map(|s| s.t0_ns / 100_000_000).collect();
+        assert_eq!(t0s, vec![1, 2]);
+    }
+}

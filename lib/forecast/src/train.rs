@@ -1,0 +1,280 @@
+//! Training: AdamW with warmup + cosine learning-rate schedule, global-norm gradient clipping,
+//! validation after every epoch and early stopping that keeps the best epoch's weights.
+
+use std::time::Instant;
+
+use candle_core::backprop::GradStore;
+use candle_core::{Device, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::batch::Batch;
+use crate::forecast::ModelForecaster;
+use crate::metrics::evaluate;
+use crate::model::ForecastModel;
+use crate::scene::{SampleConfig, Scene};
+use crate::ForecastError;
+
+/// Optimisation settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Most passes over the training scenes.
+    pub epochs: usize,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f64,
+    /// Scenes per optimisation step.
+    pub batch_scenes: usize,
+    /// Share of all steps spent warming the learning rate up linearly.
+    pub warmup_fraction: f64,
+    /// Final learning rate as a share of the peak (cosine decay target).
+    pub min_lr_fraction: f64,
+    /// Gradients are rescaled so their global L2 norm is at most this.
+    pub clip_norm: f64,
+    /// Seed of initialisation and shuffling.
+    pub seed: u64,
+    /// Stop after this many epochs without a better validation minADE.
+    pub patience: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 30,
+            lr: 1e-3,
+            weight_decay: 1e-4,
+            batch_scenes: 16,
+            warmup_fraction: 0.05,
+            min_lr_fraction: 0.05,
+            clip_norm: 1.0,
+            seed: 0,
+            patience: 5,
+        }
+    }
+}
+
+/// Learning rate at `step` of `total`: linear warmup, then cosine decay to `min_lr_fraction`.
+pub fn learning_rate(cfg: &TrainConfig, step: usize, total: usize) -> f64 {
+    let total = total.max(1) as f64;
+    let warm = (cfg.warmup_fraction * total).max(1.0);
+    let s = step as f64;
+    if s < warm {
+        return cfg.lr * (s + 1.0) / warm;
+    }
+    let progress = ((s - warm) / (total - warm).max(1.0)).clamp(0.0, 1.0);
+    let floor = cfg.lr * cfg.min_lr_fraction;
+    floor + (cfg.lr - floor) * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+}
+
+/// Rescales the gradients of `vars` so that their global L2 norm is at most `max_norm`;
+/// returns the norm before clipping.
+pub fn clip_gradients(
+    grads: &mut GradStore,
+    vars: &[Var],
+    max_norm: f64,
+) -> Result<f64, ForecastError> {
+    let mut sq = 0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+        }
+    }
+    let norm = sq.sqrt();
+    if norm > max_norm && norm.is_finite() {
+        let scale = max_norm / norm;
+        for v in vars {
+            if let Some(g) = grads.remove(v.as_tensor()) {
+                grads.insert(v.as_tensor(), (g * scale)?);
+            }
+        }
+    }
+    Ok(norm)
+}
+
+/// What one epoch achieved.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EpochStats {
+    /// 1-based epoch number.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's steps.
+    pub train_loss: f64,
+    /// Validation minADE6 and minFDE6 (AV2 definitions), metres.
+    pub val_min_ade: f64,
+    pub val_min_fde: f64,
+    /// Learning rate at the end of the epoch.
+    pub lr: f64,
+    /// Training targets per second during the epoch.
+    pub samples_per_s: f64,
+}
+
+/// Progress events for a bar or a log.
+pub enum Progress {
+    /// One optimisation step finished.
+    Step {
+        done: usize,
+        total: usize,
+        loss: f64,
+    },
+    /// One epoch finished (after validation).
+    Epoch(EpochStats),
+}
+
+/// The curves and the epoch whose weights were kept.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrainReport {
+    /// Every epoch run.
+    pub epochs: Vec<EpochStats>,
+    /// Epoch (1-based) with the best validation minADE; its weights are in the model.
+    pub best_epoch: usize,
+    /// Its validation minADE.
+    pub best_val_min_ade: f64,
+}
+
+/// Trains `model` on `train` scenes, validating on `val` after each epoch; leaves the best
+/// epoch's weights in the model. Deterministic for a given seed and data.
+pub fn train(
+    model: &mut ForecastModel,
+    sample: &SampleConfig,
+    train: &[Scene],
+    val: &[Scene],
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, ForecastError> {
+    if train.iter().all(|s| s.num_targets() == 0) {
+        return Err(ForecastError::Data(
+            "no training scene has a forecasting target".into(),
+        ));
+    }
+    let vars = model.params.vars();
+    let mut opt = AdamW::new(
+        vars.clone(),
+        ParamsAdamW {
+            lr: cfg.lr,
+            weight_decay: cfg.weight_decay,
+            ..Default::default()
+        },
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(0x5eed));
+    let mut order: Vec<usize> = (0..train.len()).collect();
+    let bs = cfg.batch_scenes.max(1);
+    let steps_per_epoch = train.len().div_ceil(bs);
+    let total = steps_per_epoch * cfg.epochs.max(1);
+    let mut step = 0usize;
+    let mut best: Option<(
+        usize,
+        f64,
+        std::collections::HashMap<String, candle_core::Tensor>,
+    )> = None;
+    let mut epochs = Vec::new();
+    for epoch in 1..=cfg.epochs {
+        order.shuffle(&mut rng);
+        let start = Instant::now();
+        let (mut loss_sum, mut loss_n, mut targets) = (0f64, 0usize, 0usize);
+        for chunk in order.chunks(bs) {
+            let scenes: Vec<&Scene> = chunk.iter().filter_map(|&i| train.get(i)).collect();
+            let lr = learning_rate(cfg, step, total);
+            opt.set_learning_rate(lr);
+            step += 1;
+            let batch = Batch::new(&scenes, sample, &Device::Cpu)?;
+            if !batch.target_host.iter().any(|t| *t) {
+                continue;
+            }
+            let out = model.forward(&batch)?;
+            let (loss, n) = model.loss(&batch, &out)?;
+            let mut grads = loss.backward()?;
+            clip_gradients(&mut grads, &vars, cfg.clip_norm)?;
+            opt.step(&grads)?;
+            let l = f64::from(loss.to_scalar::<f32>()?);
+            loss_sum += l;
+            loss_n += 1;
+            targets += n;
+            progress(Progress::Step {
+                done: step,
+                total,
+                loss: l,
+            });
+        }
+        let secs = start.elapsed().as_secs_f64();
+        let metrics = evaluate(
+            &ModelForecaster {
+                model,
+                sample: *sample,
+                batch_scenes: bs * 2,
+            },
+            val,
+        )?;
+        let stats = EpochStats {
+            epoch,
+            train_loss: loss_sum / loss_n.max(1) as f64,
+            val_min_ade: metrics.overall.min_ade,
+            val_min_fde: metrics.overall.min_fde,
+            lr: learning_rate(cfg, step.saturating_sub(1), total),
+            samples_per_s: targets as f64 / secs.max(1e-9),
+        };
+        progress(Progress::Epoch(stats));
+        epochs.push(stats);
+        let better = best.as_ref().is_none_or(|(_, b, _)| stats.val_min_ade < *b);
+        if better && stats.val_min_ade.is_finite() {
+            best = Some((epoch, stats.val_min_ade, model.params.snapshot()?));
+        } else if let Some((be, _, _)) = &best {
+            if epoch - be >= cfg.patience.max(1) {
+                break;
+            }
+        }
+    }
+    let (best_epoch, best_val_min_ade) = match best {
+        Some((e, v, weights)) => {
+            model
+                .params
+                .restore(&weights, std::path::Path::new("<best epoch>"))?;
+            (e, v)
+        }
+        None => (epochs.len(), f64::NAN),
+    };
+    Ok(TrainReport {
+        epochs,
+        best_epoch,
+        best_val_min_ade,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_warms_up_then_decays() {
+        let cfg = TrainConfig {
+            lr: 1.0,
+            warmup_fraction: 0.1,
+            min_lr_fraction: 0.1,
+            ..Default::default()
+        };
+        assert!((learning_rate(&cfg, 0, 100) - 0.1).abs() < 1e-12);
+        assert!((learning_rate(&cfg, 9, 100) - 1.0).abs() < 1e-12);
+        assert!((learning_rate(&cfg, 10, 100) - 1.0).abs() < 1e-12);
+        assert!((learning_rate(&cfg, 55, 100) - 0.55).abs() < 1e-9);
+        assert!((learning_rate(&cfg, 100, 100) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn clipping_rescales_to_max_norm() {
+        let dev = Device::Cpu;
+        let a = Var::new(&[3f32, 0.0], &dev).unwrap();
+        let b = Var::new(&[4f32], &dev).unwrap();
+        let loss = ((a.as_tensor().sum_all().unwrap() * 3.0).unwrap()
+            + (b.as_tensor().sum_all().unwrap() * 4.0).unwrap())
+        .unwrap();
+        // Gradients: a -> [3, 3], b -> [4]; norm sqrt(9 + 9 + 16) = sqrt(34).
+        let mut grads = loss.backward().unwrap();
+        let vars = vec![a.clone(), b.clone()];
+        let norm = clip_gradients(&mut grads, &vars, 1.0).unwrap();
+        assert!((norm - 34f64.sqrt()).abs() < 1e-5);
+        let after = clip_gradients(&mut grads, &vars, 100.0).unwrap();
+        assert!((after - 1.0).abs() < 1e-5, "{after}");
+    }
+}

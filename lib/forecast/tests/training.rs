@@ -1,0 +1,145 @@
+//! End-to-end training behaviour on tiny synthetic data: reproducibility, learning, checkpoints.
+
+use ppt_forecast::bench::synthetic_table;
+use ppt_forecast::{
+    build_scenes, evaluate, load_model, save_model, train, ConstantVelocity, Device, ForecastError,
+    ForecastModel, ModelConfig, ModelForecaster, SampleConfig, SavedConfig, TrainConfig,
+};
+
+fn setup() -> (
+    SampleConfig,
+    Vec<ppt_forecast::Scene>,
+    Vec<ppt_forecast::Scene>,
+) {
+    let sample = SampleConfig {
+        past_steps: 6,
+        future_steps: 8,
+        stride: 2,
+        ..Default::default()
+    };
+    let tr = build_scenes(&synthetic_table(6, 40, 5), &sample);
+    let va = build_scenes(&synthetic_table(6, 30, 6), &sample);
+    (sample, tr, va)
+}
+
+fn small(sample: &SampleConfig) -> ModelConfig {
+    ModelConfig {
+        d_model: 32,
+        ..ModelConfig::for_samples(sample)
+    }
+}
+
+fn weights(m: &ForecastModel) -> Vec<f32> {
+    m.params
+        .named()
+        .flat_map(|(_, v)| {
+            v.as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_same_weights_and_training_beats_untrained() {
+    let (sample, tr, va) = setup();
+    let cfg = TrainConfig {
+        epochs: 3,
+        batch_scenes: 4,
+        lr: 3e-3,
+        patience: 10,
+        ..Default::default()
+    };
+    let run = |seed: u64| {
+        let mut m = ForecastModel::new(small(&sample), seed, &Device::Cpu).unwrap();
+        let report = train(
+            &mut m,
+            &sample,
+            &tr,
+            &va,
+            &TrainConfig { seed, ..cfg },
+            &mut |_| {},
+        )
+        .unwrap();
+        (m, report)
+    };
+    let (a, ra) = run(1);
+    let (b, rb) = run(1);
+    let (c, _) = run(2);
+    assert_eq!(
+        weights(&a),
+        weights(&b),
+        "same seed and data must give identical weights"
+    );
+    let curve = |r: &ppt_forecast::TrainReport| -> Vec<(f64, f64)> {
+        r.epochs
+            .iter()
+            .map(|e| (e.train_loss, e.val_min_ade))
+            .collect()
+    };
+    assert_eq!(curve(&ra), curve(&rb));
+    assert_eq!(ra.best_epoch, rb.best_epoch);
+    assert_ne!(weights(&a), weights(&c));
+    // Loss goes down and the model is better than before training.
+    let first = ra.epochs.first().unwrap().train_loss;
+    let last = ra.epochs.last().unwrap().train_loss;
+    assert!(last < first, "train loss {first} -> {last}");
+    let untrained = ForecastModel::new(small(&sample), 1, &Device::Cpu).unwrap();
+    let fc = |m| ModelForecaster {
+        model: m,
+        sample,
+        batch_scenes: 8,
+    };
+    let before = evaluate(&fc(&untrained), &va).unwrap().overall.min_ade;
+    let after = evaluate(&fc(&a), &va).unwrap().overall.min_ade;
+    assert!(after < before, "val minADE {before} -> {after}");
+    let cv = evaluate(&ConstantVelocity { sample }, &va).unwrap().overall;
+    assert!(cv.count > 0 && cv.min_ade.is_finite());
+}
+
+#[test]
+fn checkpoint_round_trip_and_mismatch_is_reported() {
+    let (sample, _, va) = setup();
+    let m = ForecastModel::new(small(&sample), 3, &Device::Cpu).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let saved = SavedConfig {
+        model: m.config,
+        sample,
+        train: TrainConfig::default(),
+        data: vec![],
+        init: None,
+        labeled_fraction: 1.0,
+        best_epoch: 0,
+    };
+    save_model(dir.path(), &m, &saved).unwrap();
+    let (back, cfg) = load_model(dir.path()).unwrap();
+    assert_eq!(cfg, saved);
+    assert_eq!(weights(&back), weights(&m));
+    let fc = |m| ModelForecaster {
+        model: m,
+        sample,
+        batch_scenes: 8,
+    };
+    let a = evaluate(&fc(&m), &va).unwrap();
+    let b = evaluate(&fc(&back), &va).unwrap();
+    assert_eq!(a, b);
+
+    // A config claiming a wider model than the weights must say so.
+    let wrong = SavedConfig {
+        model: ModelConfig {
+            d_model: 64,
+            ..saved.model
+        },
+        ..saved
+    };
+    let text = serde_json::to_string(&wrong).unwrap();
+    std::fs::write(dir.path().join(ppt_forecast::CONFIG_FILE), text).unwrap();
+    let err = match load_model(dir.path()) {
+        Err(e) => e,
+        Ok(_) => panic!("mismatched config must not load"),
+    };
+    assert!(matches!(err, ForecastError::WeightMismatch { .. }), "{err}");
+    assert!(err.to_string().contains("shape"), "{err}");
+}

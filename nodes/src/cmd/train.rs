@@ -1,0 +1,201 @@
+//! `ppt train`: pretrain or finetune the forecaster on trajectory datasets.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ppt_dataset::read_datasets;
+use ppt_forecast::train::Progress;
+use ppt_forecast::{
+    build_scenes, load_model, pick_val_logs, plot_curves, save_model, select_tracks, split_by_logs,
+    train, Device, ForecastModel, ModelConfig, SampleConfig, SavedConfig, TrainConfig,
+};
+
+/// Arguments of `ppt train`.
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Dataset folders to train on (pseudo-labels for pretraining, labels for finetuning).
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Output model folder (weights, config, curves).
+    #[arg(long)]
+    out: PathBuf,
+    /// Start from this model (finetuning); the learning rate is then multiplied by 0.1.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Share of the tracks to use, drawn reproducibly from the seed.
+    #[arg(long, default_value_t = 1.0)]
+    labeled_fraction: f64,
+    /// Most epochs.
+    #[arg(long, default_value_t = 30)]
+    epochs: usize,
+    /// Seed of initialisation, subset and shuffling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Peak learning rate (before the x0.1 of finetuning).
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Validation logs (comma-separated); default: 20% of the logs drawn from the seed.
+    #[arg(long, value_delimiter = ',')]
+    val_logs: Vec<String>,
+    /// Scenes per step.
+    #[arg(long, default_value_t = 16)]
+    batch_scenes: usize,
+    /// Early-stopping patience in epochs.
+    #[arg(long, default_value_t = 5)]
+    patience: usize,
+    /// Future steps (3 s at 10 Hz by default; up to 60 = 6 s).
+    #[arg(long, default_value_t = 30)]
+    future_steps: usize,
+    /// Past steps including the current one.
+    #[arg(long, default_value_t = 20)]
+    past_steps: usize,
+    /// Sampling rate of the windows, Hz.
+    #[arg(long, default_value_t = 10.0)]
+    hz: f64,
+    /// Steps between consecutive training scenes.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Embedding width of a new model.
+    #[arg(long, default_value_t = 64)]
+    d_model: usize,
+}
+
+/// Runs `ppt train`.
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let table = read_datasets(&args.data)?;
+    let val_logs = if args.val_logs.is_empty() {
+        pick_val_logs(&table, 0.2, args.seed)
+    } else {
+        args.val_logs.clone()
+    };
+    anyhow::ensure!(
+        !val_logs.is_empty(),
+        "need at least two logs (or --val-logs) to validate"
+    );
+    let (train_table, val_table) = split_by_logs(&table, &val_logs);
+    let train_table = select_tracks(&train_table, args.labeled_fraction, args.seed);
+    let (mut model, sample, lr, init) = match &args.init {
+        Some(dir) => {
+            let (m, saved) =
+                load_model(dir).with_context(|| format!("loading {}", dir.display()))?;
+            (
+                m,
+                saved.sample,
+                args.lr * 0.1,
+                Some(dir.display().to_string()),
+            )
+        }
+        None => {
+            let sample = SampleConfig {
+                hz: args.hz,
+                past_steps: args.past_steps,
+                future_steps: args.future_steps,
+                stride: args.stride,
+                ..Default::default()
+            };
+            let cfg = ModelConfig {
+                d_model: args.d_model,
+                ..ModelConfig::for_samples(&sample)
+            };
+            (
+                ForecastModel::new(cfg, args.seed, &Device::Cpu)?,
+                sample,
+                args.lr,
+                None,
+            )
+        }
+    };
+    let train_scenes = build_scenes(&train_table, &sample);
+    let val_scenes = build_scenes(
+        &val_table,
+        &SampleConfig {
+            stride: 1,
+            ..sample
+        },
+    );
+    let n_targets: usize = train_scenes.iter().map(|s| s.num_targets()).sum();
+    let n_val: usize = val_scenes.iter().map(|s| s.num_targets()).sum();
+    eprintln!(
+        "train: {} tracks, {} scenes, {} targets; validation logs {:?}: {} scenes, {} targets; {} parameters; lr {lr}",
+        train_table.tracks.len(),
+        train_scenes.len(),
+        n_targets,
+        val_logs,
+        val_scenes.len(),
+        n_val,
+        model.params.num_parameters()
+    );
+    anyhow::ensure!(
+        n_val > 0,
+        "validation logs {val_logs:?} have no forecasting target"
+    );
+    let cfg = TrainConfig {
+        epochs: args.epochs,
+        lr,
+        batch_scenes: args.batch_scenes,
+        seed: args.seed,
+        patience: args.patience,
+        ..Default::default()
+    };
+    std::fs::create_dir_all(&args.out)?;
+    let bar = ProgressBar::new(1);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  loss {msg}  ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let report = train(
+        &mut model,
+        &sample,
+        &train_scenes,
+        &val_scenes,
+        &cfg,
+        &mut |p| {
+            match p {
+        Progress::Step { done, total, loss } => {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message(format!("{loss:.3}"));
+        }
+        Progress::Epoch(e) => bar.println(format!(
+            "epoch {:>3}: train loss {:.3}  val minADE6 {:.3} m  minFDE6 {:.3} m  lr {:.2e}  {:.0} samples/s",
+            e.epoch, e.train_loss, e.val_min_ade, e.val_min_fde, e.lr, e.samples_per_s
+        )),
+    }
+        },
+    )?;
+    bar.finish_and_clear();
+    let saved = SavedConfig {
+        model: model.config,
+        sample,
+        train: cfg,
+        data: args.data.iter().map(|d| d.display().to_string()).collect(),
+        init,
+        labeled_fraction: args.labeled_fraction,
+        best_epoch: report.best_epoch,
+    };
+    save_model(&args.out, &model, &saved)?;
+    let csv_path = args.out.join("curves.csv");
+    let mut csv = std::fs::File::create(&csv_path)?;
+    writeln!(
+        csv,
+        "epoch,train_loss,val_min_ade,val_min_fde,lr,samples_per_s"
+    )?;
+    for e in &report.epochs {
+        writeln!(
+            csv,
+            "{},{},{},{},{},{}",
+            e.epoch, e.train_loss, e.val_min_ade, e.val_min_fde, e.lr, e.samples_per_s
+        )?;
+    }
+    plot_curves(&args.out.join("curves.png"), &report.epochs)?;
+    println!(
+        "saved {} (best epoch {}, val minADE6 {:.3} m)",
+        args.out.display(),
+        report.best_epoch,
+        report.best_val_min_ade
+    );
+    Ok(())
+}
