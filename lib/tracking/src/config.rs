@@ -117,7 +117,8 @@ pub struct ClassConfig {
     /// Detections with a lower score are not used (PointRCNN scores are logits).
     pub min_score: f64,
     /// Frames a track may go unmatched and still be output with its predicted box
-    /// (0 = only tracks updated this frame, as AB3DMOT's original release).
+    /// (0 = only tracks updated this frame; AB3DMOT v1 and v2 output every live track, i.e.
+    /// `max_age - 1`).
     #[serde(default)]
     pub max_coast_output: u32,
     /// Prediction model.
@@ -294,10 +295,12 @@ mod tests {
         let car = ab.class(ObjectClass::Car);
         assert_eq!(car.matcher, Matcher::Hungarian);
         assert_eq!(car.metric, Metric::Giou3d);
-        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 3, 2));
+        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 2));
+        assert_eq!((car.max_coast_output, car.score), (1, ScoreMode::Last));
         let ped = ab.class(ObjectClass::Pedestrian);
         assert_eq!(ped.matcher, Matcher::Greedy);
         assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 4));
+        assert_eq!(ped.max_coast_output, 3);
         let cp = TrackerConfig::centerpoint().unwrap();
         assert_eq!(cp.class(ObjectClass::Car).motion, MotionModel::Velocity);
         assert_ne!(ab.stable_hash(), cp.stable_hash());

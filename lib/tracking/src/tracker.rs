@@ -263,9 +263,19 @@ mod tests {
         Tracker::new(TrackerConfig::ab3dmot().unwrap()).unwrap()
     }
 
+    /// AB3DMOT's original Car rule: 3 hits before output, only updated tracks output.
+    fn ab_min_hits_3() -> Tracker {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        for c in cfg.classes.values_mut() {
+            c.min_hits = 3;
+            c.max_coast_output = 0;
+        }
+        Tracker::new(cfg).unwrap()
+    }
+
     #[test]
     fn birth_after_min_hits_and_death_after_max_age() {
-        let mut t = ab();
+        let mut t = ab_min_hits_3();
         // Frames 1-3: within the first min_hits frames every updated track is output.
         for k in 0..3 {
             let out = t.step(k * DT, &[car(k as f64, 0.0)]);
@@ -295,6 +305,25 @@ mod tests {
         assert_eq!(t.num_tracks(), 1);
         let out = t.step(10 * DT, &[car(10.0, 0.0), car(3.0, 20.0)]);
         assert!(out.tracks.iter().all(|o| o.id != 1));
+    }
+
+    #[test]
+    fn unmatched_live_tracks_are_output_with_their_prediction() {
+        // Shipped config: Car max_age 2, max_coast_output 1, min_hits 1.
+        let mut t = ab();
+        for k in 0..5 {
+            let out = t.step(k * DT, &[car(k as f64, 0.0)]);
+            assert_eq!(out.tracks.len(), 1, "min_hits 1: output from birth");
+        }
+        // Missed once: still output, moved on by its 10 m/s velocity, flagged as coasting.
+        let out = t.step(5 * DT, &[]);
+        let o = out.tracks.first().unwrap();
+        assert_eq!((o.id, o.time_since_update), (1, 1));
+        assert!((o.bbox.center.x - 5.0).abs() < 0.1, "{}", o.bbox.center.x);
+        // Missed twice: dead, not output.
+        let out = t.step(6 * DT, &[]);
+        assert!(out.tracks.is_empty());
+        assert_eq!(t.num_tracks(), 0);
     }
 
     #[test]

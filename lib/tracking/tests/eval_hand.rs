@@ -89,7 +89,12 @@ fn samota_amota_and_best_threshold_by_hand() {
     assert!((s.amota - amota).abs() < 1e-12, "{}", s.amota);
     // Each scaled MOTA clamps to 1 at such low recalls.
     assert!((s.samota - 6.0 / 40.0).abs() < 1e-12);
-    assert_eq!(s.best_threshold, 0.7);
+    // Track 3's mean of three 0.7 scores (not exactly 0.7 in floating point).
+    assert!(
+        (s.best_threshold - 0.7).abs() < 1e-12,
+        "{}",
+        s.best_threshold
+    );
     assert!((s.clear.mota() - 0.75).abs() < 1e-12);
     assert!((s.clear_all.mota() - 0.625).abs() < 1e-12);
 }
@@ -132,4 +137,28 @@ fn hota_by_hand() {
         .collect();
     let s = evaluate(&[frames], &EvalConfig::default());
     assert!((s.hota.hota - 13.0 / 19.0).abs() < 1e-12, "{}", s.hota.hota);
+}
+
+#[test]
+fn thresholds_apply_to_whole_tracks_by_their_mean_score() {
+    // GT 1 seen twice; track 1 covers it with scores 0.9 then 0.1 (mean 0.5); track 2 is a
+    // false positive scored 0.6 in both frames.
+    let frames: Vec<EvalFrame> = [0.9, 0.1]
+        .iter()
+        .map(|&s| EvalFrame {
+            gt: vec![gt(1, 0.0, false)],
+            tracks: vec![trk(1, 0.0, s), trk(2, 30.0, 0.6)],
+            dont_care: vec![],
+        })
+        .collect();
+    let cfg = EvalConfig::default();
+    let all = kitti_clear(std::slice::from_ref(&frames), &cfg, f64::NEG_INFINITY);
+    assert_eq!((all.clear.tp, all.clear.fp, all.clear.fn_), (2, 2, 0));
+    // True positives are scored with their track's mean, not their own box score.
+    assert_eq!(all.tp_scores, vec![0.5, 0.5]);
+    // At 0.55 track 1 goes as a whole, its 0.9 box included (a per-box cut would keep it).
+    let cut = kitti_clear(std::slice::from_ref(&frames), &cfg, 0.55);
+    assert_eq!((cut.clear.tp, cut.clear.fp, cut.clear.fn_), (0, 2, 2));
+    let kept = kitti_clear(std::slice::from_ref(&frames), &cfg, 0.5);
+    assert_eq!((kept.clear.tp, kept.clear.fp, kept.clear.fn_), (2, 2, 0));
 }

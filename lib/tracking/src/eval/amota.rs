@@ -1,7 +1,9 @@
 //! AB3DMOT's evaluation driver (`evaluate.py`): a first pass collects the scores of true
 //! positives, 40 recall points turn them into score thresholds, and a pass per threshold gives
-//! MOTA and scaled MOTA; sAMOTA and AMOTA average them over the 40 points. The CLEAR numbers
-//! reported are those at the threshold with the best MOTA, as AB3DMOT reports them.
+//! MOTA and scaled MOTA; sAMOTA and AMOTA average them over the 40 points. Thresholds apply to
+//! whole tracks (their mean score), as in `evaluate.py`. The CLEAR numbers reported are those at
+//! the threshold with the best MOTA (none if no threshold reaches a positive MOTA), as AB3DMOT
+//! reports them.
 
 use serde::{Deserialize, Serialize};
 
@@ -72,20 +74,17 @@ pub fn evaluate(seqs: &[EvalSequence], cfg: &EvalConfig) -> EvalSummary {
     let (thresholds, recalls) = recall_thresholds(&first.tp_scores, first.clear.num_gt);
     let denom = (NUM_RECALL_POINTS - 1) as f64;
     let (mut s_sum, mut m_sum, mut p_sum) = (0.0, 0.0, 0.0);
-    let mut best: Option<(f64, f64)> = None; // (mota, threshold)
+    // AB3DMOT starts from MOTA 0 with no threshold and keeps the first strictly better one.
+    let (mut best_mota, mut best_threshold) = (0.0, f64::NEG_INFINITY);
     for (&th, &r) in thresholds.iter().zip(&recalls) {
         let pass = kitti_clear(seqs, cfg, th);
         s_sum += pass.clear.smota(r);
         m_sum += pass.clear.mota();
         p_sum += pass.clear.motp();
-        if best.is_none_or(|(m, _)| pass.clear.mota() > m) {
-            best = Some((pass.clear.mota(), th));
+        if pass.clear.mota() > best_mota {
+            (best_mota, best_threshold) = (pass.clear.mota(), th);
         }
     }
-    let best_threshold = match best {
-        Some((m, th)) if m > first.clear.mota() => th,
-        _ => f64::NEG_INFINITY,
-    };
     let final_pass = if best_threshold == f64::NEG_INFINITY {
         first.clone()
     } else {

@@ -22,10 +22,13 @@ pub struct KittiPass {
     pub kept: Vec<Vec<(Vec<usize>, Vec<usize>)>>,
 }
 
-/// Runs the devkit over all sequences, keeping tracker objects with `score >= score_threshold`.
+/// Runs the devkit over all sequences, keeping the tracks whose mean score over their sequence
+/// is at least `score_threshold` (AB3DMOT `evaluate.py`: whole tracks are kept or dropped).
 pub fn kitti_clear(seqs: &[EvalSequence], cfg: &EvalConfig, score_threshold: f64) -> KittiPass {
     let mut out = KittiPass::default();
     for seq in seqs {
+        let track_score = track_mean_scores(seq);
+        let score_of = |id: i64| track_score.get(&id).copied().unwrap_or(f64::NEG_INFINITY);
         // gt id -> per-frame (assigned tracker id or -1, ignored)
         let mut trajectories: BTreeMap<i64, Vec<(i64, bool)>> = BTreeMap::new();
         let mut kept_seq = Vec::with_capacity(seq.len());
@@ -35,7 +38,7 @@ pub fn kitti_clear(seqs: &[EvalSequence], cfg: &EvalConfig, score_threshold: f64
                     frame
                         .tracks
                         .get(j)
-                        .is_some_and(|t| t.score >= score_threshold)
+                        .is_some_and(|t| score_of(t.id) >= score_threshold)
                 })
                 .collect();
             let sim = CostMatrix::from_fn(frame.gt.len(), trk.len(), |i, j| {
@@ -86,7 +89,7 @@ pub fn kitti_clear(seqs: &[EvalSequence], cfg: &EvalConfig, score_threshold: f64
                         out.clear.tp += 1;
                         out.clear.similarity_sum += sim.get(i, j).unwrap_or(0.0);
                         if let Some(t) = trk.get(j).and_then(|&k| frame.tracks.get(k)) {
-                            out.tp_scores.push(t.score);
+                            out.tp_scores.push(score_of(t.id));
                         }
                     }
                     None => out.clear.fn_ += 1,
@@ -121,6 +124,21 @@ pub fn kitti_clear(seqs: &[EvalSequence], cfg: &EvalConfig, score_threshold: f64
         out.kept.push(kept_seq);
     }
     out
+}
+
+/// AB3DMOT's confidence of a whole track: the mean of its per-frame scores over the sequence.
+/// `evaluate.py` thresholds tracks, not boxes, on it (a track is kept or dropped as a whole) and
+/// scores every box of the track with it, so the recall thresholds come from these means too.
+fn track_mean_scores(seq: &EvalSequence) -> BTreeMap<i64, f64> {
+    let mut sums: BTreeMap<i64, (f64, u32)> = BTreeMap::new();
+    for t in seq.iter().flat_map(|f| &f.tracks) {
+        let e = sums.entry(t.id).or_insert((0.0, 0));
+        e.0 += t.score;
+        e.1 += 1;
+    }
+    sums.into_iter()
+        .map(|(id, (sum, n))| (id, sum / f64::from(n.max(1))))
+        .collect()
 }
 
 /// The devkit's per-trajectory loop: ID switches, fragmentations and MT/PT/ML.
