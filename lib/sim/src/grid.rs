@@ -34,8 +34,12 @@ impl SpatialGrid {
     }
 
     /// Calls `f` with every item whose cell intersects the square of half-side `radius` around
-    /// `centre`, in a deterministic order. Callers filter by exact distance.
+    /// `centre`, in a deterministic order (nothing for a negative radius). Callers filter by
+    /// exact distance.
     pub fn for_each_near(&self, centre: Vector2<f64>, radius: f64, mut f: impl FnMut(usize)) {
+        if radius < 0.0 {
+            return;
+        }
         let lo = ((centre - Vector2::repeat(radius)) / self.cell).map(f64::floor);
         let hi = ((centre + Vector2::repeat(radius)) / self.cell).map(f64::floor);
         for ix in lo.x as i64..=hi.x as i64 {

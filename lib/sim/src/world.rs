@@ -430,7 +430,13 @@ impl World {
         let fwd = Vector2::new(v.yaw.cos(), v.yaw.sin());
         let left = Vector2::new(-fwd.y, fwd.x);
         let reach = (v.v * 2.5).max(10.0);
-        grid.for_each_near(v.pos + fwd * (reach / 2.0), reach / 2.0 + 2.0, |k| {
+        // Only pedestrians and crossing traffic in junctions are found through the grid.
+        let query_radius = if in_junction || !self.peds.is_empty() {
+            reach / 2.0 + 2.0
+        } else {
+            -1.0
+        };
+        grid.for_each_near(v.pos + fwd * (reach / 2.0), query_radius, |k| {
             if k == i {
                 return;
             }
