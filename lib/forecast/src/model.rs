@@ -108,7 +108,7 @@ pub struct ForecastModel {
 impl ForecastModel {
     /// Builds a freshly initialised model; the same seed gives the same weights.
     pub fn new(config: ModelConfig, seed: u64, device: &Device) -> Result<Self> {
-        if config.heads == 0 || config.d_model % config.heads != 0 || config.modes == 0 {
+        if config.heads == 0 || !config.d_model.is_multiple_of(config.heads) || config.modes == 0 {
             return Err(ForecastError::Data(format!(
                 "invalid model config {config:?}: heads must divide d_model and modes > 0"
             )));

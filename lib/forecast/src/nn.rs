@@ -177,6 +177,8 @@ impl PairAttention {
     }
 
     /// `h: [B, A, d]`, `ek`, `ev: [B, A, A, d]` pair terms, `bias: [B, A, 1, A]`.
+    /// The pair terms go through batched matrix products (one per agent and head) rather than
+    /// broadcast element-wise products, which are slow on strided CPU tensors.
     pub fn forward(&self, h: &Tensor, ek: &Tensor, ev: &Tensor, bias: &Tensor) -> Result<Tensor> {
         let (b, a, d) = h.dims3()?;
         let hh = self.heads;
@@ -186,19 +188,23 @@ impl PairAttention {
         let v = self.v.forward(h)?;
         let qh = split_heads(&q, hh)?; // [B, H, A, dh]
         let content = qh.matmul(&split_heads(&k, hh)?.transpose(2, 3)?.contiguous()?)?; // [B,H,A,A]
-        let q5 = q.reshape((b, a, 1, hh, dh))?;
-        let pair = q5
-            .broadcast_mul(&ek.reshape((b, a, a, hh, dh))?)?
-            .sum(D::Minus1)? // [B, A, A, H]
-            .permute((0, 3, 1, 2))?; // [B, H, A, A]
+                                                                                        // Per (agent i, head): e^k_i [A_j, dh] @ q_i [dh, 1].
+        let ek_t = split_heads(&ek.reshape((b * a, a, d))?, hh)?; // [B*A, H, A_j, dh]
+        let ev_t = split_heads(&ev.reshape((b * a, a, d))?, hh)?;
+        let q_col = q.reshape((b * a, hh, dh, 1))?;
+        let pair = ek_t
+            .matmul(&q_col)? // [B*A, H, A_j, 1]
+            .reshape((b, a, hh, a))?
+            .transpose(1, 2)?; // [B, H, A_i, A_j]
         let scores = ((content + pair)? / (dh as f64).sqrt())?;
         let scores = scores.broadcast_add(&bias.reshape((b, 1, a, a))?)?;
-        let att = softmax(&scores)?; // [B, H, A(i), A(j)]
+        let att = softmax(&scores)?; // [B, H, A_i, A_j]
         let out_content = att.matmul(&split_heads(&v, hh)?)?.transpose(1, 2)?; // [B, A, H, dh]
-        let att5 = att.permute((0, 2, 3, 1))?.unsqueeze(4)?; // [B, A, A, H, 1]
-        let out_pair = att5
-            .broadcast_mul(&ev.reshape((b, a, a, hh, dh))?)?
-            .sum(2)?; // [B, A, H, dh]
+        let att_rows = att
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((b * a, hh, 1, a))?;
+        let out_pair = att_rows.matmul(&ev_t)?.reshape((b, a, hh, dh))?; // [B, A, H, dh]
         let out = (out_content + out_pair)?.reshape((b, a, d))?;
         self.o.forward(&out)
     }

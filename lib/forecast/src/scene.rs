@@ -128,9 +128,9 @@ impl Scene {
 }
 
 /// A track's states indexed by grid step.
-type Grid<'a> = HashMap<i64, &'a State>;
+pub(crate) type Grid<'a> = HashMap<i64, &'a State>;
 
-fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
+pub(crate) fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
     let mut g = HashMap::new();
     for s in states {
         let idx = (s.stamp_ns as f64 / step_ns as f64).round() as i64;
@@ -141,7 +141,7 @@ fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
     g
 }
 
-fn past_row(origin: &Pose2, s: &State) -> [f32; PAST_FEATURES] {
+pub(crate) fn past_row(origin: &Pose2, s: &State) -> [f32; PAST_FEATURES] {
     let [x, y] = origin.to_local(s.x, s.y);
     let dyaw = wrap_angle(s.yaw - origin.yaw);
     let (sn, c) = origin.yaw.sin_cos();
