@@ -81,12 +81,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         Some(dir) => {
             let (m, saved) =
                 load_model(dir).with_context(|| format!("loading {}", dir.display()))?;
-            (
-                m,
-                saved.sample,
-                args.lr * 0.1,
-                Some(dir.display().to_string()),
-            )
+            // Windows and rate come with the model; the scene stride is a data choice.
+            let sample = SampleConfig {
+                stride: args.stride,
+                ..saved.sample
+            };
+            (m, sample, args.lr * 0.1, Some(dir.display().to_string()))
         }
         None => {
             let sample = SampleConfig {
