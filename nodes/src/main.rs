@@ -41,6 +41,8 @@ enum Command {
     /// Build trajectory datasets (Parquet + manifest) from KITTI or CSV/TSV tables.
     #[command(subcommand)]
     Dataset(cmd::dataset::DatasetCommand),
+    /// Run a PPT study (experiments/*.toml) and write its report.
+    Experiment(cmd::experiment::ExperimentArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -58,6 +60,7 @@ fn main() -> std::process::ExitCode {
         Command::Track(c) => c.run(),
         Command::Train(c) => cmd::train::run(c),
         Command::Dataset(c) => c.run(),
+        Command::Experiment(c) => c.run(),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod eval_detections;
 pub mod eval_forecast;
 pub mod eval_tracking;
+pub mod experiment;
 pub mod import;
 pub mod kitti_tracking;
 pub mod sim;

@@ -1,0 +1,148 @@
+//! Labels and pseudo-labels from KITTI tracking: human labels of the labelled sequences (train
+//! split, with a validation split by sequence), PC3T tracks, and our trackers run on the
+//! PointRCNN detections, all in the `map` frame. Pseudo-labels come from every sequence except
+//! the validation ones (labels are not needed to make them).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use ppt_dataset::{kitti_objects_to_tracks, KittiTrackSource, State, Track, TrajectoryTable};
+use ppt_geometry::{Detection, StampNs};
+use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS};
+use ppt_tracking::{Tracker, TrackerConfig};
+
+use crate::study::data::SeedData;
+use crate::ExperimentError;
+
+/// Source name of PointRCNN tracked by one of our trackers.
+pub fn pointrcnn_source(tracker: &str) -> String {
+    format!("pointrcnn+{tracker}")
+}
+
+/// Our tracker over a sequence's PointRCNN detections, as map-frame tracks.
+pub fn track_pointrcnn(
+    seq: &Sequence,
+    log: &str,
+    source: &str,
+    cfg: &TrackerConfig,
+) -> Result<TrajectoryTable, ExperimentError> {
+    let mut tracker = Tracker::new(cfg.clone()).map_err(|e| ExperimentError::Setup {
+        what: format!("tracker for {source}"),
+        detail: e.to_string(),
+    })?;
+    let mut tracks: BTreeMap<u64, Track> = BTreeMap::new();
+    let mut next = 0usize;
+    for (f, pose) in seq.poses.iter().enumerate() {
+        let frame = u32::try_from(f).unwrap_or(u32::MAX);
+        let mut dets = Vec::new();
+        while let Some(o) = seq.detections.get(next).filter(|o| o.frame <= frame) {
+            next += 1;
+            if o.frame != frame {
+                continue;
+            }
+            if let (Some(class), Some(score)) = (o.kind.object_class(), o.score) {
+                dets.push(Detection {
+                    bbox: seq.calib.cam_box_to_base(&o.cam).transformed(pose),
+                    class,
+                    score,
+                });
+            }
+        }
+        let stamp = f as StampNs * FRAME_PERIOD_NS;
+        for t in tracker.step(stamp, &dets).tracks {
+            tracks
+                .entry(t.id)
+                .or_insert_with(|| Track {
+                    source: source.to_string(),
+                    log: log.to_string(),
+                    track_id: i64::try_from(t.id).unwrap_or(i64::MAX),
+                    class: t.class,
+                    states: Vec::new(),
+                })
+                .states
+                .push(State {
+                    stamp_ns: stamp,
+                    x: t.bbox.center.x,
+                    y: t.bbox.center.y,
+                    z: t.bbox.center.z,
+                    yaw: t.bbox.yaw,
+                    l: t.bbox.size.x,
+                    w: t.bbox.size.y,
+                    h: t.bbox.size.z,
+                    vx: t.velocity.x,
+                    vy: t.velocity.y,
+                    score: t.score,
+                });
+        }
+    }
+    Ok(TrajectoryTable {
+        tracks: tracks.into_values().collect(),
+    })
+}
+
+/// Loads KITTI: labels of the labelled sequences split into train and `val_sequences`, and the
+/// pseudo-labels (PC3T and `trackers` on PointRCNN) of every non-validation sequence.
+pub fn build_kitti(
+    root: &Path,
+    val_sequences: &[u32],
+    trackers: &[(String, TrackerConfig)],
+) -> Result<SeedData, ExperimentError> {
+    let kitti = KittiRoot::new(root);
+    let setup = |what: String| {
+        move |e: ppt_kitti::KittiError| ExperimentError::Setup {
+            what,
+            detail: e.to_string(),
+        }
+    };
+    let mut data = SeedData::default();
+    for id in kitti.sequences().map_err(setup(format!(
+        "listing KITTI sequences in {}",
+        root.display()
+    )))? {
+        let seq = kitti
+            .load_sequence(id)
+            .map_err(setup(format!("loading KITTI sequence {id:04}")))?;
+        let log = format!("{id:04}");
+        let val = val_sequences.contains(&id);
+        data.ego.insert(
+            log.clone(),
+            seq.poses
+                .iter()
+                .enumerate()
+                .map(|(f, p)| {
+                    let v = p.translation.vector;
+                    (f as StampNs * FRAME_PERIOD_NS, [v.x, v.y])
+                })
+                .collect(),
+        );
+        if let Some(labels) = KittiTrackSource::Labels.objects(&seq) {
+            let gt = kitti_objects_to_tracks(&seq, labels, KittiTrackSource::Labels.name());
+            if val {
+                data.val_gt.extend(gt);
+            } else {
+                data.train_gt.extend(gt);
+            }
+        }
+        let pseudo = if val {
+            &mut data.val_tracks
+        } else {
+            &mut data.pseudo
+        };
+        if let Some(pc3t) = KittiTrackSource::Pc3t.objects(&seq) {
+            pseudo
+                .entry(KittiTrackSource::Pc3t.name().to_string())
+                .or_default()
+                .extend(kitti_objects_to_tracks(
+                    &seq,
+                    pc3t,
+                    KittiTrackSource::Pc3t.name(),
+                ));
+        }
+        for (name, cfg) in trackers {
+            let source = pointrcnn_source(name);
+            let table = track_pointrcnn(&seq, &log, &source, cfg)?;
+            pseudo.entry(source).or_default().extend(table);
+        }
+    }
+    Ok(data)
+}

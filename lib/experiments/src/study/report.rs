@@ -1,0 +1,139 @@
+//! Writing a study: `report.md` (tables in the paper's layout, gains in %, noise flags),
+//! `results.json` (every per-seed number and the configuration) and one text-free PNG per table
+//! (first column, mean ± std per row, rows in table order).
+
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use crate::study::config::StudyConfig;
+use crate::study::run::StudyResult;
+use crate::study::table::Table;
+use crate::ExperimentError;
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> ExperimentError {
+    ExperimentError::Setup {
+        what: format!("writing {}", path.display()),
+        detail: e.to_string(),
+    }
+}
+
+/// Bar chart of a table's first column: one bar per row (mean) with a ±std whisker.
+pub fn plot_table(path: &Path, table: &Table) -> Result<(), ExperimentError> {
+    let cells: Vec<(f64, f64)> = table
+        .cells
+        .iter()
+        .filter_map(|r| r.first())
+        .map(|c| (c.mean(), c.std()))
+        .filter(|(m, _)| m.is_finite())
+        .collect();
+    let top = cells
+        .iter()
+        .map(|(m, s)| m + s)
+        .fold(0.0f64, f64::max)
+        .max(1e-6)
+        * 1.1;
+    let root = BitMapBackend::new(path, (640, 400)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| io_err(path, e))?;
+    let n = cells.len().max(1) as f64;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(20)
+        .build_cartesian_2d(0.0..n, 0.0..top)
+        .map_err(|e| io_err(path, e))?;
+    let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+    for (i, (m, s)) in cells.iter().enumerate() {
+        let x = i as f64;
+        let colour = palette[i % palette.len()];
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x + 0.15, 0.0), (x + 0.85, *m)],
+                colour.mix(0.6).filled(),
+            )))
+            .map_err(|e| io_err(path, e))?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(x + 0.5, (m - s).max(0.0)), (x + 0.5, m + s)],
+                BLACK.stroke_width(2),
+            )))
+            .map_err(|e| io_err(path, e))?;
+    }
+    root.present().map_err(|e| io_err(path, e))?;
+    Ok(())
+}
+
+/// Writes the report into `dir` and returns the paths written.
+pub fn write_report(
+    dir: &Path,
+    cfg: &StudyConfig,
+    quick: bool,
+    result: &StudyResult,
+    seconds: f64,
+) -> Result<Vec<PathBuf>, ExperimentError> {
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    let mut written = Vec::new();
+    let mut md = format!(
+        "# {}{}\n\nSeeds: {:?} (simulated worlds, label subsets and initialisations are drawn from \
+         each; KITTI data is the same for every seed). Forecaster: {} Hz, {} past / {} future \
+         steps, d_model {}, {} modes, {} epochs (finetuning {} epochs at lr x{}). Wall time {:.0} s.\n\n",
+        cfg.name,
+        if quick { " (quick)" } else { "" },
+        cfg.seeds,
+        cfg.forecast.hz,
+        cfg.forecast.past_steps,
+        cfg.forecast.future_steps,
+        cfg.forecast.d_model,
+        cfg.forecast.modes,
+        cfg.forecast.epochs,
+        cfg.forecast.finetune_epochs,
+        cfg.forecast.finetune_lr_scale,
+        seconds,
+    );
+    if let Some(sim) = &cfg.sim {
+        md += &format!(
+            "Simulated data: scenarios {:?}, {} s per world, {} training + {} validation worlds per \
+             scenario and seed, detectors {:?}, trackers {:?}.\n\n",
+            sim.scenarios, sim.seconds, sim.train_worlds, sim.val_worlds, sim.detectors, sim.trackers
+        );
+    }
+    if let Some(k) = &cfg.kitti {
+        md += &format!(
+            "KITTI: labelled train sequences minus validation sequences {:?}; pseudo-labels from \
+             PC3T and {:?} on PointRCNN over every non-validation sequence.\n\n",
+            k.val_sequences, k.trackers
+        );
+    }
+    for (i, t) in result.tables.iter().enumerate() {
+        let png = dir.join(format!("table{}.png", i + 1));
+        plot_table(&png, t)?;
+        md += &t.markdown();
+        md += &format!(
+            "\n![{}](table{}.png) (bars: `{}` per row, in table order; whiskers ±1 std)\n\n",
+            t.title,
+            i + 1,
+            t.columns.first().map_or("", String::as_str)
+        );
+        written.push(png);
+    }
+    if !result.notes.is_empty() {
+        md += "## Data\n\n";
+        for n in &result.notes {
+            md += &format!("- {n}\n");
+        }
+    }
+    let report = dir.join("report.md");
+    std::fs::write(&report, md).map_err(|e| io_err(&report, e))?;
+    written.push(report);
+    let json = dir.join("results.json");
+    let value = serde_json::json!({
+        "config": cfg,
+        "quick": quick,
+        "wall_time_s": seconds,
+        "tables": result.tables,
+        "notes": result.notes,
+        "extra": result.extra,
+    });
+    let text = serde_json::to_string_pretty(&value).map_err(|e| io_err(&json, e))?;
+    std::fs::write(&json, text).map_err(|e| io_err(&json, e))?;
+    written.push(json);
+    Ok(written)
+}
