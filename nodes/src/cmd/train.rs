@@ -154,16 +154,24 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         &cfg,
         &mut |p| {
             match p {
-        Progress::Step { done, total, loss } => {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-            bar.set_message(format!("{loss:.3}"));
-        }
-        Progress::Epoch(e) => bar.println(format!(
+                Progress::Step { done, total, loss } => {
+                    bar.set_length(total as u64);
+                    bar.set_position(done as u64);
+                    bar.set_message(format!("{loss:.3}"));
+                }
+                Progress::Epoch(e) => {
+                    let line = format!(
             "epoch {:>3}: train loss {:.3}  val minADE6 {:.3} m  minFDE6 {:.3} m  lr {:.2e}  {:.0} samples/s",
             e.epoch, e.train_loss, e.val_min_ade, e.val_min_fde, e.lr, e.samples_per_s
-        )),
-    }
+        );
+                    // A hidden bar (no terminal) drops println, so logs get the line on stderr.
+                    if bar.is_hidden() {
+                        eprintln!("{line}");
+                    } else {
+                        bar.println(line);
+                    }
+                }
+            }
         },
     )?;
     bar.finish_and_clear();
