@@ -24,6 +24,13 @@ impl BagCommand {
                 let reader = BagReader::open(&bag)
                     .with_context(|| format!("opening bag {}", bag.display()))?;
                 print!("{}", reader.info());
+                // Topics whose type this build has no definition for are listed, and every ppt
+                // command that reads bags skips them.
+                for topic in reader.topics() {
+                    if ppt_msgs::registry::lookup(&topic.ros_type).is_none() {
+                        println!("Unknown type (skipped by ppt): {} [{}]", topic.name, topic.ros_type);
+                    }
+                }
                 for problem in reader.problems() {
                     eprintln!("warning: {problem}");
                 }

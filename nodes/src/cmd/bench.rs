@@ -9,6 +9,8 @@ pub enum BenchCommand {
     Tracker(super::bench_tracker::BenchTrackerArgs),
     /// Forecaster inference latency (1 and 64 agents) and training samples/s.
     Forecaster(super::bench_forecaster::BenchForecasterArgs),
+    /// Simulator agent-steps per second per scenario.
+    Sim(super::bench_sim::BenchSimArgs),
 }
 
 impl BenchCommand {
@@ -17,6 +19,7 @@ impl BenchCommand {
         match self {
             BenchCommand::Tracker(a) => a.run(),
             BenchCommand::Forecaster(a) => super::bench_forecaster::run(a),
+            BenchCommand::Sim(a) => a.run(),
         }
     }
 }
