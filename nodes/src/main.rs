@@ -4,6 +4,7 @@
 mod bagio;
 mod cmd;
 mod convert;
+mod stages;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +37,10 @@ enum Command {
     Sim(cmd::sim::SimArgs),
     /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
     Track(cmd::kitti_tracking::TrackArgs),
+    /// Run one pipeline stage as a ROS 2 node (detections, tracker, echo) with --ros-args.
+    Node(cmd::node::NodeArgs),
+    /// Publish a bag's topics on DDS with their original timing.
+    Play(cmd::play::PlayArgs),
     /// Train (pretrain or finetune) the motion forecaster on trajectory datasets.
     Train(cmd::train::TrainArgs),
     /// Build trajectory datasets (Parquet + manifest) from KITTI or CSV/TSV tables.
@@ -58,6 +63,8 @@ fn main() -> std::process::ExitCode {
         Command::Bench(c) => c.run(),
         Command::Sim(c) => c.run(),
         Command::Track(c) => c.run(),
+        Command::Node(c) => c.run(),
+        Command::Play(c) => c.run(),
         Command::Train(c) => cmd::train::run(c),
         Command::Dataset(c) => c.run(),
         Command::Experiment(c) => c.run(),

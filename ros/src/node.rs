@@ -74,6 +74,15 @@ impl RawPublisher {
         &self.topic
     }
 
+    /// Waits until every matched reliable subscription acknowledged everything written, at
+    /// most `max_wait`; `false` on timeout. A publisher that exits right after its last write
+    /// would otherwise lose samples a subscriber had not yet received.
+    pub fn wait_for_acks(&self, max_wait: Duration) -> bool {
+        self.writer
+            .wait_for_acknowledgments(max_wait)
+            .unwrap_or(false)
+    }
+
     /// Number of subscriptions currently matched, from the writer's status events.
     pub fn matched(&self) -> usize {
         while let Some(status) = self.writer.try_recv_status() {

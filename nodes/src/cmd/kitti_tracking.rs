@@ -18,15 +18,24 @@ const FRAME_NS: StampNs = 100_000_000;
 /// Arguments of `ppt track` in KITTI mode.
 #[derive(Args)]
 pub struct TrackArgs {
+    /// Bag mode: bag(s) with /detections and /tf to track into --out (see `track_bag`).
+    #[arg(conflicts_with_all = ["kitti", "kitti_out"])]
+    pub bags: Vec<PathBuf>,
+    /// Bag mode: output bag directory (a folder of bags with --all).
+    #[arg(long, requires = "bags")]
+    pub out: Option<PathBuf>,
+    /// Bag mode: track several bags in parallel, one output bag per input under --out.
+    #[arg(long, requires = "bags")]
+    pub all: bool,
     /// KITTI tracking data folder (detections, calib, oxts), e.g. ../shared/data/kitti.
-    #[arg(long)]
-    pub kitti: PathBuf,
+    #[arg(long, required_unless_present = "bags")]
+    pub kitti: Option<PathBuf>,
     /// Sequences to track (comma-separated); default: every sequence with detections.
     #[arg(long, value_delimiter = ',')]
     pub seqs: Vec<u32>,
     /// Folder for the KITTI result files (`NNNN.txt`, one per sequence).
-    #[arg(long)]
-    pub kitti_out: PathBuf,
+    #[arg(long, required_unless_present = "bags")]
+    pub kitti_out: Option<PathBuf>,
     /// Tracker configuration TOML; default: the shipped configs/tracker/ab3dmot.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -35,19 +44,23 @@ pub struct TrackArgs {
 impl TrackArgs {
     /// Tracks the sequences in parallel (one tracker per sequence) and writes the results.
     pub fn run(self) -> Result<()> {
+        let (Some(kitti), Some(kitti_out)) = (&self.kitti, &self.kitti_out) else {
+            let out = self.out.as_deref().context("bag mode needs --out DIR")?;
+            return super::track_bag::run(&self.bags, out, self.config.as_deref(), self.all);
+        };
         let cfg = match &self.config {
             Some(p) => TrackerConfig::from_file(p)?,
             None => TrackerConfig::ab3dmot()?,
         };
-        let root = KittiRoot::new(&self.kitti);
+        let root = KittiRoot::new(kitti);
         let seqs = if self.seqs.is_empty() {
             root.sequences()
-                .with_context(|| format!("listing sequences in {}", self.kitti.display()))?
+                .with_context(|| format!("listing sequences in {}", kitti.display()))?
         } else {
             self.seqs.clone()
         };
-        std::fs::create_dir_all(&self.kitti_out)
-            .with_context(|| format!("creating {}", self.kitti_out.display()))?;
+        std::fs::create_dir_all(kitti_out)
+            .with_context(|| format!("creating {}", kitti_out.display()))?;
         tracing::info!(config = %cfg.name, hash = %cfg.stable_hash(), "tracking {} sequences", seqs.len());
         let bar = ProgressBar::new(seqs.len() as u64);
         bar.set_style(
@@ -57,7 +70,7 @@ impl TrackArgs {
         let results: Vec<Result<(u32, usize)>> = seqs
             .par_iter()
             .map(|&seq| {
-                let r = track_one(&root, seq, &cfg, &self.kitti_out);
+                let r = track_one(&root, seq, &cfg, kitti_out);
                 bar.inc(1);
                 r.map(|n| (seq, n))
             })

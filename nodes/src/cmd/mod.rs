@@ -14,5 +14,8 @@ pub mod eval_tracking;
 pub mod experiment;
 pub mod import;
 pub mod kitti_tracking;
+pub mod node;
+pub mod play;
 pub mod sim;
+pub mod track_bag;
 pub mod train;

@@ -1,0 +1,12 @@
+//! Transport-free pipeline stages. Each stage turns input messages into output messages with
+//! `handle_*` methods and keeps counters; `ppt node` feeds them from DDS, `ppt track BAG` from
+//! a bag, and an in-process runner can chain them with channels. Adding a stage is a module
+//! here plus an arm in `cmd/node.rs`.
+
+pub mod counters;
+pub mod detections;
+pub mod tracker;
+
+pub use counters::Counters;
+pub use detections::{DetectionFrame, DetectionsConfig, DetectionsStage, InputFormat};
+pub use tracker::{TrackerStage, TrackerStageConfig};

@@ -1,0 +1,336 @@
+//! Multi-process pipeline over DDS: `ppt play` of a small `ppt sim` bag -> `ppt node
+//! detections` -> `ppt node tracker` -> `ppt node echo` (recording `/tracks`), each a separate
+//! process, all inside one `scripts/netns` loopback-only namespace.
+//!
+//! Checks: the live tracks equal the offline `ppt track BAG` tracks stamp by stamp (reliable
+//! QoS is lossless); a node killed and restarted does not take its peers down; malformed
+//! payloads are counted in the diagnostics line and dropped while the node keeps working.
+
+#[path = "dds_support.rs"]
+mod support;
+
+use std::collections::BTreeMap;
+
+use ppt_msgs::tf2_msgs::TFMessage;
+use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_msgs::RosMessage;
+use ppt_rosbag::{BagWriter, TopicInfo, WriterOptions};
+use support::*;
+
+const NODES: &str = r#"
+$PPT node echo --ros-args -p output:=$T/live -p idle_timeout_s:=4.0 -p diagnostics_period_s:=1.0 >$T/echo.log 2>&1 &
+E=$!
+$PPT node tracker --ros-args -p diagnostics_period_s:=1.0 >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true -p diagnostics_period_s:=1.0 >$T/det.log 2>&1 &
+D=$!
+"#;
+
+fn sim(dir: &std::path::Path, seconds: &str) -> std::path::PathBuf {
+    let bag = dir.join("sim");
+    ppt_ok(&[
+        "sim",
+        "--scenario",
+        "highway",
+        "--seconds",
+        seconds,
+        "--seed",
+        "11",
+        "--detectors",
+        "pointrcnn_kitti",
+        "--out",
+        bag.to_str().unwrap_or_default(),
+    ]);
+    bag
+}
+
+#[test]
+fn dds_pipeline_gives_the_offline_tracks() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_pipeline_gives_the_offline_tracks") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let bag = sim(t, "6");
+    let offline = t.join("offline");
+    ppt_ok(&[
+        "track",
+        bag.to_str().unwrap(),
+        "--out",
+        offline.to_str().unwrap(),
+    ]);
+    let script = format!(
+        "{NODES}
+$PPT play $T/sim --clock --rate 3 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
+P=$?
+wait $E
+kill -TERM $TR $D
+wait $TR; TRC=$?
+wait $D; DC=$?
+echo play=$P tracker=$TRC detections=$DC
+"
+    );
+    let out = in_netns(&script, t, 150);
+    let logs = format!(
+        "stdout: {}\nstderr: {}\nplay:\n{}\ndetections:\n{}\ntracker:\n{}\necho:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+        log(t, "play.log"),
+        log(t, "det.log"),
+        log(t, "tracker.log"),
+        log(t, "echo.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 tracker=0 detections=0"),
+        "{logs}"
+    );
+    let want = tracks(&offline);
+    let got = tracks(&t.join("live"));
+    assert_eq!(want.len(), 60, "offline: one /tracks per frame");
+    assert!(
+        want.iter().map(|m| m.objects.len()).sum::<usize>() > 60,
+        "the drive should have tracks"
+    );
+    let by_stamp = |v: &[ppt_msgs::autoware_perception_msgs::TrackedObjects]| {
+        v.iter()
+            .map(|m| (stamp(m), m.clone()))
+            .collect::<BTreeMap<_, _>>()
+    };
+    let (want, got) = (by_stamp(&want), by_stamp(&got));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "live and offline frames differ\n{logs}"
+    );
+    for (s, w) in &want {
+        assert_eq!(got.get(s), Some(w), "tracks at {s} ns differ");
+    }
+}
+
+#[test]
+fn dds_killed_node_restarts_without_crashing_peers() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_killed_node_restarts_without_crashing_peers") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let bag = sim(t, "8");
+    let last_stamp = {
+        let offline = t.join("offline");
+        ppt_ok(&[
+            "track",
+            bag.to_str().unwrap(),
+            "--out",
+            offline.to_str().unwrap(),
+        ]);
+        tracks(&offline).iter().map(stamp).max().unwrap_or(0)
+    };
+    let script = format!(
+        "{NODES}
+$PPT play $T/sim --clock --rate 2 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1 &
+PL=$!
+sleep 3.5
+kill -KILL $D
+sleep 0.5
+$PPT node detections --ros-args -p use_sim_time:=true >$T/det2.log 2>&1 &
+D2=$!
+wait $PL; P=$?
+kill -0 $TR; ALIVE=$?
+wait $E
+kill -TERM $TR $D2
+wait $TR; TRC=$?
+wait $D2; DC=$?
+echo play=$P alive=$ALIVE tracker=$TRC detections=$DC
+"
+    );
+    let out = in_netns(&script, t, 150);
+    let logs = format!(
+        "stdout: {}\nplay:\n{}\ntracker:\n{}\ndetections (restarted):\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "play.log"),
+        log(t, "tracker.log"),
+        log(t, "det2.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 alive=0 tracker=0 detections=0"),
+        "{logs}"
+    );
+    let live = tracks(&t.join("live"));
+    let stamps: Vec<i64> = live.iter().map(stamp).collect();
+    // Frames before the kill and frames after the restart both reached the recorder.
+    assert!(
+        stamps
+            .first()
+            .is_some_and(|&s| s < last_stamp - 4_000_000_000),
+        "{stamps:?}\n{logs}"
+    );
+    assert!(
+        stamps.last().is_some_and(|&s| s == last_stamp),
+        "{stamps:?}\n{logs}"
+    );
+    assert!(
+        stamps.len() < 80,
+        "the gap while the node was down has no frames: {stamps:?}"
+    );
+}
+
+#[test]
+fn dds_malformed_payloads_are_counted_and_dropped() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_malformed_payloads_are_counted_and_dropped") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    // A bag of three malformed payloads followed by a valid transform and frame.
+    let stamp0: i64 = 1_767_225_600_000_000_000;
+    {
+        let mut w = BagWriter::create(t.join("bad"), WriterOptions::default()).unwrap();
+        let topic = |name: &str, info: ppt_msgs::TypeInfo| {
+            let mut i = TopicInfo::new(name, info.ros_type, info.definition);
+            i.type_hash = Some(info.type_hash.to_string());
+            i
+        };
+        let det = w
+            .add_topic(&topic("/detections/valid/primary", Detection3DArray::INFO))
+            .unwrap();
+        let tf = w.add_topic(&topic("/tf", TFMessage::INFO)).unwrap();
+        let t0 = stamp0 as u64;
+        for (i, garbage) in [
+            vec![0x00, 0x01, 0x00, 0x00, 0xff, 0xff, 0xff, 0x7f],
+            vec![0x00, 0x01, 0x00, 0x00, 0x01],
+            vec![
+                0x00, 0x01, 0x00, 0x00, 0x05, 0, 0, 0, b'a', b'b', b'c', b'd', 0xff, 0, 0, 0,
+            ],
+        ]
+        .iter()
+        .enumerate()
+        {
+            w.write(det, t0 + i as u64, garbage).unwrap();
+        }
+        let time = ppt_msgs::builtin_interfaces::Time {
+            sec: (stamp0 / 1_000_000_000) as i32,
+            nanosec: 0,
+        };
+        let header = ppt_msgs::std_msgs::Header {
+            stamp: time,
+            frame_id: "map".into(),
+        };
+        let mut transform = ppt_msgs::geometry_msgs::TransformStamped {
+            header: header.clone(),
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        transform.transform.translation.x = 1.0;
+        let tf_msg = TFMessage {
+            transforms: vec![transform],
+        };
+        w.write(tf, t0 + 10, &ppt_msgs::cdr::to_bytes(&tf_msg).unwrap())
+            .unwrap();
+        let frame = Detection3DArray {
+            header: ppt_msgs::std_msgs::Header {
+                frame_id: "base_link".into(),
+                ..header
+            },
+            detections: vec![],
+        };
+        w.write(det, t0 + 11, &ppt_msgs::cdr::to_bytes(&frame).unwrap())
+            .unwrap();
+        w.finish().unwrap();
+    }
+    let script = "
+$PPT node tracker --ros-args -p diagnostics_period_s:=0.3 >$T/tracker.log 2>&1 &
+TR=$!
+$PPT play $T/bad --wait-subscribers 1 --start-delay 1 >$T/play.log 2>&1
+P=$?
+sleep 1.5
+kill -0 $TR; ALIVE=$?
+kill -TERM $TR
+wait $TR; TRC=$?
+echo play=$P alive=$ALIVE tracker=$TRC
+";
+    let out = in_netns(script, t, 90);
+    let tracker = log(t, "tracker.log");
+    let logs = format!(
+        "stdout: {}\nplay:\n{}\ntracker:\n{tracker}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "play.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 alive=0 tracker=0"),
+        "{logs}"
+    );
+    // A periodic line (not only the final one) already showed the count.
+    let lines: Vec<&str> = tracker
+        .lines()
+        .filter(|l| l.contains("dropped malformed_cdr=3"))
+        .collect();
+    assert!(lines.len() >= 2, "{logs}");
+    assert!(
+        tracker.contains("received /detections/valid/primary=4 /tf=1; published /tracks=1"),
+        "{logs}"
+    );
+}
+
+#[test]
+fn dds_cyclone_publisher_gets_tracks_back() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_cyclone_publisher_gets_tracks_back") {
+        return;
+    }
+    let python = std::env::var("PPT_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| root().join(".venv/bin/python"));
+    let has_cyclone = std::process::Command::new(&python)
+        .args(["-c", "import cyclonedds.domain"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_cyclone {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "cyclonedds is not importable by {} under CI",
+            python.display()
+        );
+        println!(
+            "SKIP dds_cyclone_publisher_gets_tracks_back: no cyclonedds in {}",
+            python.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let script = format!(
+        "
+$PPT node tracker >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p max_age_s:=0.0 -p max_future_s:=1.0e9 >$T/det.log 2>&1 &
+D=$!
+{} {} 20 >$T/cyclone.log 2>&1
+C=$?
+kill -TERM $TR $D
+wait $TR; TRC=$?
+wait $D; DC=$?
+echo cyclone=$C tracker=$TRC detections=$DC
+",
+        python.display(),
+        root().join("tests/interop/cyclone_pipeline.py").display()
+    );
+    let out = in_netns(&script, t, 120);
+    let logs = format!(
+        "stdout: {}\ncyclone:\n{}\ntracker:\n{}\ndetections:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "cyclone.log"),
+        log(t, "tracker.log"),
+        log(t, "det.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("cyclone=0 tracker=0 detections=0"),
+        "{logs}"
+    );
+    assert!(
+        log(t, "cyclone.log").contains("received 20 tracks frames"),
+        "{logs}"
+    );
+}
