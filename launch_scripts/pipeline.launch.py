@@ -45,8 +45,8 @@ def nodes(context):
         actions.append(
             ExecuteProcess(
                 cmd=[ppt, "play", bag, "--clock", "--rate", rate,
-                     "--topics", "/tf,/tf_static,/detections",
-                     "--wait-subscribers", "1", "--start-delay", "1",
+                     "--topics", "/tf,/detections",
+                     "--wait-subscribers", "1", "--start-delay", "2",
                      "--", "-r", f"/detections:={detections_topic}"],
                 name="play",
                 output="screen",

@@ -48,8 +48,8 @@ pids+=("$!")
 pids+=("$!")
 
 if [ -n "$bag" ]; then
-    "$PPT" play "$bag" --clock --rate "$rate" --topics /tf,/tf_static,/detections \
-        --wait-subscribers 1 --start-delay 1 &
+    "$PPT" play "$bag" --clock --rate "$rate" --topics /tf,/detections \
+        --wait-subscribers 1 --start-delay 2 &
     player=$!
     wait "$player"
     if [ -n "$record" ]; then wait "$recorder" || true; fi

@@ -243,7 +243,7 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
     let script = "
 $PPT node tracker --ros-args -p diagnostics_period_s:=0.3 >$T/tracker.log 2>&1 &
 TR=$!
-$PPT play $T/bad --wait-subscribers 1 --start-delay 1 >$T/play.log 2>&1
+$PPT play $T/bad --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
 P=$?
 sleep 1.5
 kill -0 $TR; ALIVE=$?
