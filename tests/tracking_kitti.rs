@@ -1,8 +1,43 @@
-//! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000 and 0005 with
-//! PointRCNN detections: the Car metrics stay above floors a little below what was measured
-//! (sAMOTA 81.3, MOTA 76.4, MOTP 79.4 with configs/tracker/ab3dmot.toml).
+//! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000, 0005 (Car) and
+//! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
+//! was measured with configs/tracker/ab3dmot.toml (Car sAMOTA 85.9, MOTA 76.4, MOTP 79.3;
+//! Pedestrian sAMOTA 91.2, MOTA 86.8, MOTP 51.8). Also `ppt eval tracking` on bags: a `ppt sim`
+//! ground truth against itself, and against a copy perturbed in known ways.
 
 mod common;
+
+use std::path::Path;
+
+use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+use ppt_msgs::{cdr, RosMessage};
+use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
+
+/// (sAMOTA, MOTA, MOTP, FP, FN, IDS) of one class in an `--json` output.
+fn metrics(v: &serde_json::Value, class: &str) -> (f64, f64, f64, u64, u64, u64) {
+    let r = &v[class];
+    let c = &r["clear"];
+    let n = |k: &str| c[k].as_u64().unwrap();
+    let n_gt = n("num_gt") as f64;
+    let mota = 1.0 - (n("fn_") + n("fp") + n("id_switches")) as f64 / n_gt;
+    let motp = c["similarity_sum"].as_f64().unwrap() / n("tp") as f64;
+    (
+        r["samota"].as_f64().unwrap(),
+        mota,
+        motp,
+        n("fp"),
+        n("fn_"),
+        n("id_switches"),
+    )
+}
+
+fn eval_json(args: &[&str], json: &Path) -> serde_json::Value {
+    let mut all = vec!["eval", "tracking", "--json", json.to_str().unwrap()];
+    all.extend_from_slice(args);
+    let out = common::ppt(&all);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("sAMOTA"), "{table}");
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
 
 #[test]
 fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
@@ -11,49 +46,152 @@ fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
     };
     let out = tempfile::tempdir().unwrap();
     let tracks = out.path().join("tracks");
-    let json = out.path().join("eval.json");
     let data = data.to_str().unwrap();
+    let seqs = "0,5,17";
     common::ppt(&[
         "track",
         "--kitti",
         data,
         "--seqs",
-        "0,5",
+        seqs,
         "--kitti-out",
         tracks.to_str().unwrap(),
     ]);
-    assert!(tracks.join("0000.txt").exists() && tracks.join("0005.txt").exists());
-    let table = common::ppt(&[
-        "eval",
-        "tracking",
-        "--data",
-        data,
-        "--tracks",
-        tracks.to_str().unwrap(),
-        "--seqs",
-        "0,5",
-        "--classes",
-        "car",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    let table = String::from_utf8_lossy(&table.stdout);
-    assert!(table.contains("sAMOTA") && table.contains("car"), "{table}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let car = &v["car"];
-    let samota = car["samota"].as_f64().unwrap();
-    let c = &car["clear"];
-    let n_gt = c["num_gt"].as_f64().unwrap();
-    let mota = 1.0
-        - (c["fn_"].as_f64().unwrap()
-            + c["fp"].as_f64().unwrap()
-            + c["id_switches"].as_f64().unwrap())
-            / n_gt;
-    let motp = c["similarity_sum"].as_f64().unwrap() / c["tp"].as_f64().unwrap();
+    assert!(tracks.join("0000.txt").exists() && tracks.join("0017.txt").exists());
+    let v = eval_json(
+        &[
+            "--data",
+            data,
+            "--tracks",
+            tracks.to_str().unwrap(),
+            "--seqs",
+            seqs,
+        ],
+        &out.path().join("eval.json"),
+    );
+    let n_gt = |class: &str| v[class]["clear"]["num_gt"].as_u64().unwrap();
+    assert!(n_gt("car") > 1000 && n_gt("pedestrian") > 500, "{v}");
+    let (samota, mota, motp, ..) = metrics(&v, "car");
     eprintln!("car sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");
-    assert!(n_gt > 1000.0, "ground truth not loaded: {n_gt}");
-    assert!(samota >= 0.78, "sAMOTA {samota}");
-    assert!(mota >= 0.73, "MOTA {mota}");
-    assert!(motp >= 0.76, "MOTP {motp}");
+    assert!(samota >= 0.84, "car sAMOTA {samota}");
+    assert!(mota >= 0.74, "car MOTA {mota}");
+    assert!(motp >= 0.77, "car MOTP {motp}");
+    let (samota, mota, motp, ..) = metrics(&v, "pedestrian");
+    eprintln!("pedestrian sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");
+    assert!(samota >= 0.89, "pedestrian sAMOTA {samota}");
+    assert!(mota >= 0.84, "pedestrian MOTA {mota}");
+    assert!(motp >= 0.50, "pedestrian MOTP {motp}");
+}
+
+/// What the perturbation did to the car ground truth: (boxes moved away, identity switches).
+#[derive(Debug, Default)]
+struct Perturbed {
+    moved: u64,
+    switched: u64,
+}
+
+/// Copies `/ground_truth` of `src` to `/tracks` of a new bag `dst`: every 10th frame, cars with
+/// an id divisible by 3 are lifted 10 m (a miss and a false positive each); from frame 15 on,
+/// cars with `id % 4 == 1` get a new id. The devkit counts that as a switch where the object's
+/// last appearance before frame 15 and its first one after were both matched (not lifted).
+fn perturbed_copy(src: &Path, dst: &Path) -> Perturbed {
+    let car = ppt_geometry::ObjectClass::Car.label();
+    let reader = BagReader::open(src).unwrap();
+    let mut writer = BagWriter::create(dst, WriterOptions::default()).unwrap();
+    let mut info = TopicInfo::new(
+        "/tracks",
+        TrackedObjects::ROS_TYPE,
+        TrackedObjects::definition(),
+    );
+    info.type_hash = Some(TrackedObjects::type_hash().to_string());
+    let topic = writer.add_topic(&info).unwrap();
+    let mut p = Perturbed::default();
+    // id -> whether its latest appearance before frame 15 was lifted.
+    let mut before: std::collections::BTreeMap<u64, bool> = Default::default();
+    let mut renumbered = std::collections::BTreeSet::new();
+    for (frame, raw) in reader.messages(&["/ground_truth"]).enumerate() {
+        let raw = raw.unwrap();
+        let mut msg: TrackedObjects = cdr::from_bytes(&raw.data).unwrap();
+        for o in &mut msg.objects {
+            if !o.classification.iter().any(|c| c.label == car) {
+                continue;
+            }
+            let id = u64::from_be_bytes(o.object_id.uuid[8..].try_into().unwrap());
+            let lifted = frame % 10 == 0 && id % 3 == 0;
+            if lifted {
+                o.kinematics.pose_with_covariance.pose.position.z += 10.0;
+                p.moved += 1;
+            }
+            if frame < 15 {
+                before.insert(id, lifted);
+            } else if id % 4 == 1 {
+                // A lifted first appearance hides the change from the devkit's switch rule.
+                if renumbered.insert(id) && before.get(&id) == Some(&false) && !lifted {
+                    p.switched += 1;
+                }
+                o.object_id.uuid[8..].copy_from_slice(&(id + 1_000_000).to_be_bytes());
+            }
+        }
+        writer
+            .write(topic, raw.log_time_ns, &cdr::to_bytes(&msg).unwrap())
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    p
+}
+
+#[test]
+fn bag_ground_truth_against_itself_and_a_perturbed_copy() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("sim");
+    common::ppt(&[
+        "sim",
+        "--scenario",
+        "urban",
+        "--seconds",
+        "6",
+        "--seed",
+        "5",
+        "--agents",
+        "30",
+        "--out",
+        bag.to_str().unwrap(),
+    ]);
+    let bag_s = bag.to_str().unwrap();
+    let json = dir.path().join("self.json");
+    let v = eval_json(
+        &[
+            "--gt",
+            bag_s,
+            "--tracks",
+            bag_s,
+            "--tracks-topic",
+            "/ground_truth",
+        ],
+        &json,
+    );
+    for class in ["car", "pedestrian"] {
+        let n_gt = v[class]["clear"]["num_gt"].as_u64().unwrap();
+        assert!(n_gt > 50, "{class}: only {n_gt} ground-truth boxes");
+        let (samota, mota, motp, fp, fn_, ids) = metrics(&v, class);
+        assert_eq!((fp, fn_, ids), (0, 0, 0), "{class}");
+        assert!((samota - 1.0).abs() < 1e-12 && (mota - 1.0).abs() < 1e-12);
+        assert!((motp - 1.0).abs() < 1e-9, "{class} MOTP {motp}");
+    }
+
+    let tracks = dir.path().join("perturbed");
+    let p = perturbed_copy(&bag, &tracks);
+    assert!(p.moved > 0 && p.switched > 0, "{p:?}");
+    let v = eval_json(
+        &["--gt", bag_s, "--tracks", tracks.to_str().unwrap()],
+        &dir.path().join("perturbed.json"),
+    );
+    let (_, mota, _, fp, fn_, ids) = metrics(&v, "car");
+    assert_eq!((fp, fn_, ids), (p.moved, p.moved, p.switched));
+    let n_gt = v["car"]["clear"]["num_gt"].as_u64().unwrap() as f64;
+    let expect = 1.0 - (2 * p.moved + p.switched) as f64 / n_gt;
+    assert!((mota - expect).abs() < 1e-12, "MOTA {mota} vs {expect}");
+    // Pedestrians were not touched.
+    let (samota, mota, ..) = metrics(&v, "pedestrian");
+    assert!((samota - 1.0).abs() < 1e-12 && (mota - 1.0).abs() < 1e-12);
 }
