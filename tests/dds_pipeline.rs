@@ -208,7 +208,8 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
         .iter()
         .enumerate()
         {
-            w.write(det, t0 + i as u64, garbage).unwrap();
+            // 300 ms apart, so each is published on its own.
+            w.write(det, t0 + i as u64 * 300_000_000, garbage).unwrap();
         }
         let time = ppt_msgs::builtin_interfaces::Time {
             sec: (stamp0 / 1_000_000_000) as i32,
@@ -227,8 +228,12 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
         let tf_msg = TFMessage {
             transforms: vec![transform],
         };
-        w.write(tf, t0 + 10, &ppt_msgs::cdr::to_bytes(&tf_msg).unwrap())
-            .unwrap();
+        w.write(
+            tf,
+            t0 + 1_000_000_000,
+            &ppt_msgs::cdr::to_bytes(&tf_msg).unwrap(),
+        )
+        .unwrap();
         let frame = Detection3DArray {
             header: ppt_msgs::std_msgs::Header {
                 frame_id: "base_link".into(),
@@ -236,13 +241,18 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
             },
             detections: vec![],
         };
-        w.write(det, t0 + 11, &ppt_msgs::cdr::to_bytes(&frame).unwrap())
-            .unwrap();
+        w.write(
+            det,
+            t0 + 1_100_000_000,
+            &ppt_msgs::cdr::to_bytes(&frame).unwrap(),
+        )
+        .unwrap();
         w.finish().unwrap();
     }
     let script = "
 $PPT node tracker --ros-args -p diagnostics_period_s:=0.3 >$T/tracker.log 2>&1 &
 TR=$!
+sleep 2
 $PPT play $T/bad --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
 P=$?
 sleep 1.5

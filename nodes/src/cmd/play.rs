@@ -44,6 +44,10 @@ pub struct PlayArgs {
     /// Seconds to wait after the subscribers matched (lets the rest of the graph match too).
     #[arg(long, default_value_t = 0.0)]
     pub start_delay: f64,
+    /// Seconds to stay up after the last message (after acknowledgments), so late
+    /// retransmissions can still be answered before the writers go away.
+    #[arg(long, default_value_t = 1.0)]
+    pub linger: f64,
     /// ROS arguments (--ros-args ...), e.g. remaps of the played topics.
     #[arg(last = true, allow_hyphen_values = true)]
     pub ros_args: Vec<String>,
@@ -119,6 +123,9 @@ impl PlayArgs {
                     p.topic()
                 ));
             }
+        }
+        if self.linger > 0.0 && self.linger.is_finite() {
+            std::thread::sleep(Duration::from_secs_f64(self.linger));
         }
         node.log_diagnostics("");
         node.info(&format!("played {total} messages"));
