@@ -35,6 +35,8 @@ enum Command {
     Bench(cmd::bench::BenchCommand),
     /// Simulate a drive with a suite of detectors and write it as a bag.
     Sim(cmd::sim::SimArgs),
+    /// Run detections -> tracker -> forecaster -> recorder in one process over a bag.
+    Run(cmd::run::RunArgs),
     /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
     Track(cmd::kitti_tracking::TrackArgs),
     /// Run one pipeline stage as a ROS 2 node (detections, tracker, echo) with --ros-args.
@@ -62,6 +64,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(c) => c.run(),
         Command::Bench(c) => c.run(),
         Command::Sim(c) => c.run(),
+        Command::Run(c) => c.run(),
         Command::Track(c) => c.run(),
         Command::Node(c) => c.run(),
         Command::Play(c) => c.run(),

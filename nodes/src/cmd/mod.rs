@@ -16,6 +16,7 @@ pub mod import;
 pub mod kitti_tracking;
 pub mod node;
 pub mod play;
+pub mod run;
 pub mod sim;
 pub mod track_bag;
 pub mod train;

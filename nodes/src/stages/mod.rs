@@ -5,6 +5,8 @@
 
 pub mod counters;
 pub mod detections;
+pub mod forecaster;
+pub mod recorder;
 pub mod tracker;
 
 pub use counters::Counters;

@@ -1,0 +1,220 @@
+//! The `forecaster` stage: `TrackedObjects` in `map` in, `PredictedObjects` out, with K
+//! `PredictedPath`s per object (`confidence` = mode probability, `time_step` = the model's step).
+//!
+//! The stage keeps each track's recent states (the model's past window) and forecasts every
+//! track present in a frame from its past only, with a learned model or constant velocity.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::Vector3;
+use ppt_dataset::{State, Track};
+use ppt_forecast::{
+    live_scene, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
+    ModelForecaster, SampleConfig,
+};
+use ppt_geometry::pose_from_xyz_yaw;
+use ppt_msgs::autoware_perception_msgs::{
+    PredictedObject, PredictedObjectKinematics, PredictedObjects, PredictedPath, TrackedObjects,
+};
+use ppt_msgs::builtin_interfaces::Duration;
+
+use super::Counters;
+use crate::convert::{self, pose_msg};
+
+/// What forecasts.
+pub enum ForecastBackend {
+    /// One mode with probability 1 (the baseline).
+    ConstantVelocity,
+    /// A trained model.
+    Model(Box<ForecastModel>),
+}
+
+/// The stage.
+pub struct ForecasterStage {
+    backend: ForecastBackend,
+    sample: SampleConfig,
+    /// Recent states per track id, oldest first, with the track's class and latest message.
+    history: BTreeMap<u64, Track>,
+    counters: Counters,
+}
+
+impl ForecasterStage {
+    /// A constant-velocity stage with the default windows (2 s past, 3 s future at 10 Hz).
+    pub fn constant_velocity() -> Self {
+        Self::new(ForecastBackend::ConstantVelocity, SampleConfig::default())
+    }
+
+    /// A stage around the model saved in `dir` (windows as it was trained).
+    pub fn from_model_dir(dir: &Path) -> anyhow::Result<Self> {
+        let (model, saved) = load_model(dir)?;
+        Ok(Self::new(
+            ForecastBackend::Model(Box::new(model)),
+            saved.sample,
+        ))
+    }
+
+    fn new(backend: ForecastBackend, sample: SampleConfig) -> Self {
+        Self {
+            backend,
+            sample,
+            history: BTreeMap::new(),
+            counters: Counters::default(),
+        }
+    }
+
+    /// Frames in/out, forecasts made and drops by reason so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Forecasts every object of one frame of tracks.
+    pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> Vec<PredictedObjects> {
+        self.counters.inc("frames_in");
+        let stamp = convert::stamp_of(&msg.header.stamp);
+        let window_ns = self.sample.step_ns() * (self.sample.past_steps as i64 + 1);
+        let mut ids = BTreeMap::new();
+        for object in &msg.objects {
+            let state = match convert::tracked_state_of(object) {
+                Ok(s) => s,
+                Err(e) => {
+                    self.counters.inc(super::detections::reason_of(&e));
+                    continue;
+                }
+            };
+            let track = self.history.entry(state.id).or_insert_with(|| Track {
+                source: "live".into(),
+                log: "live".into(),
+                track_id: state.id as i64,
+                class: state.class,
+                states: Vec::new(),
+            });
+            if track.states.last().is_some_and(|s| s.stamp_ns >= stamp) {
+                // A repeated or older stamp for this track: the tracker reset; start it over.
+                track.states.clear();
+                self.counters.inc("history_reset");
+            }
+            let b = &state.bbox;
+            track.states.push(State {
+                stamp_ns: stamp,
+                x: b.center.x,
+                y: b.center.y,
+                z: b.center.z,
+                yaw: b.yaw,
+                l: b.size.x,
+                w: b.size.y,
+                h: b.size.z,
+                vx: state.velocity.x,
+                vy: state.velocity.y,
+                score: state.score,
+            });
+            track.states.retain(|s| s.stamp_ns > stamp - window_ns);
+            ids.insert(state.id as i64, (object, state.bbox.center.z));
+        }
+        // Forget tracks not seen within the past window.
+        self.history.retain(|_, t| {
+            t.states
+                .last()
+                .is_some_and(|s| s.stamp_ns > stamp - window_ns)
+        });
+
+        let present: Vec<Track> = self
+            .history
+            .values()
+            .filter(|t| ids.contains_key(&t.track_id))
+            .cloned()
+            .collect();
+        let scene = live_scene("live", &present, stamp, &self.sample);
+        let forecasts = match &self.backend {
+            ForecastBackend::ConstantVelocity => ConstantVelocity {
+                sample: self.sample,
+            }
+            .forecast(std::slice::from_ref(&scene)),
+            ForecastBackend::Model(model) => ModelForecaster {
+                model,
+                sample: self.sample,
+                batch_scenes: 1,
+            }
+            .forecast(std::slice::from_ref(&scene)),
+        };
+        let forecasts = match forecasts {
+            Ok(mut f) => f.pop().unwrap_or_default(),
+            Err(e) => {
+                tracing::warn!("forecast failed at {stamp} ns: {e}");
+                self.counters.inc("forecast_error");
+                Vec::new()
+            }
+        };
+        let step = Duration {
+            sec: 0,
+            nanosec: u32::try_from(self.sample.step_ns()).unwrap_or(u32::MAX),
+        };
+        let objects: Vec<PredictedObject> = forecasts
+            .iter()
+            .filter_map(|f| {
+                ids.get(&f.track_id)
+                    .map(|(o, z)| predicted_object(o, f, *z, &step))
+            })
+            .collect();
+        self.counters.add("objects_forecast", objects.len() as u64);
+        self.counters.add(
+            "objects_skipped_short_past",
+            (msg.objects.len() - objects.len()) as u64,
+        );
+        self.counters.inc("frames_out");
+        vec![PredictedObjects {
+            header: msg.header.clone(),
+            objects,
+        }]
+    }
+}
+
+/// One object's forecast as a `PredictedObject`: the tracked state plus one path per mode, in
+/// `map`, each pose heading along its path.
+fn predicted_object(
+    tracked: &ppt_msgs::autoware_perception_msgs::TrackedObject,
+    f: &AgentForecast,
+    z: f64,
+    step: &Duration,
+) -> PredictedObject {
+    let paths = f
+        .modes
+        .iter()
+        .zip(&f.probabilities)
+        .map(|(mode, p)| {
+            let mut prev = [f.origin.x, f.origin.y];
+            let path = mode
+                .iter()
+                .map(|local| {
+                    let [x, y] = f.origin.to_map(*local);
+                    let d = Vector3::new(x - prev[0], y - prev[1], 0.0);
+                    let yaw = if d.norm() > 1e-3 {
+                        d.y.atan2(d.x)
+                    } else {
+                        f.origin.yaw
+                    };
+                    prev = [x, y];
+                    pose_msg(&pose_from_xyz_yaw(x, y, z, yaw))
+                })
+                .collect();
+            PredictedPath {
+                path,
+                time_step: step.clone(),
+                confidence: *p as f32,
+            }
+        })
+        .collect();
+    let k = &tracked.kinematics;
+    PredictedObject {
+        object_id: tracked.object_id.clone(),
+        existence_probability: tracked.existence_probability,
+        classification: tracked.classification.clone(),
+        kinematics: PredictedObjectKinematics {
+            initial_pose_with_covariance: k.pose_with_covariance.clone(),
+            initial_twist_with_covariance: k.twist_with_covariance.clone(),
+            initial_acceleration_with_covariance: k.acceleration_with_covariance.clone(),
+            predicted_paths: paths,
+        },
+        shape: tracked.shape.clone(),
+    }
+}
