@@ -88,14 +88,38 @@ fn unknown_types_are_listed_not_fatal() {
     let bag_dir = dir.path().join("mixed");
     let mut writer = BagWriter::create(&bag_dir, WriterOptions::default()).unwrap();
     let known = writer
-        .add_topic(&TopicInfo::new("/clock", "rosgraph_msgs/msg/Clock", ppt_msgs::rosgraph_msgs::Clock::definition()))
+        .add_topic(&TopicInfo::new(
+            "/clock",
+            "rosgraph_msgs/msg/Clock",
+            ppt_msgs::rosgraph_msgs::Clock::definition(),
+        ))
         .unwrap();
-    let unknown = writer.add_topic(&TopicInfo::new("/weird", "acme_msgs/msg/Widget", "int32 spin")).unwrap();
-    writer.write(known, 10, &cdr::to_bytes(&ppt_msgs::rosgraph_msgs::Clock::default()).unwrap()).unwrap();
-    writer.write(unknown, 11, &[0, 1, 0, 0, 7, 0, 0, 0]).unwrap();
+    let unknown = writer
+        .add_topic(&TopicInfo::new(
+            "/weird",
+            "acme_msgs/msg/Widget",
+            "int32 spin",
+        ))
+        .unwrap();
+    writer
+        .write(
+            known,
+            10,
+            &cdr::to_bytes(&ppt_msgs::rosgraph_msgs::Clock::default()).unwrap(),
+        )
+        .unwrap();
+    writer
+        .write(unknown, 11, &[0, 1, 0, 0, 7, 0, 0, 0])
+        .unwrap();
     writer.finish().unwrap();
     let out = common::ppt(&["bag", "info", bag_dir.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("Unknown type (skipped by ppt): /weird [acme_msgs/msg/Widget]"), "{text}");
-    assert!(!text.contains("Unknown type (skipped by ppt): /clock"), "{text}");
+    assert!(
+        text.contains("Unknown type (skipped by ppt): /weird [acme_msgs/msg/Widget]"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("Unknown type (skipped by ppt): /clock"),
+        "{text}"
+    );
 }

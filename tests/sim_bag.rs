@@ -103,7 +103,19 @@ fn shipped_sample_is_what_the_documented_command_writes() {
     let sample = common::workspace_root().join("bags/sample_urban");
     let dir = tempfile::tempdir().unwrap();
     let fresh = dir.path().join("sample_urban");
-    common::ppt(&["sim", "--scenario", "urban", "--seconds", "30", "--seed", "1", "--agents", "30", "--out", fresh.to_str().unwrap()]);
+    common::ppt(&[
+        "sim",
+        "--scenario",
+        "urban",
+        "--seconds",
+        "30",
+        "--seed",
+        "1",
+        "--agents",
+        "30",
+        "--out",
+        fresh.to_str().unwrap(),
+    ]);
     assert!(
         mcap_bytes(&sample) == mcap_bytes(&fresh),
         "bags/sample_urban is stale: regenerate it with the command in the README"

@@ -105,7 +105,11 @@ mod tests {
 
     #[test]
     fn corners_of_rotated_box() {
-        let b = Box3::new(Point3::new(0.0, 0.0, 0.0), Vector3::new(2.0, 1.0, 1.0), FRAC_PI_2);
+        let b = Box3::new(
+            Point3::new(0.0, 0.0, 0.0),
+            Vector3::new(2.0, 1.0, 1.0),
+            FRAC_PI_2,
+        );
         let c = b.bev_corners();
         assert!((c[0][0] - -0.5).abs() < 1e-12 && (c[0][1] - 1.0).abs() < 1e-12);
     }

@@ -28,7 +28,10 @@ impl BagCommand {
                 // command that reads bags skips them.
                 for topic in reader.topics() {
                     if ppt_msgs::registry::lookup(&topic.ros_type).is_none() {
-                        println!("Unknown type (skipped by ppt): {} [{}]", topic.name, topic.ros_type);
+                        println!(
+                            "Unknown type (skipped by ppt): {} [{}]",
+                            topic.name, topic.ros_type
+                        );
                     }
                 }
                 for problem in reader.problems() {

@@ -21,12 +21,18 @@ pub struct BenchSimArgs {
 impl BenchSimArgs {
     /// Runs every scenario and prints a table.
     pub fn run(self) -> anyhow::Result<()> {
-        anyhow::ensure!(self.seconds.is_finite() && self.seconds > 0.0, "--seconds must be positive");
+        anyhow::ensure!(
+            self.seconds.is_finite() && self.seconds > 0.0,
+            "--seconds must be positive"
+        );
         let steps = (self.seconds / ppt_sim::FRAME_DT).round() as usize;
         println!("| scenario | moving agents | steps | wall s | agent-steps/s | x real time |");
         println!("|---|---|---|---|---|---|");
         for scenario in Scenario::ALL {
-            let config = ScenarioConfig { agents: Some(self.agents), ..ScenarioConfig::new(scenario, self.seed) };
+            let config = ScenarioConfig {
+                agents: Some(self.agents),
+                ..ScenarioConfig::new(scenario, self.seed)
+            };
             let t = measure_throughput(config, steps)?;
             println!(
                 "| {} | {} | {} | {:.2} | {:.0} | {:.1} |",
