@@ -100,7 +100,8 @@ fn noisy(rng: &mut ChaCha8Rng, p: [f64; 2], sigma: f64) -> [f64; 2] {
 /// A forecast of `m` at frame `k`: current position off by up to 1.5 m, five modes of growing
 /// error around the true continuation (continued with its velocity past its death).
 fn forecast(rng: &mut ChaCha8Rng, m: &Mover, k: usize, now: [f64; 2]) -> PredAgent {
-    let current = noisy(rng, now, rng.random_range(0.05..1.5));
+    let offset = rng.random_range(0.05..1.5);
+    let current = noisy(rng, now, offset);
     let truth: Vec<[f64; 2]> = (1..=STEPS)
         .map(|s| {
             m.at(k + s).unwrap_or([

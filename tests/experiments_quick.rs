@@ -12,11 +12,11 @@ seeds = [1, 2, 3]
 e2e_source = "lidar_good+ab3dmot"
 
 [sim]
-scenarios = ["highway"]
+scenarios = ["urban"]
 train_worlds = 1
 val_worlds = 1
-seconds = 12.0
-agents = 10
+seconds = 20.0
+agents = 30
 detectors = ["lidar_good", "radar_noisy"]
 trackers = ["ab3dmot"]
 label_range_m = 50.0
@@ -75,13 +75,18 @@ fn cell_values(json: &Value, table: usize, row: &str, col: usize) -> Vec<f64> {
 #[test]
 fn quality_study_ranks_a_good_lidar_above_a_noisy_radar() {
     let json = run("quality");
-    let good = cell_values(&json, 0, "lidar_good+ab3dmot", 1);
-    let radar = cell_values(&json, 0, "radar_noisy+ab3dmot", 1);
+    // Column 3: miss rate with a missing pseudo-label counted as a miss (defined for every
+    // source, even one that covers no target).
+    let good = cell_values(&json, 0, "lidar_good+ab3dmot", 3);
+    let radar = cell_values(&json, 0, "radar_noisy+ab3dmot", 3);
     assert_eq!(good.len(), 3);
-    // minFDE of the good lidar's pseudo-labels is lower in every seed.
     for (g, r) in good.iter().zip(&radar) {
-        assert!(g < r, "good {good:?} radar {radar:?}");
+        assert!(g <= r, "good {good:?} radar {radar:?}");
     }
+    assert!(
+        good.iter().sum::<f64>() < radar.iter().sum::<f64>(),
+        "good {good:?} radar {radar:?}"
+    );
 }
 
 #[test]

@@ -55,7 +55,7 @@ pub struct QualityRow {
     pub matched: usize,
     /// Matched targets whose pseudo-label also covers the whole future: the scored ones.
     pub covered: usize,
-    /// Mean ADE over covered targets, metres.
+    /// Mean ADE over covered targets, metres (NaN when none is covered).
     pub min_ade: f64,
     /// Mean FDE over covered targets, metres.
     pub min_fde: f64,
@@ -170,7 +170,8 @@ pub fn pseudo_label_quality(
             }
         }
     }
-    let n = row.covered.max(1) as f64;
+    // NaN, not 0, when nothing is covered: there is no error to average.
+    let n = row.covered as f64;
     row.min_ade = ade_sum / n;
     row.min_fde = fde_sum / n;
     row.miss_rate = misses as f64 / n;
