@@ -117,7 +117,7 @@ fn synthetic_scene(n: usize, frames: usize, seed: u64) -> Scenes {
     let side = (n as f64 * 400.0).sqrt();
     let agents: Vec<(Point3<f64>, Vector3<f64>, f64)> = (0..n)
         .map(|_| {
-            let yaw: f64 = rng.random_range(-3.14..3.14);
+            let yaw: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
             let speed = rng.random_range(0.0..15.0);
             (
                 Point3::new(

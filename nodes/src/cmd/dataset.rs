@@ -65,7 +65,7 @@ pub enum DatasetCommand {
 }
 
 fn write_clean(
-    out: &PathBuf,
+    out: &std::path::Path,
     table: &TrajectoryTable,
     provenance: Provenance,
 ) -> anyhow::Result<()> {

@@ -206,7 +206,13 @@ mod tests {
         assert_eq!(cmp.len(), KITTI_CLASSES.len() * 10);
         let bad: Vec<_> = cmp
             .iter()
-            .filter(|c| FITTED.contains(&c.figure) && !(c.relative_diff.abs() <= 0.2))
+            .filter(|c| {
+                FITTED.contains(&c.figure)
+                    && !matches!(
+                        c.relative_diff.abs().partial_cmp(&0.2),
+                        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+                    )
+            })
             .collect();
         assert!(bad.is_empty(), "figures off by more than 20%: {bad:#?}");
     }

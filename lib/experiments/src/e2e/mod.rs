@@ -378,7 +378,10 @@ fn accumulate(
 
 /// Computes mAP_f, ADE and FDE per category and profile over `frames`.
 pub fn evaluate(frames: &[E2eFrame], cfg: &E2eConfig) -> Result<E2eReport, ExperimentError> {
-    if cfg.thresholds_m.is_empty() || !(cfg.dt_s > 0.0) || cfg.horizon_steps == 0 {
+    if cfg.thresholds_m.is_empty()
+        || !(cfg.dt_s.is_finite() && cfg.dt_s > 0.0)
+        || cfg.horizon_steps == 0
+    {
         return Err(ExperimentError::InvalidInput {
             what: "e2e config needs thresholds, a positive dt and a horizon".into(),
         });
