@@ -3,7 +3,7 @@
 use ppt_dataset::Track;
 use ppt_geometry::StampNs;
 
-use crate::scene::{past_row, to_grid, Pose2, SampleConfig, Scene, SceneAgent, PAST_FEATURES};
+use crate::scene::{past_window, to_grid, Pose2, SampleConfig, Scene, SceneAgent};
 
 /// The scene at `t0_ns` of `tracks` (one log): each track with a state at `t0_ns` and at least
 /// `min_past_observed` observed past steps becomes an agent with `future: None`, nearest to the
@@ -22,20 +22,7 @@ pub fn live_scene(log: &str, tracks: &[Track], t0_ns: StampNs, cfg: &SampleConfi
             y: now.y,
             yaw: now.yaw,
         };
-        let mut rows = Vec::with_capacity(past as usize);
-        let mut mask = Vec::with_capacity(past as usize);
-        for k in (t0 - past + 1)..=t0 {
-            match grid.get(&k) {
-                Some(s) => {
-                    rows.push(past_row(&origin, s));
-                    mask.push(true);
-                }
-                None => {
-                    rows.push([0.0; PAST_FEATURES]);
-                    mask.push(false);
-                }
-            }
-        }
+        let (rows, mask) = past_window(&grid, &origin, t0, past);
         if mask.iter().filter(|m| **m).count() < cfg.min_past_observed {
             continue;
         }

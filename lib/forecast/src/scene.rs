@@ -141,7 +141,23 @@ pub(crate) fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
     g
 }
 
-pub(crate) fn past_row(origin: &Pose2, s: &State) -> [f32; PAST_FEATURES] {
+/// The `past` grid steps ending at `t0` in `origin`'s frame, with a mask of observed steps;
+/// missing steps are zero rows, never interpolated.
+pub(crate) fn past_window(
+    grid: &Grid<'_>,
+    origin: &Pose2,
+    t0: i64,
+    past: i64,
+) -> (Vec<[f32; PAST_FEATURES]>, Vec<bool>) {
+    ((t0 - past + 1)..=t0)
+        .map(|k| match grid.get(&k) {
+            Some(s) => (past_row(origin, s), true),
+            None => ([0.0; PAST_FEATURES], false),
+        })
+        .unzip()
+}
+
+fn past_row(origin: &Pose2, s: &State) -> [f32; PAST_FEATURES] {
     let [x, y] = origin.to_local(s.x, s.y);
     let dyaw = wrap_angle(s.yaw - origin.yaw);
     let (sn, c) = origin.yaw.sin_cos();
@@ -188,20 +204,7 @@ pub fn build_scenes(table: &TrajectoryTable, cfg: &SampleConfig) -> Vec<Scene> {
                     y: now.y,
                     yaw: now.yaw,
                 };
-                let mut rows = Vec::with_capacity(past as usize);
-                let mut mask = Vec::with_capacity(past as usize);
-                for k in (t0 - past + 1)..=t0 {
-                    match grid.get(&k) {
-                        Some(s) => {
-                            rows.push(past_row(&origin, s));
-                            mask.push(true);
-                        }
-                        None => {
-                            rows.push([0.0; PAST_FEATURES]);
-                            mask.push(false);
-                        }
-                    }
-                }
+                let (rows, mask) = past_window(grid, &origin, t0, past);
                 let observed = mask.iter().filter(|m| **m).count();
                 let future = if fut > 0 && observed >= cfg.min_past_observed {
                     ((t0 + 1)..=(t0 + fut))

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::Vector3;
-use ppt_dataset::{State, Track};
+use ppt_dataset::Track;
 use ppt_forecast::{
     live_scene, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
     ModelForecaster, SampleConfig,
@@ -94,20 +94,7 @@ impl ForecasterStage {
                 track.states.clear();
                 self.counters.inc("history_reset");
             }
-            let b = &state.bbox;
-            track.states.push(State {
-                stamp_ns: stamp,
-                x: b.center.x,
-                y: b.center.y,
-                z: b.center.z,
-                yaw: b.yaw,
-                l: b.size.x,
-                w: b.size.y,
-                h: b.size.z,
-                vx: state.velocity.x,
-                vy: state.velocity.y,
-                score: state.score,
-            });
+            track.states.push(super::dataset_state(stamp, &state));
             track.states.retain(|s| s.stamp_ns > stamp - window_ns);
             ids.insert(state.id as i64, (object, state.bbox.center.z));
         }

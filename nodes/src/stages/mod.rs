@@ -12,3 +12,25 @@ pub mod tracker;
 pub use counters::Counters;
 pub use detections::{DetectionFrame, DetectionsConfig, DetectionsStage, InputFormat};
 pub use tracker::{TrackerStage, TrackerStageConfig};
+
+/// A tracked state at `stamp` as a row of the trajectory dataset (the forecaster's history and
+/// the recorder's output share it).
+pub(crate) fn dataset_state(
+    stamp: ppt_geometry::StampNs,
+    s: &crate::convert::TrackedState,
+) -> ppt_dataset::State {
+    let b = &s.bbox;
+    ppt_dataset::State {
+        stamp_ns: stamp,
+        x: b.center.x,
+        y: b.center.y,
+        z: b.center.z,
+        yaw: b.yaw,
+        l: b.size.x,
+        w: b.size.y,
+        h: b.size.z,
+        vx: s.velocity.x,
+        vy: s.velocity.y,
+        score: s.score,
+    }
+}

@@ -13,7 +13,7 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use ppt_dataset::{write_dataset, Provenance, State, Track, TrajectoryTable};
+use ppt_dataset::{write_dataset, Provenance, Track, TrajectoryTable};
 use ppt_geometry::StampNs;
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 
@@ -121,20 +121,7 @@ impl RecorderStage {
                 self.counters.inc("stale_stamp");
                 continue;
             }
-            let b = &s.bbox;
-            track.states.push(State {
-                stamp_ns: stamp,
-                x: b.center.x,
-                y: b.center.y,
-                z: b.center.z,
-                yaw: b.yaw,
-                l: b.size.x,
-                w: b.size.y,
-                h: b.size.z,
-                vx: s.velocity.x,
-                vy: s.velocity.y,
-                score: s.score,
-            });
+            track.states.push(super::dataset_state(stamp, &s));
             self.counters.inc("rows");
         }
         Ok(())
