@@ -10,24 +10,13 @@ use ppt_msgs::{cdr, RosMessage};
 use ppt_rosbag::{BagSummary, BagWriter, RawMessage, TopicId, TopicInfo, WriterOptions};
 
 /// Offered QoS for latched topics such as `/tf_static` (transient local, keep last 1), so that
-/// `ros2 bag play` republishes them the way late subscribers expect.
-pub const LATCHED_QOS_YAML: &str = "\
-- history: keep_last
-  depth: 1
-  reliability: reliable
-  durability: transient_local
-  deadline:
-    sec: 9223372036
-    nsec: 854775807
-  lifespan:
-    sec: 9223372036
-    nsec: 854775807
-  liveliness: automatic
-  liveliness_lease_duration:
-    sec: 9223372036
-    nsec: 854775807
-  avoid_ros_namespace_conventions: false
-";
+/// `ros2 bag play` republishes them the way late subscribers expect: the bag layer's default
+/// profile with those two settings changed.
+pub fn latched_qos_yaml() -> String {
+    ppt_rosbag::DEFAULT_QOS_YAML
+        .replace("depth: 10", "depth: 1")
+        .replace("durability: volatile", "durability: transient_local")
+}
 
 /// A bag writer that takes messages rather than bytes.
 pub struct TypedBagWriter {

@@ -15,7 +15,7 @@ use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_rosbag::WriterOptions;
 use rayon::prelude::*;
 
-use crate::bagio::{TypedBagWriter, LATCHED_QOS_YAML};
+use crate::bagio::{latched_qos_yaml, TypedBagWriter};
 use crate::convert::{detection_array_msg, tracked_objects_msg, transform_msg, TrackedState};
 
 /// Which dataset to import.
@@ -166,7 +166,7 @@ fn import_sequence(root: &KittiRoot, seq: u32, out: &Path) -> anyhow::Result<Imp
         .map(|_| ground_truth_states(&sequence));
 
     let mut bag = TypedBagWriter::create(out, WriterOptions::default())?;
-    bag.add_topic_with_qos::<TFMessage>("/tf_static", LATCHED_QOS_YAML)?;
+    bag.add_topic_with_qos::<TFMessage>("/tf_static", &latched_qos_yaml())?;
     bag.write(
         "/tf_static",
         frame_stamp(0),

@@ -13,7 +13,7 @@ use ppt_sim::{
     builtin_names, DetectorProfile, GtObject, Scenario, ScenarioConfig, Simulation, FRAME_NS,
 };
 
-use crate::bagio::{TypedBagWriter, LATCHED_QOS_YAML};
+use crate::bagio::{latched_qos_yaml, TypedBagWriter};
 use crate::cmd::import::{BASE_FRAME, CAMERA_FRAME, MAP_FRAME};
 use crate::convert::{detection_array_msg, tracked_objects_msg, transform_msg, TrackedState};
 
@@ -100,7 +100,7 @@ impl SimArgs {
         let mut sim = Simulation::new(config, detectors)?;
         let frames = (self.seconds * 1e9 / FRAME_NS as f64).round() as usize;
         let mut bag = TypedBagWriter::create(&self.out, WriterOptions::default())?;
-        bag.add_topic_with_qos::<TFMessage>("/tf_static", LATCHED_QOS_YAML)?;
+        bag.add_topic_with_qos::<TFMessage>("/tf_static", &latched_qos_yaml())?;
         bag.write(
             "/tf_static",
             SIM_EPOCH_NS,
