@@ -9,7 +9,7 @@ use crate::scene::{past_window, to_grid, Pose2, SampleConfig, Scene, SceneAgent}
 /// `min_past_observed` observed past steps becomes an agent with `future: None`, nearest to the
 /// first such agent first, at most `max_agents`. Unlike [`crate::build_scenes`], which cuts
 /// training windows, this uses only the past, so it can run on a stream.
-pub fn live_scene(log: &str, tracks: &[Track], t0_ns: StampNs, cfg: &SampleConfig) -> Scene {
+pub fn live_scene(log: &str, tracks: &[&Track], t0_ns: StampNs, cfg: &SampleConfig) -> Scene {
     let step = cfg.step_ns().max(1);
     let past = cfg.past_steps.max(1) as i64;
     let t0 = (t0_ns as f64 / step as f64).round() as i64;

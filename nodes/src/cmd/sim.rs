@@ -89,7 +89,10 @@ impl SimArgs {
             None if detectors.iter().any(|(n, _)| n == DEFAULT_DETECTOR) => {
                 DEFAULT_DETECTOR.to_string()
             }
-            None => detectors[0].0.clone(),
+            None => detectors
+                .first()
+                .map(|(n, _)| n.clone())
+                .context("no detectors to simulate")?,
         };
 
         let config = ScenarioConfig {

@@ -105,11 +105,10 @@ impl ForecasterStage {
                 .is_some_and(|s| s.stamp_ns > stamp - window_ns)
         });
 
-        let present: Vec<Track> = self
+        let present: Vec<&Track> = self
             .history
             .values()
             .filter(|t| ids.contains_key(&t.track_id))
-            .cloned()
             .collect();
         let scene = live_scene("live", &present, stamp, &self.sample);
         let forecasts = match &self.backend {
