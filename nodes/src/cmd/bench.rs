@@ -11,6 +11,8 @@ pub enum BenchCommand {
     Forecaster(super::bench_forecaster::BenchForecasterArgs),
     /// Simulator agent-steps per second per scenario.
     Sim(super::bench_sim::BenchSimArgs),
+    /// The four nodes as processes over DDS on loopback: latency, CPU and drops per load.
+    Pipeline(super::bench_pipeline::BenchPipelineArgs),
 }
 
 impl BenchCommand {
@@ -20,6 +22,7 @@ impl BenchCommand {
             BenchCommand::Tracker(a) => a.run(),
             BenchCommand::Forecaster(a) => super::bench_forecaster::run(a),
             BenchCommand::Sim(a) => a.run(),
+            BenchCommand::Pipeline(a) => a.run(),
         }
     }
 }

@@ -36,6 +36,10 @@ pub struct ForecasterStage {
     sample: SampleConfig,
     /// Recent states per track id, oldest first, with the track's class and latest message.
     history: BTreeMap<u64, Track>,
+    /// Most paths published per object (most probable first); `None`: every mode.
+    max_modes: Option<usize>,
+    /// Most poses per published path; `None`: the whole forecast.
+    horizon_steps: Option<usize>,
     counters: Counters,
 }
 
@@ -59,8 +63,47 @@ impl ForecasterStage {
             backend,
             sample,
             history: BTreeMap::new(),
+            max_modes: None,
+            horizon_steps: None,
             counters: Counters::default(),
         }
+    }
+
+    /// The windows and rate the stage forecasts with.
+    pub fn sample(&self) -> &SampleConfig {
+        &self.sample
+    }
+
+    /// Forecasts at most `n` objects per frame (nearest to the first one first; default 64).
+    pub fn set_max_agents(&mut self, n: usize) {
+        self.sample.max_agents = n.max(1);
+    }
+
+    /// Publishes at most `modes` paths per object (the most probable first) and at most
+    /// `horizon_steps` poses per path; `None` keeps everything. Constant velocity forecasts
+    /// exactly `horizon_steps`; a model cannot forecast further than it was trained to.
+    pub fn set_output_limits(
+        &mut self,
+        modes: Option<usize>,
+        horizon_steps: Option<usize>,
+    ) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            modes != Some(0) && horizon_steps != Some(0),
+            "modes and horizon must be at least 1"
+        );
+        if let Some(steps) = horizon_steps {
+            match self.backend {
+                ForecastBackend::ConstantVelocity => self.sample.future_steps = steps,
+                ForecastBackend::Model(_) => anyhow::ensure!(
+                    steps <= self.sample.future_steps,
+                    "the model forecasts {} steps, fewer than the {steps} asked for",
+                    self.sample.future_steps
+                ),
+            }
+        }
+        self.max_modes = modes;
+        self.horizon_steps = horizon_steps;
+        Ok(())
     }
 
     /// Frames in/out, forecasts made and drops by reason so far.
@@ -135,11 +178,12 @@ impl ForecasterStage {
             sec: 0,
             nanosec: u32::try_from(self.sample.step_ns()).unwrap_or(u32::MAX),
         };
+        let limits = (self.max_modes, self.horizon_steps);
         let objects: Vec<PredictedObject> = forecasts
             .iter()
             .filter_map(|f| {
                 ids.get(&f.track_id)
-                    .map(|(o, z)| predicted_object(o, f, *z, &step))
+                    .map(|(o, z)| predicted_object(o, f, *z, &step, limits))
             })
             .collect();
         self.counters.add("objects_forecast", objects.len() as u64);
@@ -156,21 +200,30 @@ impl ForecasterStage {
 }
 
 /// One object's forecast as a `PredictedObject`: the tracked state plus one path per mode, in
-/// `map`, each pose heading along its path.
+/// `map`, each pose heading along its path; `(max_modes, horizon_steps)` limit what is kept.
 fn predicted_object(
     tracked: &ppt_msgs::autoware_perception_msgs::TrackedObject,
     f: &AgentForecast,
     z: f64,
     step: &Duration,
+    (max_modes, horizon_steps): (Option<usize>, Option<usize>),
 ) -> PredictedObject {
-    let paths = f
+    let mut modes: Vec<(&Vec<[f64; 2]>, f64)> = f
         .modes
         .iter()
-        .zip(&f.probabilities)
+        .zip(f.probabilities.iter().copied())
+        .collect();
+    if let Some(k) = max_modes {
+        modes.sort_by(|a, b| b.1.total_cmp(&a.1));
+        modes.truncate(k);
+    }
+    let paths = modes
+        .into_iter()
         .map(|(mode, p)| {
             let mut prev = [f.origin.x, f.origin.y];
             let path = mode
                 .iter()
+                .take(horizon_steps.unwrap_or(usize::MAX))
                 .map(|local| {
                     let [x, y] = f.origin.to_map(*local);
                     let d = Vector3::new(x - prev[0], y - prev[1], 0.0);
@@ -186,7 +239,7 @@ fn predicted_object(
             PredictedPath {
                 path,
                 time_step: step.clone(),
-                confidence: *p as f32,
+                confidence: p as f32,
             }
         })
         .collect();

@@ -1,0 +1,652 @@
+//! `ppt bench pipeline`: the four nodes (detections, tracker, forecaster, recorder) as separate
+//! `ppt node` processes over DDS on loopback, fed by `ppt play` from a simulated bag at 10 Hz,
+//! once per object count. A fifth process, `ppt node probe`, writes the receive time of every
+//! `/detections`, `/detections/valid/primary`, `/tracks` and `/predictions` message by header
+//! stamp; all processes share the machine's clock, so
+//!
+//! - end-to-end latency = probe receipt of `/predictions` - probe receipt of `/detections`,
+//! - tracker latency = probe receipt of `/tracks` - probe receipt of `/detections/valid/primary`
+//!   (one DDS hop plus the tracker's work),
+//!
+//! per stamp. Per-node CPU comes from `/proc/PID/stat` (utime + stime) sampled over the
+//! playback window; dropped messages compare what each publisher's final diagnostics line
+//! says it published with what each subscriber's says it received.
+//!
+//! DDS discovery is multicast, so the benchmark only ever runs inside a loopback-only network
+//! namespace: when started outside one it re-executes itself under `scripts/netns`, and it
+//! refuses to start any node if it still sees another interface.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+
+/// Set in the environment of the re-executed benchmark, so it never re-executes twice.
+const NETNS_MARK: &str = "PPT_BENCH_PIPELINE_IN_NETNS";
+/// Detector profile of the bench bags: the `lidar_good` profile with unlimited range and no
+/// occlusion losses, so nearly every simulated agent is detected in every frame.
+const BASE_PROFILE: &str = include_str!("../../../profiles/detectors/lidar_good.toml");
+/// Name of that profile (and of the `/detections/<name>` topic of the bags).
+const PROFILE_NAME: &str = "bench";
+/// DDS domain of the benchmark's processes (the namespace is private anyway).
+const DOMAIN: &str = "42";
+/// Topics the probe times.
+const T_DET: &str = "/detections";
+const T_VALID: &str = "/detections/valid/primary";
+const T_TRACKS: &str = "/tracks";
+const T_PRED: &str = "/predictions";
+
+/// Arguments of `ppt bench pipeline`.
+#[derive(Args)]
+pub struct BenchPipelineArgs {
+    /// Simulated agents (objects) of each run.
+    #[arg(long, value_delimiter = ',', default_value = "20,100,300")]
+    agents: Vec<usize>,
+    /// Seconds of each simulated drive (played at 10 Hz, in real time).
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f64,
+    /// Scenario of the simulated drives.
+    #[arg(long, default_value = "urban")]
+    scenario: String,
+    /// Forecaster model folder (default: constant velocity).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Keep-last depth of every reliable topic.
+    #[arg(long, default_value_t = 100)]
+    qos_depth: usize,
+    /// Working folder for bags, logs and probe files (default: a fresh temporary folder,
+    /// removed afterwards).
+    #[arg(long)]
+    work: Option<PathBuf>,
+    /// The `scripts/netns` launcher to re-execute under (default: the workspace's).
+    #[arg(long)]
+    netns: Option<PathBuf>,
+}
+
+/// One node process of a run.
+struct Proc {
+    name: &'static str,
+    child: Child,
+    log: PathBuf,
+}
+
+/// What one run measured.
+struct RunResult {
+    agents: usize,
+    frames: usize,
+    detections_per_frame: f64,
+    tracks_per_frame: f64,
+    e2e_ms: Option<[f64; 3]>,
+    frames_without_predictions: usize,
+    tracker_p99_ms: Option<f64>,
+    /// Per node: percent of one core over the playback window.
+    cpu: Vec<(&'static str, f64)>,
+    /// Per link `publisher topic -> subscriber`: messages lost.
+    drops: Vec<(String, u64)>,
+}
+
+impl BenchPipelineArgs {
+    /// Runs every object count and prints the table.
+    pub fn run(self) -> Result<()> {
+        if !only_loopback()? {
+            return self.reexec_in_netns();
+        }
+        anyhow::ensure!(
+            self.seconds.is_finite() && self.seconds >= 2.0,
+            "--seconds must be at least 2"
+        );
+        let work = match &self.work {
+            Some(w) => w.clone(),
+            None => std::env::temp_dir().join(format!("ppt-bench-pipeline-{}", std::process::id())),
+        };
+        std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+        let profile = work.join(format!("{PROFILE_NAME}.toml"));
+        std::fs::write(&profile, bench_profile())
+            .with_context(|| format!("writing {}", profile.display()))?;
+        let ppt = std::env::current_exe().context("finding the ppt binary")?;
+        let mut results = Vec::new();
+        for &n in &self.agents {
+            let dir = work.join(format!("agents_{n}"));
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir)
+                    .with_context(|| format!("clearing {}", dir.display()))?;
+            }
+            std::fs::create_dir_all(&dir)?;
+            eprintln!("bench pipeline: {n} agents ({})", dir.display());
+            results.push(
+                self.run_one(&ppt, &profile, &dir, n)
+                    .with_context(|| format!("run with {n} agents (logs in {})", dir.display()))?,
+            );
+        }
+        self.print(&results);
+        if self.work.is_none() {
+            std::fs::remove_dir_all(&work).ok();
+        }
+        Ok(())
+    }
+
+    fn reexec_in_netns(&self) -> Result<()> {
+        if std::env::var_os(NETNS_MARK).is_some() {
+            bail!("still not in a loopback-only network namespace after scripts/netns");
+        }
+        let netns = self
+            .netns
+            .clone()
+            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/netns"));
+        anyhow::ensure!(
+            netns.is_file(),
+            "this host has network interfaces besides loopback and {} is missing: run the \
+             benchmark as `scripts/netns ppt bench pipeline` (or pass --netns)",
+            netns.display()
+        );
+        eprintln!(
+            "bench pipeline: re-running inside a loopback-only namespace ({})",
+            netns.display()
+        );
+        let exe = std::env::current_exe().context("finding the ppt binary")?;
+        let status = Command::new(&netns)
+            .arg(exe)
+            .args(std::env::args_os().skip(1))
+            .env(NETNS_MARK, "1")
+            .status()
+            .with_context(|| format!("running {}", netns.display()))?;
+        anyhow::ensure!(
+            status.success(),
+            "the benchmark under {} failed ({status})",
+            netns.display()
+        );
+        Ok(())
+    }
+
+    fn run_one(&self, ppt: &Path, profile: &Path, dir: &Path, agents: usize) -> Result<RunResult> {
+        let bag = dir.join("bag");
+        let sim = Command::new(ppt)
+            .args(["sim", "--scenario", &self.scenario, "--seed", "1"])
+            .args(["--seconds", &self.seconds.to_string()])
+            .args(["--agents", &agents.to_string()])
+            .arg("--profile")
+            .arg(profile)
+            .args(["--default-detector", PROFILE_NAME, "--out"])
+            .arg(&bag)
+            .output()
+            .context("running ppt sim")?;
+        anyhow::ensure!(
+            sim.status.success(),
+            "ppt sim failed: {}",
+            String::from_utf8_lossy(&sim.stderr)
+        );
+
+        let depth = format!("qos_depth:={}", self.qos_depth);
+        let mut forecaster = vec!["max_agents:=1000000".to_string()];
+        if let Some(m) = &self.model {
+            forecaster.push(format!("model:={}", m.display()));
+        }
+        let csv = dir.join("probe.csv");
+        let dataset = dir.join("dataset");
+        let specs: Vec<(&'static str, Vec<String>)> = vec![
+            ("probe", vec![format!("output:={}", csv.display())]),
+            ("recorder", vec![format!("output:={}", dataset.display())]),
+            ("forecaster", forecaster),
+            ("tracker", vec![]),
+            ("detections", vec!["use_sim_time:=true".into()]),
+        ];
+        let mut procs = Vec::new();
+        for (name, params) in specs {
+            let log = dir.join(format!("{name}.log"));
+            let mut cmd = node_command(ppt, &log)?;
+            cmd.args(["node", name, "--ros-args", "-p", &depth]);
+            for p in params {
+                cmd.args(["-p", &p]);
+            }
+            let child = cmd
+                .spawn()
+                .with_context(|| format!("starting ppt node {name}"))?;
+            procs.push(Proc { name, child, log });
+        }
+        let play_log = dir.join("play.log");
+        let mut play = node_command(ppt, &play_log)?;
+        play.arg("play")
+            .arg(&bag)
+            .args(["--clock", "--topics", "/tf,/detections"])
+            .args(["--wait-subscribers", "1", "--start-delay", "3"])
+            .args(["--", "-p", &depth]);
+        let mut play = play.spawn().context("starting ppt play")?;
+
+        // Sample the nodes' CPU time until playback ends.
+        let pids: Vec<u32> = procs.iter().map(|p| p.child.id()).collect();
+        let mut samples: Vec<(i64, Vec<u64>)> = Vec::new();
+        let limit = Instant::now() + Duration::from_secs_f64(self.seconds + 60.0);
+        let play_status = loop {
+            samples.push((
+                wall_ns(),
+                pids.iter().map(|&p| cpu_ticks(p).unwrap_or(0)).collect(),
+            ));
+            if let Some(s) = play.try_wait()? {
+                break Some(s);
+            }
+            if Instant::now() > limit {
+                play.kill().ok();
+                play.wait().ok();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        // Let the last frames through the pipeline, then stop the nodes upstream first.
+        std::thread::sleep(Duration::from_millis(1500));
+        let mut stop_errors = Vec::new();
+        for name in ["detections", "tracker", "forecaster", "recorder", "probe"] {
+            if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
+                if let Err(e) = stop(p) {
+                    stop_errors.push(format!("{name}: {e:#}"));
+                }
+            }
+        }
+        match play_status {
+            Some(s) if s.success() => {}
+            other => bail!(
+                "ppt play did not finish cleanly ({other:?}):\n{}",
+                tail(&play_log)
+            ),
+        }
+        anyhow::ensure!(stop_errors.is_empty(), "{}", stop_errors.join("\n"));
+
+        let probe = read_probe(&csv)?;
+        let det = probe.get(T_DET).cloned().unwrap_or_default();
+        let frames = det.len();
+        anyhow::ensure!(
+            frames > 0,
+            "the probe saw no /detections:\n{}",
+            tail(&procs[0].log)
+        );
+        let latencies = |from: &str, to: &str| -> Vec<f64> {
+            let (Some(a), Some(b)) = (probe.get(from), probe.get(to)) else {
+                return Vec::new();
+            };
+            let mut v: Vec<f64> = a
+                .iter()
+                .filter_map(|(s, (t0, _))| b.get(s).map(|(t1, _)| (t1 - t0) as f64 * 1e-6))
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v
+        };
+        let e2e = latencies(T_DET, T_PRED);
+        let tracker = latencies(T_VALID, T_TRACKS);
+        // The playback window as the probe saw it, for the CPU figures.
+        let (t_first, t_last) = (
+            det.values().map(|(t, _)| *t).min().unwrap_or(0),
+            probe
+                .values()
+                .flat_map(|m| m.values().map(|(t, _)| *t))
+                .max()
+                .unwrap_or(0),
+        );
+        let cpu = cpu_over(&samples, t_first, t_last)
+            .into_iter()
+            .zip(&procs)
+            .map(|(c, p)| (p.name, c))
+            .collect();
+
+        let diag =
+            |log: &Path| parse_diagnostics(&std::fs::read_to_string(log).unwrap_or_default());
+        let play_diag = diag(&play_log);
+        let node_diag: BTreeMap<&str, Diag> =
+            procs.iter().map(|p| (p.name, diag(&p.log))).collect();
+        let get = |name: &str| node_diag.get(name).cloned().unwrap_or_default();
+        let (d, t, f) = (get("detections"), get("tracker"), get("forecaster"));
+        let links: [(&Diag, &str, &str); 8] = [
+            (&play_diag, T_DET, "detections"),
+            (&play_diag, T_DET, "probe"),
+            (&d, T_VALID, "tracker"),
+            (&d, T_VALID, "probe"),
+            (&t, T_TRACKS, "forecaster"),
+            (&t, T_TRACKS, "recorder"),
+            (&t, T_TRACKS, "probe"),
+            (&f, T_PRED, "probe"),
+        ];
+        let drops = links
+            .iter()
+            .map(|(from, topic, to)| {
+                let sent = from.published.get(*topic).copied().unwrap_or(0);
+                let got = get(to).received.get(*topic).copied().unwrap_or(0);
+                (format!("{topic} -> {to}"), sent.saturating_sub(got))
+            })
+            .collect();
+        Ok(RunResult {
+            agents,
+            frames,
+            detections_per_frame: mean_objects(&probe, T_DET),
+            tracks_per_frame: mean_objects(&probe, T_TRACKS),
+            frames_without_predictions: frames.saturating_sub(e2e.len()),
+            e2e_ms: (!e2e.is_empty()).then(|| {
+                [
+                    quantile(&e2e, 0.5),
+                    quantile(&e2e, 0.99),
+                    quantile(&e2e, 1.0),
+                ]
+            }),
+            tracker_p99_ms: (!tracker.is_empty()).then(|| quantile(&tracker, 0.99)),
+            cpu,
+            drops,
+        })
+    }
+
+    fn print(&self, results: &[RunResult]) {
+        println!(
+            "pipeline benchmark: detections -> tracker -> forecaster -> recorder as `ppt node` \
+             processes over DDS (loopback, private namespace), fed by `ppt play` at 10 Hz for {} s \
+             ({} scenario), forecaster {}, qos depth {}",
+            self.seconds,
+            self.scenario,
+            self.model
+                .as_ref()
+                .map(|m| m.display().to_string())
+                .unwrap_or_else(|| "constant velocity".into()),
+            self.qos_depth
+        );
+        println!(
+            "{:>7}{:>8}{:>9}{:>8}{:>10}{:>10}{:>10}{:>11}{:>9}{:>7}{:>7}{:>7}{:>7}",
+            "agents",
+            "det/fr",
+            "trk/fr",
+            "frames",
+            "e2e med",
+            "e2e p99",
+            "e2e max",
+            "trk p99",
+            "dropped",
+            "det%",
+            "trk%",
+            "fc%",
+            "rec%"
+        );
+        for r in results {
+            let ms = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+            let cpu = |n: &str| {
+                r.cpu
+                    .iter()
+                    .find(|(name, _)| *name == n)
+                    .map(|(_, c)| format!("{c:.1}"))
+                    .unwrap_or_else(|| "-".into())
+            };
+            let dropped: u64 = r.drops.iter().map(|(_, d)| d).sum();
+            println!(
+                "{:>7}{:>8.1}{:>9.1}{:>8}{:>10}{:>10}{:>10}{:>11}{:>9}{:>7}{:>7}{:>7}{:>7}",
+                r.agents,
+                r.detections_per_frame,
+                r.tracks_per_frame,
+                r.frames,
+                ms(r.e2e_ms.map(|e| e[0])),
+                ms(r.e2e_ms.map(|e| e[1])),
+                ms(r.e2e_ms.map(|e| e[2])),
+                ms(r.tracker_p99_ms),
+                dropped,
+                cpu("detections"),
+                cpu("tracker"),
+                cpu("forecaster"),
+                cpu("recorder"),
+            );
+        }
+        println!(
+            "latencies in ms (e2e: probe receipt of /detections to /predictions of the same stamp; \
+             trk: /detections/valid/primary to /tracks, one DDS hop included); CPU in % of one core \
+             over the playback window"
+        );
+        for r in results {
+            let lost: Vec<String> = r
+                .drops
+                .iter()
+                .filter(|(_, d)| *d > 0)
+                .map(|(l, d)| format!("{l}: {d}"))
+                .collect();
+            if !lost.is_empty() || r.frames_without_predictions > 0 {
+                println!(
+                    "  {} agents: {} frame(s) without predictions; lost {}",
+                    r.agents,
+                    r.frames_without_predictions,
+                    if lost.is_empty() {
+                        "none".into()
+                    } else {
+                        lost.join(", ")
+                    }
+                );
+            }
+        }
+    }
+}
+
+/// Whether this process sees no network interface but loopback (`/proc/self/net/dev` lists
+/// the interfaces of the calling process's namespace).
+fn only_loopback() -> Result<bool> {
+    let text =
+        std::fs::read_to_string("/proc/self/net/dev").context("reading /proc/self/net/dev")?;
+    Ok(text
+        .lines()
+        .skip(2)
+        .filter_map(|l| l.split(':').next())
+        .all(|name| name.trim() == "lo"))
+}
+
+/// The bench detector profile: `lidar_good` without range or occlusion limits.
+fn bench_profile() -> String {
+    BASE_PROFILE
+        .lines()
+        .map(|l| {
+            let key = l.split('=').next().unwrap_or("").trim();
+            match key {
+                "max_range_m" | "recall_range_half_m" => format!("{key} = 100000.0"),
+                "occlusion_half" => format!("{key} = 1.0"),
+                "occlusion_width" => format!("{key} = 0.001"),
+                _ => l.to_string(),
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// `ppt ARGS` with the benchmark's ROS environment, stdout and stderr to `log`.
+fn node_command(ppt: &Path, log: &Path) -> Result<Command> {
+    let file = File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    let mut cmd = Command::new(ppt);
+    cmd.env("ROS_DOMAIN_ID", DOMAIN)
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("PPT_LOG", "info,rustdds=warn,ros2_client=warn")
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(file.try_clone()?)
+        .stderr(file);
+    Ok(cmd)
+}
+
+/// SIGTERM to a node, then up to 15 s for it to finish its outputs (SIGKILL after that).
+fn stop(p: &mut Proc) -> Result<()> {
+    if p.child.try_wait()?.is_none() {
+        let status = Command::new("kill")
+            .args(["-TERM", &p.child.id().to_string()])
+            .status()
+            .context("running kill")?;
+        anyhow::ensure!(status.success(), "kill -TERM failed");
+    }
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        if let Some(s) = p.child.try_wait()? {
+            anyhow::ensure!(s.success(), "exited with {s}:\n{}", tail(&p.log));
+            return Ok(());
+        }
+        if Instant::now() > deadline {
+            p.child.kill().ok();
+            p.child.wait().ok();
+            bail!("did not stop within 15 s of SIGTERM:\n{}", tail(&p.log));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn tail(log: &Path) -> String {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(20)..].join("\n")
+}
+
+fn wall_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .ok()
+        .and_then(|d| i64::try_from(d.as_nanos()).ok())
+        .unwrap_or(0)
+}
+
+/// utime + stime of a process, in clock ticks.
+fn cpu_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+fn clock_ticks_per_s() -> f64 {
+    Command::new("getconf")
+        .arg("CLK_TCK")
+        .output()
+        .ok()
+        .and_then(|o| {
+            String::from_utf8_lossy(&o.stdout)
+                .trim()
+                .parse::<f64>()
+                .ok()
+        })
+        .filter(|t| *t > 0.0)
+        .unwrap_or(100.0)
+}
+
+/// Percent of one core each process used between `from` and `to` (wall ns), from the samples
+/// nearest outside that window.
+fn cpu_over(samples: &[(i64, Vec<u64>)], from: i64, to: i64) -> Vec<f64> {
+    let start = samples
+        .iter()
+        .rev()
+        .find(|(t, _)| *t <= from)
+        .or(samples.first());
+    let end = samples.iter().find(|(t, _)| *t >= to).or(samples.last());
+    let (Some((t0, a)), Some((t1, b))) = (start, end) else {
+        return Vec::new();
+    };
+    let secs = (t1 - t0) as f64 * 1e-9;
+    let tick = clock_ticks_per_s();
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| {
+            if secs > 0.0 {
+                b.saturating_sub(*a) as f64 / tick / secs * 100.0
+            } else {
+                f64::NAN
+            }
+        })
+        .collect()
+}
+
+/// Probe CSV as topic -> stamp -> (first receive time, objects).
+type ProbeTimes = BTreeMap<String, BTreeMap<i64, (i64, u64)>>;
+
+fn read_probe(csv: &Path) -> Result<ProbeTimes> {
+    let text =
+        std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
+    let mut out = ProbeTimes::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(topic), Some(Ok(stamp)), Some(Ok(recv))) = (
+            f.first(),
+            f.get(1).map(|s| s.parse::<i64>()),
+            f.get(2).map(|s| s.parse::<i64>()),
+        ) else {
+            bail!("bad probe line {line:?}");
+        };
+        let objects = f.get(4).and_then(|s| s.parse().ok()).unwrap_or(0);
+        out.entry(topic.to_string())
+            .or_default()
+            .entry(stamp)
+            .or_insert((recv, objects));
+    }
+    Ok(out)
+}
+
+/// Mean objects per message the probe saw on `topic`.
+fn mean_objects(probe: &ProbeTimes, topic: &str) -> f64 {
+    match probe.get(topic) {
+        Some(m) if !m.is_empty() => {
+            m.values().map(|(_, n)| *n as f64).sum::<f64>() / m.len() as f64
+        }
+        _ => f64::NAN,
+    }
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * q).round() as usize;
+    sorted.get(i).copied().unwrap_or(f64::NAN)
+}
+
+/// Counts of a final diagnostics line.
+#[derive(Debug, Clone, Default)]
+struct Diag {
+    received: BTreeMap<String, u64>,
+    published: BTreeMap<String, u64>,
+}
+
+/// The last `diagnostics: received ...; published ...; dropped ...` line of a node's log.
+fn parse_diagnostics(log: &str) -> Diag {
+    let Some(line) = log
+        .lines()
+        .rev()
+        .find_map(|l| l.split_once("diagnostics: ").map(|(_, r)| r))
+    else {
+        return Diag::default();
+    };
+    let mut d = Diag::default();
+    for part in line.split(';') {
+        let part = part.trim();
+        let (map, rest) = if let Some(r) = part.strip_prefix("received") {
+            (&mut d.received, r)
+        } else if let Some(r) = part.strip_prefix("published") {
+            (&mut d.published, r)
+        } else {
+            continue;
+        };
+        for kv in rest.split_whitespace() {
+            if let Some((k, v)) = kv.rsplit_once('=') {
+                if let Ok(v) = v.parse() {
+                    map.insert(k.to_string(), v);
+                }
+            }
+        }
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diagnostics_line_is_parsed() {
+        let log = "x\n2026 INFO node=tracker diagnostics: received /a=3 /b=1; published /tracks=2; dropped none; tracker: frames_in=3\n";
+        let d = parse_diagnostics(log);
+        assert_eq!(d.received.get("/a"), Some(&3));
+        assert_eq!(d.received.get("/b"), Some(&1));
+        assert_eq!(d.published.get("/tracks"), Some(&2));
+    }
+
+    #[test]
+    fn bench_profile_parses_and_lifts_the_limits() {
+        let p = ppt_sim::DetectorProfile::from_toml(&bench_profile(), "bench").unwrap();
+        assert!(p.max_range_m > 1000.0);
+    }
+
+    #[test]
+    fn cpu_ticks_of_this_process() {
+        assert!(cpu_ticks(std::process::id()).is_some());
+    }
+}

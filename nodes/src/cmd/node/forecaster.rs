@@ -1,0 +1,130 @@
+//! `ppt node forecaster`: `/tracks` (autoware TrackedObjects in `map`) in, `/predictions`
+//! (autoware PredictedObjects, K paths per object with `confidence` = mode probability) out,
+//! with a trained model or constant velocity, as `ppt run` does.
+
+use std::path::Path;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
+use ppt_msgs::RosMessage;
+use ppt_ros::qos;
+use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId, TypedPublisher};
+
+use super::{node_err, StageNode};
+use crate::stages::forecaster::ForecasterStage;
+
+/// The forecaster stage as a node.
+pub(super) struct ForecasterNode {
+    stage: ForecasterStage,
+    tracks: SubId,
+    output: TypedPublisher<PredictedObjects>,
+}
+
+impl StageNode for ForecasterNode {
+    const NAME: &'static str = "forecaster";
+
+    fn params() -> Vec<ParamDecl> {
+        let s = |v: &str| ParameterValue::String(v.into());
+        vec![
+            ParamDecl::new(
+                "input_topic",
+                s("/tracks"),
+                "tracks (autoware TrackedObjects in map)",
+            ),
+            ParamDecl::new(
+                "output_topic",
+                s("/predictions"),
+                "forecasts (autoware PredictedObjects)",
+            ),
+            ParamDecl::new(
+                "model",
+                s(""),
+                "forecaster model folder from `ppt train` (empty: constant velocity)",
+            ),
+            ParamDecl::new(
+                "modes",
+                ParameterValue::Integer(0),
+                "K: most paths per object, most probable first (0: every mode of the model, 1 for constant velocity)",
+            ),
+            ParamDecl::new(
+                "horizon_s",
+                ParameterValue::Double(0.0),
+                "seconds of each path (0: the model's horizon, 3 s for constant velocity)",
+            ),
+            ParamDecl::new(
+                "max_agents",
+                ParameterValue::Integer(64),
+                "most objects forecast per frame, nearest to the first one first",
+            ),
+        ]
+    }
+
+    fn setup(node: &mut RosNode) -> Result<Self> {
+        let p = node.params().clone();
+        let model = p.string("model")?;
+        let mut stage = if model.is_empty() {
+            ForecasterStage::constant_velocity()
+        } else {
+            ForecasterStage::from_model_dir(Path::new(model))
+                .with_context(|| format!("loading model {model}"))?
+        };
+        let modes = p.count("modes")?;
+        let horizon_s = p.double("horizon_s")?;
+        anyhow::ensure!(
+            horizon_s.is_finite() && horizon_s >= 0.0,
+            "horizon_s must be a non-negative number"
+        );
+        let horizon_steps =
+            (horizon_s > 0.0).then(|| ((horizon_s * stage.sample().hz).round() as usize).max(1));
+        stage.set_output_limits((modes > 0).then_some(modes), horizon_steps)?;
+        stage.set_max_agents(p.count("max_agents")?);
+        let q = qos::reliable(node.depth());
+        let tracks = node
+            .subscribe(p.string("input_topic")?, TrackedObjects::INFO, &q)
+            .map_err(node_err)?;
+        let output = node
+            .publisher::<PredictedObjects>(p.string("output_topic")?, &q)
+            .map_err(node_err)?;
+        node.info(&format!(
+            "forecasting with {} ({} Hz, {} past / {} future steps)",
+            if model.is_empty() {
+                "constant velocity"
+            } else {
+                model
+            },
+            stage.sample().hz,
+            stage.sample().past_steps,
+            horizon_steps.unwrap_or(stage.sample().future_steps),
+        ));
+        Ok(Self {
+            stage,
+            tracks,
+            output,
+        })
+    }
+
+    fn on_message(&mut self, node: &mut RosNode, m: &Incoming) -> Result<()> {
+        if m.sub != self.tracks {
+            return Ok(());
+        }
+        let Some(msg) = node.decode::<TrackedObjects>(m) else {
+            return Ok(());
+        };
+        for p in self.stage.handle_tracks(&msg) {
+            node.publish(&self.output, &p).map_err(node_err)?;
+        }
+        Ok(())
+    }
+
+    fn counters(&self) -> String {
+        format!("forecaster: {}", self.stage.counters())
+    }
+
+    fn finish(self, node: &mut RosNode) -> Result<()> {
+        if !self.output.raw().wait_for_acks(Duration::from_secs(2)) {
+            node.warn("not every subscriber acknowledged the last predictions");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,166 @@
+//! `ppt node tracker`: normalised detections and `/tf` in, `/tracks` (autoware TrackedObjects
+//! in `map`) out.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Result;
+use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+use ppt_msgs::tf2_msgs::TFMessage;
+use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_msgs::RosMessage;
+use ppt_ros::qos;
+use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId, TypedPublisher};
+
+use super::{node_err, StageNode};
+use crate::stages::{DetectionFrame, TrackerStage, TrackerStageConfig};
+
+/// The tracker stage as a node.
+pub(super) struct TrackerNode {
+    stage: TrackerStage,
+    detector: String,
+    detections: SubId,
+    tf: SubId,
+    output: TypedPublisher<TrackedObjects>,
+    conversion_drops: crate::stages::Counters,
+}
+
+impl StageNode for TrackerNode {
+    const NAME: &'static str = "tracker";
+
+    fn params() -> Vec<ParamDecl> {
+        let s = |v: &str| ParameterValue::String(v.into());
+        vec![
+            ParamDecl::new(
+                "input_topic",
+                s("/detections/valid/primary"),
+                "normalised detections (Detection3DArray)",
+            ),
+            ParamDecl::new(
+                "detector",
+                s("primary"),
+                "detector name of the input, for logs",
+            ),
+            ParamDecl::new("tf_topic", s("/tf"), "transforms (tf2_msgs/TFMessage)"),
+            ParamDecl::new(
+                "output_topic",
+                s("/tracks"),
+                "tracks (autoware TrackedObjects in map_frame)",
+            ),
+            ParamDecl::new(
+                "config",
+                s(""),
+                "tracker TOML (empty: the shipped configs/tracker/ab3dmot.toml)",
+            ),
+            ParamDecl::new("map_frame", s("map"), "world frame of the tracks"),
+            ParamDecl::new(
+                "base_frame",
+                s("base_link"),
+                "vehicle frame of the detections",
+            ),
+            ParamDecl::new(
+                "max_pending",
+                ParameterValue::Integer(10),
+                "frames that may wait for their transform before the last known pose is used",
+            ),
+        ]
+    }
+
+    fn setup(node: &mut RosNode) -> Result<Self> {
+        let p = node.params().clone();
+        let config = p.string("config")?;
+        let cfg = crate::cmd::track_bag::load_config(
+            (!config.is_empty())
+                .then(|| PathBuf::from(config))
+                .as_deref(),
+        )?;
+        let stage_cfg = TrackerStageConfig {
+            map_frame: p.string("map_frame")?.to_string(),
+            base_frame: p.string("base_frame")?.to_string(),
+            max_pending: p.count("max_pending")?,
+            ..TrackerStageConfig::default()
+        };
+        let q = qos::reliable(node.depth());
+        let detections = node
+            .subscribe(p.string("input_topic")?, Detection3DArray::INFO, &q)
+            .map_err(node_err)?;
+        let tf = node
+            .subscribe(p.string("tf_topic")?, TFMessage::INFO, &q)
+            .map_err(node_err)?;
+        let output = node
+            .publisher::<TrackedObjects>(p.string("output_topic")?, &q)
+            .map_err(node_err)?;
+        Ok(Self {
+            stage: TrackerStage::new(cfg, stage_cfg)?,
+            detector: p.string("detector")?.to_string(),
+            detections,
+            tf,
+            output,
+            conversion_drops: Default::default(),
+        })
+    }
+
+    fn on_message(&mut self, node: &mut RosNode, m: &Incoming) -> Result<()> {
+        let tracks = if m.sub == self.tf {
+            match node.decode::<TFMessage>(m) {
+                Some(tf) => self.stage.handle_tf(&tf),
+                None => vec![],
+            }
+        } else if m.sub == self.detections {
+            match node.decode::<Detection3DArray>(m) {
+                Some(msg) => {
+                    let (frame, drops) = DetectionFrame::from_msg(&self.detector, &msg);
+                    if drops != Default::default() {
+                        node.warn(&format!(
+                            "invalid objects in normalised detections: {drops}"
+                        ));
+                        for reason in [
+                            "non_finite",
+                            "bad_orientation",
+                            "unrecognised_class",
+                            "no_class",
+                            "zero_size",
+                        ] {
+                            self.conversion_drops.add(reason, drops.get(reason));
+                        }
+                    }
+                    self.stage.handle_detections(frame)
+                }
+                None => vec![],
+            }
+        } else {
+            vec![]
+        };
+        for n in self.stage.take_notices() {
+            node.warn(&n);
+        }
+        for t in tracks {
+            node.publish(&self.output, &t).map_err(node_err)?;
+        }
+        Ok(())
+    }
+
+    fn counters(&self) -> String {
+        format!(
+            "tracker: {} {}",
+            self.stage.counters(),
+            self.conversion_drops
+        )
+    }
+
+    /// Frames still waiting for a transform are placed with the last known pose and
+    /// published, so stopping loses no frame.
+    fn finish(mut self, node: &mut RosNode) -> Result<()> {
+        let tracks = self.stage.finish();
+        for n in self.stage.take_notices() {
+            node.warn(&n);
+        }
+        for t in tracks {
+            node.publish(&self.output, &t).map_err(node_err)?;
+        }
+        if !self.output.raw().wait_for_acks(Duration::from_secs(2)) {
+            node.warn("not every subscriber acknowledged the last tracks");
+        }
+        Ok(())
+    }
+}
