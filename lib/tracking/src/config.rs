@@ -121,10 +121,37 @@ pub struct ClassConfig {
     /// `max_age - 1`).
     #[serde(default)]
     pub max_coast_output: u32,
+    /// Hits a track needs before its predicted box is output in frames without a match (0 = any
+    /// live track coasts, as in AB3DMOT v2): one stray detection then does not leave a trail of
+    /// `max_coast_output` predicted boxes behind.
+    #[serde(default)]
+    pub coast_min_hits: u32,
     /// Prediction model.
     pub motion: MotionModel,
     /// Track score.
     pub score: ScoreMode,
+    /// Confirmation bonus: added to the reported score once per hit, for at most
+    /// `hit_score_cap` hits (causal: only the hits so far count). A track that many detections
+    /// agree on is more likely a real object than one with the same detection scores and a
+    /// single hit. 0 (the default) turns it off.
+    #[serde(default)]
+    pub hit_score_gain: f64,
+    /// Hits beyond this many no longer raise the score.
+    #[serde(default)]
+    pub hit_score_cap: u32,
+    /// Subtracted from the reported score per consecutive frame without a match, so coasting
+    /// boxes count for less than measured ones. 0 (the default) turns it off.
+    #[serde(default)]
+    pub miss_score_penalty: f64,
+}
+
+impl ClassConfig {
+    /// The score reported for a track with detection-based score `base`, `hits` matched
+    /// frames and `misses` frames since its last match.
+    pub fn reported_score(&self, base: f64, hits: u32, misses: u32) -> f64 {
+        base + self.hit_score_gain * f64::from(hits.min(self.hit_score_cap))
+            - self.miss_score_penalty * f64::from(misses)
+    }
 }
 
 /// Noise settings of the constant-velocity Kalman filter, per step of `nominal_dt_s`.
@@ -238,6 +265,13 @@ impl TrackerConfig {
             if c.max_coast_output >= c.max_age {
                 return Err(bad(&name, "max_coast_output must be below max_age".into()));
             }
+            let shaping = [c.hit_score_gain, c.miss_score_penalty];
+            if !shaping.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                return Err(bad(
+                    &name,
+                    "hit_score_gain and miss_score_penalty must be finite and >= 0".into(),
+                ));
+            }
             if let ScoreMode::Ema { alpha } = c.score {
                 if !(alpha > 0.0 && alpha <= 1.0) {
                     return Err(bad(&name, "score ema alpha must be in (0, 1]".into()));
@@ -295,14 +329,26 @@ mod tests {
         let car = ab.class(ObjectClass::Car);
         assert_eq!(car.matcher, Matcher::Hungarian);
         assert_eq!(car.metric, Metric::Giou3d);
-        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 2));
-        assert_eq!((car.max_coast_output, car.score), (1, ScoreMode::Last));
+        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 5));
+        assert_eq!((car.max_coast_output, car.score), (4, ScoreMode::Last));
+        assert_eq!((car.hit_score_gain, car.hit_score_cap), (1.0, 5));
         let ped = ab.class(ObjectClass::Pedestrian);
         assert_eq!(ped.matcher, Matcher::Greedy);
-        assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 4));
-        assert_eq!(ped.max_coast_output, 3);
+        assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 6));
+        assert_eq!((ped.max_coast_output, ped.coast_min_hits), (5, 2));
+        assert_eq!((ped.hit_score_gain, ped.hit_score_cap), (1.0, 4));
         let cp = TrackerConfig::centerpoint().unwrap();
         assert_eq!(cp.class(ObjectClass::Car).motion, MotionModel::Velocity);
+        // Files without the score-shaping keys get them switched off.
+        let cpc = cp.class(ObjectClass::Car);
+        assert_eq!(
+            (
+                cpc.hit_score_gain,
+                cpc.miss_score_penalty,
+                cpc.coast_min_hits
+            ),
+            (0.0, 0.0, 0)
+        );
         assert_ne!(ab.stable_hash(), cp.stable_hash());
     }
 
@@ -320,9 +366,11 @@ mod tests {
 
     #[test]
     fn rejects_invalid_values() {
-        let mut text = AB3DMOT_TOML.replace("max_age = 2", "max_age = 0");
+        let mut text = AB3DMOT_TOML.replace("max_age = 5", "max_age = 0");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         text = AB3DMOT_TOML.replace("[classes.car]", "[classes.spaceship]");
+        assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
+        text = AB3DMOT_TOML.replace("hit_score_gain = 1.0", "hit_score_gain = -1.0");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
     }
 }

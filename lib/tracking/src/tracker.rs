@@ -186,9 +186,17 @@ impl Tracker {
             .filter(|t| {
                 let c = self.cfg.class(t.class);
                 t.time_since_update <= c.max_coast_output
+                    && (t.time_since_update == 0 || t.hits >= c.coast_min_hits)
                     && (t.hits >= c.min_hits || self.frame_count <= u64::from(c.min_hits))
             })
-            .map(|t| t.output(&self.cfg.velocity))
+            .map(|t| {
+                let mut o = t.output(&self.cfg.velocity);
+                o.score =
+                    self.cfg
+                        .class(t.class)
+                        .reported_score(o.score, o.hits, o.time_since_update);
+                o
+            })
             .collect();
         tracks.sort_by_key(|t| t.id);
         let cfg = &self.cfg;
@@ -263,12 +271,24 @@ mod tests {
         Tracker::new(TrackerConfig::ab3dmot().unwrap()).unwrap()
     }
 
-    /// AB3DMOT's original Car rule: 3 hits before output, only updated tracks output.
+    /// AB3DMOT's original Car rule: 3 hits before output, max age 2, only updated tracks output.
     fn ab_min_hits_3() -> Tracker {
         let mut cfg = TrackerConfig::ab3dmot().unwrap();
         for c in cfg.classes.values_mut() {
             c.min_hits = 3;
+            c.max_age = 2;
             c.max_coast_output = 0;
+        }
+        Tracker::new(cfg).unwrap()
+    }
+
+    /// The shipped config with Car coasting limited to AB3DMOT v2's max age 2 (one coasting
+    /// output frame).
+    fn ab_max_age_2() -> Tracker {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        if let Some(c) = cfg.classes.get_mut(&ObjectClass::Car) {
+            c.max_age = 2;
+            c.max_coast_output = 1;
         }
         Tracker::new(cfg).unwrap()
     }
@@ -309,8 +329,8 @@ mod tests {
 
     #[test]
     fn unmatched_live_tracks_are_output_with_their_prediction() {
-        // Shipped config: Car max_age 2, max_coast_output 1, min_hits 1.
-        let mut t = ab();
+        // Car max_age 2, max_coast_output 1, min_hits 1.
+        let mut t = ab_max_age_2();
         for k in 0..5 {
             let out = t.step(k * DT, &[car(k as f64, 0.0)]);
             assert_eq!(out.tracks.len(), 1, "min_hits 1: output from birth");
@@ -385,6 +405,51 @@ mod tests {
         assert!((out.tracks[0].velocity.x - 15.0).abs() < 1e-6);
         // Scores are the latest detection's under this config.
         assert_eq!(out.tracks[0].score, 5.0);
+    }
+
+    #[test]
+    fn reported_score_has_the_hit_bonus_and_miss_penalty() {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
+        (c.hit_score_gain, c.hit_score_cap, c.miss_score_penalty) = (1.0, 3, 0.5);
+        (c.max_age, c.max_coast_output, c.coast_min_hits) = (3, 2, 0);
+        c.score = crate::config::ScoreMode::Last;
+        let mut t = Tracker::new(cfg).unwrap();
+        // Detection score 5; bonus 1 per hit up to 3 hits.
+        let scores: Vec<f64> = (0..5)
+            .map(|k| t.step(k * DT, &[car(k as f64, 0.0)]).tracks[0].score)
+            .collect();
+        assert_eq!(scores, vec![6.0, 7.0, 8.0, 8.0, 8.0]);
+        // Coasting: 0.5 off per missed frame, hits unchanged.
+        let out = t.step(5 * DT, &[]);
+        assert_eq!(out.tracks[0].score, 7.5);
+        let out = t.step(6 * DT, &[]);
+        assert_eq!(out.tracks[0].score, 7.0);
+    }
+
+    #[test]
+    fn coasting_needs_coast_min_hits() {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
+        (c.max_age, c.max_coast_output, c.coast_min_hits) = (4, 3, 2);
+        let mut t = Tracker::new(cfg).unwrap();
+        // Track 1 seen twice, track 2 once; both then missed.
+        t.step(0, &[car(0.0, 0.0)]);
+        let out = t.step(DT, &[car(1.0, 0.0), car(0.0, 30.0)]);
+        assert_eq!(
+            out.tracks.len(),
+            2,
+            "matched tracks are output whatever their hits"
+        );
+        let out = t.step(2 * DT, &[]);
+        assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![1]);
+        assert_eq!(t.num_tracks(), 2, "the one-hit track lives on unseen");
+        // It is output again once matched.
+        let out = t.step(3 * DT, &[car(0.0, 30.0)]);
+        assert_eq!(
+            out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(),
+            vec![1, 2]
+        );
     }
 
     #[test]
