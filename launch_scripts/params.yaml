@@ -27,6 +27,27 @@ tracker:
     base_frame: base_link
     max_pending: 10
 
+forecaster:
+  ros__parameters:
+    input_topic: /tracks
+    output_topic: /predictions
+    model: ""                 # ppt train output folder; empty: constant velocity
+    modes: 0                  # K paths per object, most probable first (0: all the model gives)
+    horizon_s: 0.0            # 0: the model's horizon (3 s for constant velocity)
+    max_agents: 64            # objects forecast per frame
+
+recorder:
+  ros__parameters:
+    input_topic: /tracks
+    output: /tmp/ppt_dataset  # dataset folder: shard_NNNNN/ (trajectories.parquet + manifest.json)
+    shard_seconds: 60.0
+    detector: primary
+    tracker_config: ""        # for the provenance; empty: shipped configs/tracker/ab3dmot.toml
+    log: live
+    bag: ""                   # also a rosbag2 bag of what it received (empty: none)
+    detections_topic: ""      # raw detections to add to that bag (empty: none)
+    idle_timeout_s: 0.0
+
 echo:
   ros__parameters:
     topics: [/tracks]

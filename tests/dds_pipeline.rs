@@ -1,20 +1,25 @@
 //! Multi-process pipeline over DDS: `ppt play` of a small `ppt sim` bag -> `ppt node
-//! detections` -> `ppt node tracker` -> `ppt node echo` (recording `/tracks`), each a separate
-//! process, all inside one `scripts/netns` loopback-only namespace.
+//! detections` -> `ppt node tracker` -> `ppt node forecaster` and `ppt node recorder`, with
+//! `ppt node echo` recording `/tracks` and `/predictions`, each a separate process, all inside
+//! one `scripts/netns` loopback-only namespace.
 //!
-//! Checks: the live tracks equal the offline `ppt track BAG` tracks stamp by stamp (reliable
-//! QoS is lossless); a node killed and restarted does not take its peers down; malformed
-//! payloads are counted in the diagnostics line and dropped while the node keeps working.
+//! Checks: the live tracks, predictions and recorded dataset shards equal what `ppt run` writes
+//! for the same bag, stamp by stamp and row by row (reliable QoS is lossless); a node killed and
+//! restarted does not take its peers down; a recorder killed with SIGKILL mid-run leaves every
+//! committed shard readable and a restarted one carries on; malformed payloads are counted in
+//! the diagnostics line and dropped while the node keeps working.
 
 #[path = "dds_support.rs"]
 mod support;
 
 use std::collections::BTreeMap;
+use std::path::Path;
 
+use ppt_msgs::autoware_perception_msgs::PredictedObjects;
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_msgs::RosMessage;
-use ppt_rosbag::{BagWriter, TopicInfo, WriterOptions};
+use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
 use support::*;
 
 const NODES: &str = r#"
@@ -44,10 +49,55 @@ fn sim(dir: &std::path::Path, seconds: &str) -> std::path::PathBuf {
     bag
 }
 
+/// Committed shards of a dataset folder, by name.
+fn shards(dataset: &Path) -> BTreeMap<String, ppt_dataset::TrajectoryTable> {
+    let mut out = BTreeMap::new();
+    for e in std::fs::read_dir(dataset).expect("listing the dataset") {
+        let e = e.unwrap();
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("shard_") {
+            let (_, table) = ppt_dataset::read_dataset(&e.path())
+                .unwrap_or_else(|err| panic!("committed shard {name} unreadable: {err}"));
+            out.insert(name, table);
+        }
+    }
+    out
+}
+
+/// Every decoded `/predictions` message of a bag, by stamp.
+fn predictions(bag: &Path) -> BTreeMap<i64, PredictedObjects> {
+    let reader = BagReader::open(bag).expect("opening predictions bag");
+    reader
+        .messages(&["/predictions"])
+        .map(|m| {
+            let m = m.expect("reading /predictions");
+            let p = ppt_msgs::cdr::from_bytes::<PredictedObjects>(&m.data)
+                .expect("decoding /predictions");
+            let s =
+                i64::from(p.header.stamp.sec) * 1_000_000_000 + i64::from(p.header.stamp.nanosec);
+            (s, p)
+        })
+        .collect()
+}
+
+/// The four stages plus an echo of `/tracks` and `/predictions`, recorder shards of 2 s.
+const PIPELINE: &str = r#"
+$PPT node echo --ros-args -p output:=$T/live -p idle_timeout_s:=4.0 -p diagnostics_period_s:=1.0 -p 'topics:=[/tracks, /predictions]' -p 'types:=[autoware_perception_msgs/msg/TrackedObjects, autoware_perception_msgs/msg/PredictedObjects]' >$T/echo.log 2>&1 &
+E=$!
+$PPT node recorder --ros-args -p output:=$T/live_dataset -p shard_seconds:=2.0 -p log:=sim -p diagnostics_period_s:=1.0 >$T/recorder.log 2>&1 &
+R=$!
+$PPT node forecaster --ros-args -p diagnostics_period_s:=1.0 >$T/forecaster.log 2>&1 &
+F=$!
+$PPT node tracker --ros-args -p diagnostics_period_s:=1.0 >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true -p diagnostics_period_s:=1.0 >$T/det.log 2>&1 &
+D=$!
+"#;
+
 #[test]
-fn dds_pipeline_gives_the_offline_tracks() {
+fn dds_pipeline_gives_the_ppt_run_tracks_predictions_and_dataset() {
     let _serial = SERIAL.lock();
-    if !netns_or_skip("dds_pipeline_gives_the_offline_tracks") {
+    if !netns_or_skip("dds_pipeline_gives_the_ppt_run_tracks_predictions_and_dataset") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -55,37 +105,44 @@ fn dds_pipeline_gives_the_offline_tracks() {
     let bag = sim(t, "6");
     let offline = t.join("offline");
     ppt_ok(&[
-        "track",
+        "run",
         bag.to_str().unwrap(),
         "--out",
         offline.to_str().unwrap(),
+        "--shard-seconds",
+        "2",
     ]);
     let script = format!(
-        "{NODES}
+        "{PIPELINE}
 $PPT play $T/sim --clock --rate 3 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
 P=$?
 wait $E
-kill -TERM $TR $D
+kill -TERM $TR $D $F $R
 wait $TR; TRC=$?
 wait $D; DC=$?
-echo play=$P tracker=$TRC detections=$DC
+wait $F; FC=$?
+wait $R; RC=$?
+echo play=$P tracker=$TRC detections=$DC forecaster=$FC recorder=$RC
 "
     );
     let out = in_netns(&script, t, 150);
     let logs = format!(
-        "stdout: {}\nstderr: {}\nplay:\n{}\ndetections:\n{}\ntracker:\n{}\necho:\n{}",
+        "stdout: {}\nstderr: {}\nplay:\n{}\ndetections:\n{}\ntracker:\n{}\nforecaster:\n{}\nrecorder:\n{}\necho:\n{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr),
         log(t, "play.log"),
         log(t, "det.log"),
         log(t, "tracker.log"),
+        log(t, "forecaster.log"),
+        log(t, "recorder.log"),
         log(t, "echo.log"),
     );
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("play=0 tracker=0 detections=0"),
+        String::from_utf8_lossy(&out.stdout)
+            .contains("play=0 tracker=0 detections=0 forecaster=0 recorder=0"),
         "{logs}"
     );
-    let want = tracks(&offline);
+    let want = tracks(&offline.join("bag"));
     let got = tracks(&t.join("live"));
     assert_eq!(want.len(), 60, "offline: one /tracks per frame");
     assert!(
@@ -106,6 +163,43 @@ echo play=$P tracker=$TRC detections=$DC
     for (s, w) in &want {
         assert_eq!(got.get(s), Some(w), "tracks at {s} ns differ");
     }
+
+    // The forecaster node forecasts what `ppt run` forecasts, frame by frame.
+    let (want_p, got_p) = (
+        predictions(&offline.join("bag")),
+        predictions(&t.join("live")),
+    );
+    assert_eq!(
+        got_p.keys().collect::<Vec<_>>(),
+        want_p.keys().collect::<Vec<_>>(),
+        "live and offline prediction frames differ\n{logs}"
+    );
+    assert!(
+        want_p.values().map(|p| p.objects.len()).sum::<usize>() > 30,
+        "the drive should have forecasts"
+    );
+    for (s, w) in &want_p {
+        let g = &got_p[s];
+        assert_eq!(
+            g.objects.len(),
+            w.objects.len(),
+            "objects forecast at {s} ns"
+        );
+        assert_eq!(g, w, "predictions at {s} ns differ");
+    }
+
+    // The recorder node commits the same shards, row for row, as `ppt run`'s recorder.
+    let (want_d, got_d) = (
+        shards(&offline.join("dataset")),
+        shards(&t.join("live_dataset")),
+    );
+    assert!(want_d.len() >= 3, "6 s of stamps in 2 s shards");
+    assert_eq!(
+        got_d.keys().collect::<Vec<_>>(),
+        want_d.keys().collect::<Vec<_>>(),
+        "{logs}"
+    );
+    assert_eq!(got_d, want_d, "recorded rows differ");
 }
 
 #[test]
@@ -174,6 +268,87 @@ echo play=$P alive=$ALIVE tracker=$TRC detections=$DC
         stamps.len() < 80,
         "the gap while the node was down has no frames: {stamps:?}"
     );
+}
+
+#[test]
+fn dds_recorder_killed_mid_run_leaves_committed_shards_readable() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_recorder_killed_mid_run_leaves_committed_shards_readable") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    sim(t, "10");
+    // Shards of 1 s of stamps; the bag plays in 5 s; the recorder is killed about 2.5 s into
+    // playback, then a new one is started on the same folder.
+    let script = "
+REC='-p output:='$T/dataset' -p shard_seconds:=1.0 -p diagnostics_period_s:=1.0'
+$PPT node recorder --ros-args $REC >$T/recorder.log 2>&1 &
+R=$!
+$PPT node tracker >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true >$T/det.log 2>&1 &
+D=$!
+$PPT play $T/sim --clock --rate 2 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1 &
+PL=$!
+sleep 5
+kill -KILL $R
+wait $R
+ls -a $T/dataset >$T/after_kill.txt
+$PPT node recorder --ros-args $REC >$T/recorder2.log 2>&1 &
+R2=$!
+wait $PL; P=$?
+sleep 1.5
+kill -0 $TR; ALIVE=$?
+kill -TERM $R2 $TR $D
+wait $R2; RC=$?
+wait $TR
+wait $D
+echo play=$P alive=$ALIVE recorder2=$RC
+";
+    let out = in_netns(script, t, 120);
+    let logs = format!(
+        "stdout: {}\nplay:\n{}\nrecorder:\n{}\nrecorder (restarted):\n{}\nafter kill:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "play.log"),
+        log(t, "recorder.log"),
+        log(t, "recorder2.log"),
+        log(t, "after_kill.txt"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 alive=0 recorder2=0"),
+        "{logs}"
+    );
+    let after_kill: Vec<String> = log(t, "after_kill.txt")
+        .lines()
+        .filter(|l| l.starts_with("shard_"))
+        .map(String::from)
+        .collect();
+    assert!(
+        !after_kill.is_empty(),
+        "the killed recorder had committed shards\n{logs}"
+    );
+    // Every committed shard reads back (read_dataset checks the manifest against the table),
+    // those of the killed recorder included; nothing is left open; numbering continued.
+    let all = shards(&t.join("dataset"));
+    for name in &after_kill {
+        assert!(all.contains_key(name), "{name} vanished\n{logs}");
+    }
+    assert!(
+        all.len() > after_kill.len(),
+        "the restarted recorder committed nothing\n{logs}"
+    );
+    let names: Vec<String> = (0..all.len()).map(|i| format!("shard_{i:05}")).collect();
+    assert_eq!(all.keys().cloned().collect::<Vec<_>>(), names, "{logs}");
+    let leftovers: Vec<String> = std::fs::read_dir(t.join("dataset"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with("shard_"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}\n{logs}");
+    for (name, table) in &all {
+        assert!(table.num_rows() > 0, "{name} is empty");
+    }
 }
 
 #[test]
