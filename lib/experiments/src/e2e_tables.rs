@@ -8,8 +8,8 @@ use ppt_dataset::{State, Track, TrajectoryTable};
 use ppt_forecast::{build_scenes, Forecaster, SampleConfig};
 
 use crate::e2e::{av2_category, gt_frames, E2eFrame, LabelFrame, LabelObject, PredAgent};
-use crate::grid::{grid_step, resample};
 use crate::ExperimentError;
+use ppt_forecast::grid::{grid_step, resample};
 
 /// Ego positions of each log at each stamp.
 pub type EgoPositions = BTreeMap<String, BTreeMap<i64, [f64; 2]>>;

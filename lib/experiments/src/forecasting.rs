@@ -11,7 +11,6 @@ use ppt_forecast::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::grid::resample;
 use crate::ExperimentError;
 
 /// Windows, network and optimiser of a study.
@@ -29,9 +28,9 @@ pub struct ForecastSetup {
     pub finetune_lr_scale: f64,
 }
 
-/// Scenes of a table under a setup (tracks resampled to the setup's grid first).
+/// Scenes of a table under a setup.
 pub fn scenes(table: &TrajectoryTable, setup: &ForecastSetup) -> Vec<Scene> {
-    build_scenes(&resample(table, setup.sample.step_ns()), &setup.sample)
+    build_scenes(table, &setup.sample)
 }
 
 /// Trains a model: from scratch (`init = None`) with the setup's epochs and learning rate, or

@@ -6,7 +6,6 @@ pub mod e2e;
 pub mod e2e_tables;
 mod error;
 pub mod forecasting;
-pub mod grid;
 pub mod kitti_data;
 pub mod quality;
 pub mod sim_data;

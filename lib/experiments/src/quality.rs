@@ -14,7 +14,7 @@ use ppt_tracking::eval::{self, EvalConfig, EvalFrame, EvalGt, EvalTrack, MotAccu
 use serde::{Deserialize, Serialize};
 
 use crate::e2e::distance;
-use crate::grid::{grid_step, resample_track};
+use ppt_forecast::grid::{grid_step, resample_track};
 
 /// Windows and thresholds of the quality assessment.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

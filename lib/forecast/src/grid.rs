@@ -1,6 +1,7 @@
-//! Resampling tracks onto the forecasting grid: for every grid step keep only the state nearest
-//! to it (within a quarter step). Scene building takes the first state it meets per step, so a
-//! 10 Hz track cut at 2 Hz must be resampled first, or the state 0.1 s early stands for the step.
+//! The forecasting grid: a track's states assigned to grid steps, keeping for every step only
+//! the state nearest to it (within a quarter step). A 10 Hz track read at 2 Hz thus uses the
+//! state at the step, not one 0.1 s before it. Scenes, quality scores and the end-to-end tables
+//! all go through here, so they agree on which state stands for a step.
 
 use std::collections::BTreeMap;
 
@@ -14,21 +15,29 @@ pub fn grid_step(stamp: i64, step_ns: i64) -> Option<(i64, i64)> {
     (off <= step_ns / 4).then_some((idx, off))
 }
 
-/// The track's states nearest to each grid step, in time order.
-pub fn resample_track(track: &Track, step_ns: i64) -> Track {
-    let mut best: BTreeMap<i64, (i64, State)> = BTreeMap::new();
-    for s in &track.states {
+/// For every grid step that has one, the state nearest to it (the earlier one on a tie).
+pub fn nearest_states(states: &[State], step_ns: i64) -> BTreeMap<i64, &State> {
+    let mut best: BTreeMap<i64, (i64, &State)> = BTreeMap::new();
+    for s in states {
         if let Some((idx, off)) = grid_step(s.stamp_ns, step_ns) {
             match best.get(&idx) {
                 Some((o, _)) if *o <= off => {}
                 _ => {
-                    best.insert(idx, (off, *s));
+                    best.insert(idx, (off, s));
                 }
             }
         }
     }
+    best.into_iter().map(|(k, (_, s))| (k, s)).collect()
+}
+
+/// The track's states nearest to each grid step, in time order.
+pub fn resample_track(track: &Track, step_ns: i64) -> Track {
     Track {
-        states: best.into_values().map(|(_, s)| s).collect(),
+        states: nearest_states(&track.states, step_ns)
+            .into_values()
+            .copied()
+            .collect(),
         ..track.clone()
     }
 }

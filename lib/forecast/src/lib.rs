@@ -7,6 +7,7 @@ pub mod bench;
 mod checkpoint;
 mod error;
 mod forecast;
+pub mod grid;
 mod live;
 pub mod metrics;
 pub mod model;

@@ -131,14 +131,9 @@ impl Scene {
 pub(crate) type Grid<'a> = HashMap<i64, &'a State>;
 
 pub(crate) fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
-    let mut g = HashMap::new();
-    for s in states {
-        let idx = (s.stamp_ns as f64 / step_ns as f64).round() as i64;
-        if (s.stamp_ns - idx * step_ns).abs() <= step_ns / 4 {
-            g.entry(idx).or_insert(s);
-        }
-    }
-    g
+    crate::grid::nearest_states(states, step_ns)
+        .into_iter()
+        .collect()
 }
 
 /// The `past` grid steps ending at `t0` in `origin`'s frame, with a mask of observed steps;
@@ -320,5 +315,25 @@ pub(crate) mod tests {
         // Steps 0..4: t0 = 1 and 2 have two future steps and >= 2 observed past steps.
         let t0s: Vec<i64> = scenes.iter().map(|s| s.t0_ns / 100_000_000).collect();
         assert_eq!(t0s, vec![1, 2]);
+    }
+
+    #[test]
+    fn a_coarser_grid_uses_the_state_nearest_each_step() {
+        // 10 Hz along +x at 1 m/s, cut at 2 Hz: step k must use the state at k * 0.5 s, not the
+        // one 0.1 s before it that comes first within the quarter-step tolerance.
+        let table = TrajectoryTable {
+            tracks: vec![straight_track(1, 40, 0.0, 0.0, 1.0, 0.0)],
+        };
+        let cfg = SampleConfig {
+            hz: 2.0,
+            ..small_cfg()
+        };
+        let scenes = build_scenes(&table, &cfg);
+        let s = scenes.iter().find(|s| s.t0_ns == 1_000_000_000).unwrap();
+        let a = &s.agents[0];
+        assert!((a.origin.x - 1.0).abs() < 1e-9, "origin {:?}", a.origin);
+        assert!((a.past[0][0] + 1.0).abs() < 1e-6, "past {:?}", a.past);
+        let fut = a.future.as_ref().unwrap();
+        assert!((fut[0][0] - 0.5).abs() < 1e-9 && (fut[1][0] - 1.0).abs() < 1e-9);
     }
 }
