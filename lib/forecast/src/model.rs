@@ -8,7 +8,9 @@ use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::batch::{Batch, NUM_CLASSES, PAIR_FEATURES, POS_SCALE, STEP_INPUT};
-use crate::nn::{log_softmax, softmax, Attention, LayerNorm, Linear, Mlp, PairAttention};
+use crate::nn::{
+    log_softmax, softmax, Attention, LayerNorm, Linear, Mlp, PairAttention, PairTerms,
+};
 use crate::params::ParamStore;
 use crate::{ForecastError, SampleConfig};
 
@@ -179,12 +181,13 @@ impl ForecastModel {
         }
         // Agent embedding: the token at t0 (always observed).
         let mut h = x.narrow(1, p - 1, 1)?.reshape((b, a, d))?;
-        let pair = self.pair.forward(&batch.pairs)?; // [B, A, A, 2*d*layers]
+        let z = self.pair.hidden(&batch.pairs)?; // [B, A, A, d]
         for (i, blk) in self.social.iter().enumerate() {
-            let ek = pair.narrow(3, 2 * d * i, d)?.contiguous()?;
-            let ev = pair.narrow(3, 2 * d * i + d, d)?.contiguous()?;
+            let (wk, _) = self.pair.output_columns(2 * d * i, d)?;
+            let (wv, bv) = self.pair.output_columns(2 * d * i + d, d)?;
+            let terms = PairTerms { z: &z, wk, wv, bv };
             let n = blk.ln1.forward(&h)?;
-            h = (&h + blk.att.forward(&n, &ek, &ev, &batch.pair_bias)?)?;
+            h = (&h + blk.att.forward(&n, &terms, &batch.pair_bias)?)?;
             h = blk.feed_forward(h)?;
         }
         // Mode queries attend to the agent's temporal tokens and its social embedding.

@@ -92,7 +92,21 @@ impl Mlp {
 
     /// Applies the perceptron to `[..., inp]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.b.forward(&self.a.forward(x)?.relu()?)
+        self.b.forward(&self.hidden(x)?)
+    }
+
+    /// The hidden activations `[..., hidden]`, for callers that fold the output layer into a
+    /// later product ([`PairTerms`]).
+    pub fn hidden(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(self.a.forward(x)?.relu()?)
+    }
+
+    /// Weight `[hidden, width]` and bias `[width]` of output columns `start..start + width`.
+    pub fn output_columns(&self, start: usize, width: usize) -> Result<(Tensor, Tensor)> {
+        Ok((
+            self.b.w.narrow(1, start, width)?.contiguous()?,
+            self.b.b.narrow(0, start, width)?,
+        ))
     }
 }
 
@@ -153,9 +167,27 @@ impl Attention {
     }
 }
 
+/// The pair-pose terms of one social layer, kept factored: the pair MLP's hidden features
+/// `z_ij` (`[B, A, A, dz]`) and the output-layer weights that would turn them into the key and
+/// value terms `e^k_ij = W_k z_ij + b_k`, `e^v_ij = W_v z_ij + b_v`. Materialising `e^k` and `e^v`
+/// costs `A^2 * 2d` outputs per layer; [`PairAttention`] folds the weights into the per-agent side
+/// instead, so the per-pair work is one dot product per head.
+pub struct PairTerms<'a> {
+    /// `[B, A, A, dz]` hidden pair features (agent j seen from agent i).
+    pub z: &'a Tensor,
+    /// `[dz, d]` key weights.
+    pub wk: Tensor,
+    /// `[dz, d]` value weights.
+    pub wv: Tensor,
+    /// `[d]` value bias. (The key bias adds the same amount to every neighbour of a query, which
+    /// the softmax over neighbours cancels, so it has no effect and is not needed.)
+    pub bv: Tensor,
+}
+
 /// Attention across the agents of a scene where keys and values also depend on the pose of
 /// agent j in agent i's frame: `k_ij = W_k h_j + e^k_ij`, `v_ij = W_v h_j + e^v_ij`. Each agent's
-/// history embedding is computed once; only the cheap pair term is per pair.
+/// history embedding is computed once; the pair terms stay factored ([`PairTerms`]), so the cost
+/// per pair is `dz * heads` multiply-adds instead of `dz * 2d`.
 pub struct PairAttention {
     q: Linear,
     k: Linear,
@@ -176,35 +208,55 @@ impl PairAttention {
         })
     }
 
-    /// `h: [B, A, d]`, `ek`, `ev: [B, A, A, d]` pair terms, `bias: [B, A, 1, A]`.
-    /// The pair terms go through batched matrix products (one per agent and head) rather than
-    /// broadcast element-wise products, which are slow on strided CPU tensors.
-    pub fn forward(&self, h: &Tensor, ek: &Tensor, ev: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    /// `h: [B, A, d]`, pair terms over `[B, A, A, dz]`, `bias: [B, A, 1, A]`.
+    ///
+    /// With `q_ih` the query of agent i in head h and `W_h` the head's columns of a weight:
+    /// `q_ih . e^k_ijh = z_ij . (W^k_h q_ih)` and
+    /// `sum_j att_hij e^v_ijh = (W^v_h)^T (sum_j att_hij z_ij) + b^v_h` (the weights sum to 1).
+    pub fn forward(&self, h: &Tensor, pair: &PairTerms<'_>, bias: &Tensor) -> Result<Tensor> {
         let (b, a, d) = h.dims3()?;
         let hh = self.heads;
         let dh = d / hh;
+        let dz = pair.z.dim(3)?;
         let q = self.q.forward(h)?; // [B, A, d]
         let k = self.k.forward(h)?;
         let v = self.v.forward(h)?;
         let qh = split_heads(&q, hh)?; // [B, H, A, dh]
         let content = qh.matmul(&split_heads(&k, hh)?.transpose(2, 3)?.contiguous()?)?; // [B,H,A,A]
-                                                                                        // Per (agent i, head): e^k_i [A_j, dh] @ q_i [dh, 1].
-        let ek_t = split_heads(&ek.reshape((b * a, a, d))?, hh)?; // [B*A, H, A_j, dh]
-        let ev_t = split_heads(&ev.reshape((b * a, a, d))?, hh)?;
-        let q_col = q.reshape((b * a, hh, dh, 1))?;
-        let pair = ek_t
-            .matmul(&q_col)? // [B*A, H, A_j, 1]
-            .reshape((b, a, hh, a))?
-            .transpose(1, 2)?; // [B, H, A_i, A_j]
-        let scores = ((content + pair)? / (dh as f64).sqrt())?;
+                                                                                        // Per-head weights as [H, dz, dh].
+        let per_head = |w: &Tensor| -> Result<Tensor> {
+            Ok(w.reshape((dz, hh, dh))?.transpose(0, 1)?.contiguous()?)
+        };
+        let wk = per_head(&pair.wk)?;
+        let wv = per_head(&pair.wv)?;
+        // u_ih = W^k_h q_ih: [H, B*A, dh] @ [H, dh, dz] -> [H, B*A, dz] -> [B*A, dz, H].
+        let q_heads = q.reshape((b * a, hh, dh))?.transpose(0, 1)?.contiguous()?;
+        let u = q_heads
+            .matmul(&wk.transpose(1, 2)?.contiguous()?)?
+            .permute((1, 2, 0))?
+            .contiguous()?;
+        let z = pair.z.reshape((b * a, a, dz))?;
+        let pair_scores = z
+            .matmul(&u)? // [B*A, A_j, H]
+            .reshape((b, a, a, hh))?
+            .permute((0, 3, 1, 2))?; // [B, H, A_i, A_j]
+        let scores = ((content + pair_scores)? / (dh as f64).sqrt())?;
         let scores = scores.broadcast_add(&bias.reshape((b, 1, a, a))?)?;
         let att = softmax(&scores)?; // [B, H, A_i, A_j]
         let out_content = att.matmul(&split_heads(&v, hh)?)?.transpose(1, 2)?; // [B, A, H, dh]
+                                                                               // s_ih = sum_j att_hij z_ij: [B*A, H, A_j] @ [B*A, A_j, dz] -> [B*A, H, dz].
         let att_rows = att
-            .transpose(1, 2)?
+            .permute((0, 2, 1, 3))?
             .contiguous()?
-            .reshape((b * a, hh, 1, a))?;
-        let out_pair = att_rows.matmul(&ev_t)?.reshape((b, a, hh, dh))?; // [B, A, H, dh]
+            .reshape((b * a, hh, a))?;
+        let s = att_rows.matmul(&z)?;
+        let out_pair = s
+            .transpose(0, 1)?
+            .contiguous()?
+            .matmul(&wv)? // [H, B*A, dh]
+            .transpose(0, 1)? // [B*A, H, dh]
+            .broadcast_add(&pair.bv.reshape((hh, dh))?)?
+            .reshape((b, a, hh, dh))?;
         let out = (out_content + out_pair)?.reshape((b, a, d))?;
         self.o.forward(&out)
     }
@@ -263,6 +315,75 @@ mod tests {
                     > 1e-6,
                 "{name}"
             );
+        }
+    }
+
+    /// The factored pair attention equals the direct definition with materialised pair terms
+    /// `e_ij = W z_ij + b`, computed here on the host with plain loops.
+    #[test]
+    fn factored_pair_attention_matches_the_direct_definition() {
+        let dev = Device::Cpu;
+        let (b, a, d, hh, dz) = (2usize, 5usize, 8usize, 2usize, 6usize);
+        let dh = d / hh;
+        let mut p = ParamStore::new(3, &dev);
+        let att = PairAttention::new(&mut p, "att", d, hh).unwrap();
+        let mlp = Mlp::new(&mut p, "pair", 3, dz, 2 * d).unwrap();
+        let h = p.uniform("h", &[b, a, d], 1.0).unwrap();
+        let pairs = p.uniform("pairs", &[b, a, a, 3], 1.0).unwrap();
+        // Mask one neighbour of every agent except itself.
+        let bias_host: Vec<f32> = (0..b * a * a)
+            .map(|n| if n % a == (n / a + 1) % a { -1e9 } else { 0.0 })
+            .collect();
+        let bias = Tensor::from_slice(&bias_host, (b, a, 1, a), &dev).unwrap();
+        let z = mlp.hidden(&pairs).unwrap();
+        let (wk, _) = mlp.output_columns(0, d).unwrap();
+        let (wv, bv) = mlp.output_columns(d, d).unwrap();
+        let got = att
+            .forward(&h, &PairTerms { z: &z, wk, wv, bv }, &bias)
+            .unwrap();
+
+        let host = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let e = host(&mlp.forward(&pairs).unwrap()); // [B, A, A, 2d]: keys then values
+        let q = host(&att.q.forward(&h).unwrap());
+        let k = host(&att.k.forward(&h).unwrap());
+        let v = host(&att.v.forward(&h).unwrap());
+        let mut pre_o = vec![0f32; b * a * d];
+        for bi in 0..b {
+            for i in 0..a {
+                for head in 0..hh {
+                    let scores: Vec<f32> = (0..a)
+                        .map(|j| {
+                            let eij = ((bi * a + i) * a + j) * 2 * d;
+                            let dot: f32 = (0..dh)
+                                .map(|c| {
+                                    let ch = head * dh + c;
+                                    q[(bi * a + i) * d + ch]
+                                        * (k[(bi * a + j) * d + ch] + e[eij + ch])
+                                })
+                                .sum();
+                            dot / (dh as f32).sqrt() + bias_host[(bi * a + i) * a + j]
+                        })
+                        .collect();
+                    let max = scores.iter().copied().fold(f32::MIN, f32::max);
+                    let w: Vec<f32> = scores.iter().map(|s| (s - max).exp()).collect();
+                    let total: f32 = w.iter().sum();
+                    for c in 0..dh {
+                        let ch = head * dh + c;
+                        pre_o[(bi * a + i) * d + ch] = (0..a)
+                            .map(|j| {
+                                let eij = ((bi * a + i) * a + j) * 2 * d;
+                                w[j] / total * (v[(bi * a + j) * d + ch] + e[eij + d + ch])
+                            })
+                            .sum();
+                    }
+                }
+            }
+        }
+        let pre_o = Tensor::from_slice(&pre_o, (b, a, d), &dev).unwrap();
+        let want = host(&att.o.forward(&pre_o).unwrap());
+        let got = host(&got);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-4, "{g} vs {w}");
         }
     }
 }

@@ -37,14 +37,14 @@ pub fn run(args: BenchForecasterArgs) -> anyhow::Result<()> {
         }
     };
     println!(
-        "model: d={} heads={} K={} past={} future={} ({} parameters), {} threads",
+        "model: d={} heads={} K={} past={} future={} ({} parameters), CANDLE_NUM_THREADS={}",
         model.config.d_model,
         model.config.heads,
         model.config.modes,
         model.config.past_steps,
         model.config.future_steps,
         model.params.num_parameters(),
-        rayon::current_num_threads()
+        std::env::var("CANDLE_NUM_THREADS").unwrap_or_else(|_| "all cores".into())
     );
     println!("{:<28} {:>10} {:>10}", "inference", "median ms", "p99 ms");
     for &a in &args.agents {
