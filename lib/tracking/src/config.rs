@@ -126,6 +126,17 @@ pub struct ClassConfig {
     /// `max_coast_output` predicted boxes behind.
     #[serde(default)]
     pub coast_min_hits: u32,
+    /// Unmatched tracks closer than this (metres, horizontal) to the sensor are not output: a
+    /// near object the detector misses has usually left the field of view, so its predicted box
+    /// is more likely a false positive than a gap filled. Needs the sensor position
+    /// ([`crate::Tracker::step_with_sensor`]); 0 (the default) turns it off.
+    #[serde(default)]
+    pub coast_min_range_m: f64,
+    /// Added to a detection's score per metre of horizontal range from the sensor before it
+    /// enters the track score: PointRCNN logits fall with range (fewer points) although far
+    /// objects are no less real. Needs the sensor position; 0 (the default) turns it off.
+    #[serde(default)]
+    pub range_score_gain: f64,
     /// Prediction model.
     pub motion: MotionModel,
     /// Track score.
@@ -265,11 +276,18 @@ impl TrackerConfig {
             if c.max_coast_output >= c.max_age {
                 return Err(bad(&name, "max_coast_output must be below max_age".into()));
             }
-            let shaping = [c.hit_score_gain, c.miss_score_penalty];
+            let shaping = [
+                c.hit_score_gain,
+                c.miss_score_penalty,
+                c.range_score_gain,
+                c.coast_min_range_m,
+            ];
             if !shaping.iter().all(|v| v.is_finite() && *v >= 0.0) {
                 return Err(bad(
                     &name,
-                    "hit_score_gain and miss_score_penalty must be finite and >= 0".into(),
+                    "hit_score_gain, miss_score_penalty, range_score_gain and coast_min_range_m \
+                     must be finite and >= 0"
+                        .into(),
                 ));
             }
             if let ScoreMode::Ema { alpha } = c.score {
@@ -332,6 +350,7 @@ mod tests {
         assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 5));
         assert_eq!((car.max_coast_output, car.score), (4, ScoreMode::Last));
         assert_eq!((car.hit_score_gain, car.hit_score_cap), (1.0, 5));
+        assert_eq!((car.range_score_gain, car.coast_min_range_m), (0.1, 20.0));
         let ped = ab.class(ObjectClass::Pedestrian);
         assert_eq!(ped.matcher, Matcher::Greedy);
         assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 6));

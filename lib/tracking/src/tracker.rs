@@ -3,11 +3,17 @@
 
 use std::collections::BTreeSet;
 
+use nalgebra::Point3;
 use ppt_geometry::{Detection, ObjectClass, Pose, StampNs};
 
 use crate::associate::associate;
 use crate::config::{ConfigError, TrackerConfig};
 use crate::track::{Track, TrackOutput};
+
+/// Horizontal (x, y) distance between two map-frame points.
+fn bev_range(a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
+}
 
 /// Counters a node can publish or log; they only grow until [`Tracker::reset_stats`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -125,11 +131,27 @@ impl Tracker {
                 score: d.score,
             })
             .collect();
-        Ok(self.step(stamp, &in_map))
+        let sensor = Point3::from(map_from_base.translation.vector);
+        Ok(self.step_with_sensor(stamp, Some(sensor), &in_map))
     }
 
-    /// Tracks one frame of detections already in the `map` frame.
+    /// Tracks one frame of detections already in the `map` frame, without knowing where the
+    /// sensor is: the range-dependent class settings (`range_score_gain`, `coast_min_range_m`)
+    /// do not apply. Use [`Tracker::step_with_sensor`] or [`Tracker::step_base_link`] for them.
     pub fn step(&mut self, stamp: StampNs, detections: &[Detection]) -> StepOutcome {
+        self.step_with_sensor(stamp, None, detections)
+    }
+
+    /// Tracks one frame of detections in the `map` frame, seen from a sensor at `sensor` (in
+    /// `map`, e.g. the ego pose's translation). With a sensor position, detection scores get
+    /// their class's `range_score_gain` per metre of horizontal range, and unmatched tracks
+    /// closer than `coast_min_range_m` are not output; with `None` this is [`Tracker::step`].
+    pub fn step_with_sensor(
+        &mut self,
+        stamp: StampNs,
+        sensor: Option<Point3<f64>>,
+        detections: &[Detection],
+    ) -> StepOutcome {
         let mut time_reset = None;
         if let Some(prev) = self.last_stamp {
             if stamp <= prev {
@@ -177,7 +199,7 @@ impl Tracker {
             .chain(self.tracks.iter().map(|t| t.class))
             .collect();
         for class in classes {
-            self.step_class(class, &valid);
+            self.step_class(class, &valid, sensor.as_ref());
         }
 
         let mut tracks: Vec<TrackOutput> = self
@@ -185,8 +207,12 @@ impl Tracker {
             .iter()
             .filter(|t| {
                 let c = self.cfg.class(t.class);
+                let coasting = t.time_since_update > 0;
                 t.time_since_update <= c.max_coast_output
-                    && (t.time_since_update == 0 || t.hits >= c.coast_min_hits)
+                    && !(coasting && t.hits < c.coast_min_hits)
+                    && !(coasting
+                        && sensor
+                            .is_some_and(|p| bev_range(&t.bbox().center, &p) < c.coast_min_range_m))
                     && (t.hits >= c.min_hits || self.frame_count <= u64::from(c.min_hits))
             })
             .map(|t| {
@@ -210,9 +236,19 @@ impl Tracker {
     }
 
     /// Associates, updates and creates the tracks of one class.
-    fn step_class(&mut self, class: ObjectClass, valid: &[&Detection]) {
+    fn step_class(
+        &mut self,
+        class: ObjectClass,
+        valid: &[&Detection],
+        sensor: Option<&Point3<f64>>,
+    ) {
         let cfg = self.cfg.class(class).clone();
         let dets: Vec<&Detection> = valid.iter().copied().filter(|d| d.class == class).collect();
+        // Scores as the track sees them: raised with range when the sensor position is known.
+        let det_score = |d: &Detection| match sensor {
+            Some(p) => d.score + cfg.range_score_gain * bev_range(&d.bbox.center, p),
+            None => d.score,
+        };
         let boxes: Vec<_> = dets.iter().map(|d| d.bbox).collect();
         let track_idx: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks.get(i).is_some_and(|t| t.class == class))
@@ -225,7 +261,7 @@ impl Tracker {
             };
             track.update(
                 &det.bbox,
-                det.score,
+                det_score(det),
                 cfg.score,
                 &self.cfg.kalman,
                 &self.cfg.velocity,
@@ -240,7 +276,7 @@ impl Tracker {
                     self.next_id,
                     class,
                     &d.bbox,
-                    d.score,
+                    det_score(d),
                     cfg.motion,
                     &self.cfg.kalman,
                 ));
@@ -450,6 +486,39 @@ mod tests {
             out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(),
             vec![1, 2]
         );
+    }
+
+    #[test]
+    fn range_settings_apply_only_with_a_sensor_position() {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
+        (c.hit_score_gain, c.range_score_gain, c.coast_min_range_m) = (0.0, 0.1, 20.0);
+        (c.max_age, c.max_coast_output, c.coast_min_hits) = (3, 2, 0);
+        c.score = crate::config::ScoreMode::Last;
+        let sensor = Some(Point3::new(0.0, 0.0, 5.0));
+        let mut with = Tracker::new(cfg.clone()).unwrap();
+        let mut without = Tracker::new(cfg).unwrap();
+        // A near car (10 m) and a far one (30 m, 40 m): scores 5 + 0.1 * range.
+        let dets = [car(6.0, 8.0), car(30.0, 40.0)];
+        let out = with.step_with_sensor(0, sensor, &dets);
+        let scores: Vec<f64> = out.tracks.iter().map(|o| o.score).collect();
+        assert!((scores[0] - 6.0).abs() < 1e-9 && (scores[1] - 10.0).abs() < 1e-9);
+        let out = without.step(0, &dets);
+        assert!(out.tracks.iter().all(|o| o.score == 5.0));
+        // Both missed: only the far one (50 m) coasts with a sensor; both coast without.
+        let out = with.step_with_sensor(DT, sensor, &[]);
+        assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![2]);
+        assert_eq!(
+            with.num_tracks(),
+            2,
+            "the near track is kept, just not output"
+        );
+        assert_eq!(without.step(DT, &[]).tracks.len(), 2);
+        // step_base_link knows the sensor: the ego pose's translation.
+        let mut t = Tracker::new(with.config().clone()).unwrap();
+        let pose = pose_from_xyz_yaw(100.0, 0.0, 0.0, 0.0);
+        let out = t.step_base_link(0, &pose, &[car(30.0, 40.0)]).unwrap();
+        assert!((out.tracks[0].score - 10.0).abs() < 1e-9);
     }
 
     #[test]
