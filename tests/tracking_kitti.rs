@@ -1,7 +1,7 @@
 //! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000, 0005 (Car) and
 //! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
-//! was measured with configs/tracker/ab3dmot.toml (Car sAMOTA 85.9, MOTA 76.4, MOTP 79.3;
-//! Pedestrian sAMOTA 91.2, MOTA 86.8, MOTP 51.8). Also `ppt eval tracking` on bags: a `ppt sim`
+//! was measured with configs/tracker/ab3dmot.toml (Car sAMOTA 87.6, MOTA 81.8, MOTP 77.8;
+//! Pedestrian sAMOTA 93.3, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
 //! ground truth against itself, and against a copy perturbed in known ways.
 
 mod common;
@@ -73,13 +73,13 @@ fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
     assert!(n_gt("car") > 1000 && n_gt("pedestrian") > 500, "{v}");
     let (samota, mota, motp, ..) = metrics(&v, "car");
     eprintln!("car sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");
-    assert!(samota >= 0.84, "car sAMOTA {samota}");
-    assert!(mota >= 0.74, "car MOTA {mota}");
-    assert!(motp >= 0.77, "car MOTP {motp}");
+    assert!(samota >= 0.86, "car sAMOTA {samota}");
+    assert!(mota >= 0.80, "car MOTA {mota}");
+    assert!(motp >= 0.76, "car MOTP {motp}");
     let (samota, mota, motp, ..) = metrics(&v, "pedestrian");
     eprintln!("pedestrian sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");
-    assert!(samota >= 0.89, "pedestrian sAMOTA {samota}");
-    assert!(mota >= 0.84, "pedestrian MOTA {mota}");
+    assert!(samota >= 0.92, "pedestrian sAMOTA {samota}");
+    assert!(mota >= 0.87, "pedestrian MOTA {mota}");
     assert!(motp >= 0.50, "pedestrian MOTP {motp}");
 }
 
