@@ -58,26 +58,21 @@ enum Command {
     Experiment(cmd::experiment::ExperimentArgs),
 }
 
-/// Streaming commands forecast one frame at a time, so they default candle to one thread unless
-/// `CANDLE_NUM_THREADS` says otherwise: candle's worker pool spin-waits at every op, and when
-/// another process takes a core the descheduled worker stalls the whole forward pass (64 agents:
-/// 61 ms median with 2 threads on a busy 2-core machine, 7 ms with one). Must run before the
-/// first tensor op, which reads the variable once.
-fn default_single_threaded_inference(command: &Command) {
-    let streaming = matches!(
-        command,
-        Command::Node(_)
-            | Command::Run(_)
-            | Command::Bench(cmd::bench::BenchCommand::Forecaster(_))
-    );
-    if streaming && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+/// Candle runs single-threaded unless `CANDLE_NUM_THREADS` says otherwise. Its worker pool
+/// spin-waits at every op, so when another process takes a core the descheduled worker stalls
+/// the whole computation (64-agent inference: 61 ms median with 2 threads on a busy 2-core
+/// machine, 7 ms with one). Work that can use several cores splits at a coarser grain instead
+/// (`ppt experiment` runs its seeds in parallel). Must run before the first tensor op, which
+/// reads the variable once.
+fn default_single_threaded_candle() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    default_single_threaded_inference(&cli.command);
+    default_single_threaded_candle();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(&cli.log))
         .with_writer(std::io::stderr)

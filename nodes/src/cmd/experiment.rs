@@ -31,7 +31,7 @@ impl ExperimentArgs {
             cfg = cfg.quick();
         }
         let start = Instant::now();
-        let result = run_study(&cfg, &mut |m| tracing::info!("{m}"))?;
+        let result = run_study(&cfg, &|m| tracing::info!("{m}"))?;
         let written = write_report(
             &self.out,
             &cfg,

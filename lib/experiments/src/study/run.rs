@@ -12,6 +12,7 @@ use ppt_forecast::{
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::e2e::{self, E2eConfig, Profile};
 use crate::e2e_tables::{e2e_frames, tracked_forecasts};
@@ -145,52 +146,83 @@ fn load_kitti(cfg: &StudyConfig) -> Result<SeedData, ExperimentError> {
     build_kitti(root, &k.val_sequences, &trackers)
 }
 
-/// Runs a study.
-pub fn run_study(
-    cfg: &StudyConfig,
-    log: &mut dyn FnMut(&str),
-) -> Result<StudyResult, ExperimentError> {
+/// Progress messages of a study, callable from the threads that run its seeds.
+pub type Log = dyn Fn(&str) + Sync;
+
+/// Runs a study. Seeds are independent, so they run in parallel (one rayon task each, candle
+/// single-threaded inside); their results are merged in seed order, which makes the outcome the
+/// same as a sequential run.
+pub fn run_study(cfg: &StudyConfig, log: &Log) -> Result<StudyResult, ExperimentError> {
     let setup = setup(cfg);
-    let mut result = StudyResult::default();
     let kitti = if cfg.domain == Domain::Kitti || cfg.kind == StudyKind::CrossDomain {
         log("loading KITTI");
         Some(load_kitti(cfg)?)
     } else {
         None
     };
-    for &seed in &cfg.seeds {
-        let data = match (&kitti, cfg.domain, cfg.kind) {
-            (Some(k), Domain::Kitti, _) => k.clone(),
-            _ => {
-                log(&format!("seed {seed}: simulating"));
-                build_sim(sim_section(cfg)?, seed)?
-            }
-        };
-        result.notes.push(format!(
-            "seed {seed}: {} labelled training tracks, {} validation tracks, {} sources ({} pseudo-label tracks)",
-            data.train_gt.tracks.len(),
-            data.val_gt.tracks.len(),
-            data.pseudo.len(),
-            data.pseudo.values().map(|t| t.tracks.len()).sum::<usize>()
-        ));
-        match cfg.kind {
-            StudyKind::Quality => quality(cfg, &data, &mut result),
-            StudyKind::AnnotationEfficiency => {
-                annotation(cfg, &setup, &data, seed, &mut result, log)?
-            }
-            StudyKind::Diversity => diversity(cfg, &setup, &data, seed, &mut result, log)?,
-            StudyKind::Postprocessing => {
-                postprocessing(cfg, &setup, &data, seed, &mut result, log)?
-            }
-            StudyKind::E2e => end_to_end(cfg, &setup, &data, seed, &mut result, log)?,
-            StudyKind::CrossDomain => {
-                if let Some(k) = &kitti {
-                    cross_domain(cfg, &setup, &data, k, seed, &mut result, log)?;
-                }
+    let per_seed = cfg
+        .seeds
+        .par_iter()
+        .map(|&seed| run_seed(cfg, &setup, kitti.as_ref(), seed, log))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut result = StudyResult::default();
+    for r in per_seed {
+        result.absorb(r);
+    }
+    Ok(result)
+}
+
+/// One seed of a study.
+fn run_seed(
+    cfg: &StudyConfig,
+    setup: &ForecastSetup,
+    kitti: Option<&SeedData>,
+    seed: u64,
+    log: &Log,
+) -> Result<StudyResult, ExperimentError> {
+    let mut result = StudyResult::default();
+    let data = match (kitti, cfg.domain) {
+        (Some(k), Domain::Kitti) => k.clone(),
+        _ => {
+            log(&format!("seed {seed}: simulating"));
+            build_sim(sim_section(cfg)?, seed)?
+        }
+    };
+    result.notes.push(format!(
+        "seed {seed}: {} labelled training tracks, {} validation tracks, {} sources ({} pseudo-label tracks)",
+        data.train_gt.tracks.len(),
+        data.val_gt.tracks.len(),
+        data.pseudo.len(),
+        data.pseudo.values().map(|t| t.tracks.len()).sum::<usize>()
+    ));
+    match cfg.kind {
+        StudyKind::Quality => quality(cfg, &data, &mut result),
+        StudyKind::AnnotationEfficiency => annotation(cfg, setup, &data, seed, &mut result, log)?,
+        StudyKind::Diversity => diversity(cfg, setup, &data, seed, &mut result, log)?,
+        StudyKind::Postprocessing => postprocessing(cfg, setup, &data, seed, &mut result, log)?,
+        StudyKind::E2e => end_to_end(cfg, setup, &data, seed, &mut result, log)?,
+        StudyKind::CrossDomain => {
+            if let Some(k) = kitti {
+                cross_domain(cfg, setup, &data, k, seed, &mut result, log)?;
             }
         }
     }
     Ok(result)
+}
+
+impl StudyResult {
+    /// Appends another seed's result: its notes and extras, and its per-seed values to the
+    /// tables and rows of the same names (created in the order first seen).
+    fn absorb(&mut self, other: StudyResult) {
+        self.notes.extend(other.notes);
+        self.extra.extend(other.extra);
+        for t in other.tables {
+            match self.tables.iter_mut().find(|x| x.title == t.title) {
+                Some(mine) => mine.absorb(&t),
+                None => self.tables.push(t),
+            }
+        }
+    }
 }
 
 fn table_mut<'a>(
@@ -283,7 +315,7 @@ fn annotation(
     data: &SeedData,
     seed: u64,
     result: &mut StudyResult,
-    log: &mut dyn FnMut(&str),
+    log: &Log,
 ) -> Result<(), ExperimentError> {
     let val = scenes(&data.val_gt, setup);
     log(&format!(
@@ -292,6 +324,13 @@ fn annotation(
     ));
     let pre = train_on(&pretraining_table(data.pseudo.values()), setup, None, seed)?;
     let zero_shot = score(&pre, setup, &val)?;
+    let cv = ppt_forecast::evaluate(
+        &ConstantVelocity {
+            sample: setup.sample,
+        },
+        &val,
+    )?
+    .overall;
     for &fraction in &cfg.fractions {
         let labels = select_tracks(&data.train_gt, fraction, seed);
         log(&format!(
@@ -313,6 +352,7 @@ fn annotation(
         t.push("no pretraining", &forecast_values(&scratch));
         t.push("PPT without finetuning", &forecast_values(&zero_shot));
         t.push("PPT (pretrain + finetune, lr x0.1)", &forecast_values(&ppt));
+        t.push("constant velocity (no learning)", &forecast_values(&cv));
     }
     Ok(())
 }
@@ -364,7 +404,7 @@ fn diversity(
     data: &SeedData,
     seed: u64,
     result: &mut StudyResult,
-    log: &mut dyn FnMut(&str),
+    log: &Log,
 ) -> Result<(), ExperimentError> {
     let ranked = ranked_sources(cfg, data);
     let k = ranked.len();
@@ -438,7 +478,7 @@ fn postprocessing(
     data: &SeedData,
     seed: u64,
     result: &mut StudyResult,
-    log: &mut dyn FnMut(&str),
+    log: &Log,
 ) -> Result<(), ExperimentError> {
     let val = scenes(&data.val_gt, setup);
     let labels = select_tracks(&data.train_gt, cfg.finetune_fraction, seed);
@@ -476,7 +516,7 @@ fn end_to_end(
     data: &SeedData,
     seed: u64,
     result: &mut StudyResult,
-    log: &mut dyn FnMut(&str),
+    log: &Log,
 ) -> Result<(), ExperimentError> {
     let ecfg = E2eConfig::default();
     let source = cfg
@@ -579,7 +619,7 @@ fn transfer_rows(
     pretrainings: &[(&str, &SeedData)],
     seed: u64,
     result: &mut StudyResult,
-    log: &mut dyn FnMut(&str),
+    log: &Log,
 ) -> Result<(), ExperimentError> {
     let val = scenes(&target.val_gt, setup);
     let labels = select_tracks(&target.train_gt, cfg.finetune_fraction, seed);
@@ -623,7 +663,7 @@ fn cross_domain(
     kitti: &SeedData,
     seed: u64,
     result: &mut StudyResult,
-    log: &mut dyn FnMut(&str),
+    log: &Log,
 ) -> Result<(), ExperimentError> {
     transfer_rows(
         cfg,

@@ -102,6 +102,21 @@ impl Table {
         }
     }
 
+    /// Appends every value of `other`'s rows to the rows of the same names (another seed's
+    /// values for the same table).
+    pub fn absorb(&mut self, other: &Table) {
+        for (row, cells) in other.rows.iter().zip(&other.cells) {
+            let n = cells.iter().map(|c| c.values.len()).max().unwrap_or(0);
+            for k in 0..n {
+                let values: Vec<f64> = cells
+                    .iter()
+                    .map(|c| c.values.get(k).copied().unwrap_or(f64::NAN))
+                    .collect();
+                self.push(row, &values);
+            }
+        }
+    }
+
     /// The cell at (row, column) by name.
     pub fn cell(&self, row: &str, column: &str) -> Option<&Cell> {
         let r = self.rows.iter().position(|x| x == row)?;
@@ -153,6 +168,32 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn absorbing_per_seed_tables_equals_pushing_in_seed_order() {
+        let cols = [("a", Better::Lower), ("b", Better::Higher)];
+        let mut sequential = Table::new("t", &cols, Some(0));
+        let mut merged = Table::new("t", &cols, Some(0));
+        for seed in 0..3 {
+            let mut one = Table::new("t", &cols, Some(0));
+            for (row, v) in [("x", 1.0), ("y", 2.0)] {
+                // Seed 1 pushes its rows in the other order: rows keep first-seen order.
+                let (row, v) = if seed == 1 && row == "x" {
+                    ("y", 2.0)
+                } else if seed == 1 {
+                    ("x", 1.0)
+                } else {
+                    (row, v)
+                };
+                let values = [v + seed as f64, -v];
+                sequential.push(row, &values);
+                one.push(row, &values);
+            }
+            merged.absorb(&one);
+        }
+        assert_eq!(merged, sequential);
+        assert_eq!(merged.cell("x", "a").unwrap().values, vec![1.0, 2.0, 3.0]);
+    }
 
     #[test]
     fn stats_gain_and_noise() {
