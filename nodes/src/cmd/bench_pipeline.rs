@@ -83,10 +83,16 @@ struct RunResult {
     e2e_ms: Option<[f64; 3]>,
     frames_without_predictions: usize,
     tracker_p99_ms: Option<f64>,
+    /// The tracker node's own step time, p99 (from its diagnostics line).
+    tracker_step_p99_ms: Option<f64>,
+    /// The forecaster node's own forecast time, p99.
+    forecast_p99_ms: Option<f64>,
     /// Per node: percent of one core over the playback window.
     cpu: Vec<(&'static str, f64)>,
     /// Per link `publisher topic -> subscriber`: messages lost.
     drops: Vec<(String, u64)>,
+    /// 1-minute load average right after the run (other work on the machine skews timings).
+    load_1min: f64,
 }
 
 impl BenchPipelineArgs {
@@ -329,8 +335,17 @@ impl BenchPipelineArgs {
                 ]
             }),
             tracker_p99_ms: (!tracker.is_empty()).then(|| quantile(&tracker, 0.99)),
+            tracker_step_p99_ms: t.times_us.get("step_p99_us").map(|us| *us as f64 * 1e-3),
+            forecast_p99_ms: f
+                .times_us
+                .get("forecast_p99_us")
+                .map(|us| *us as f64 * 1e-3),
             cpu,
             drops,
+            load_1min: std::fs::read_to_string("/proc/loadavg")
+                .ok()
+                .and_then(|l| l.split_whitespace().next()?.parse().ok())
+                .unwrap_or(f64::NAN),
         })
     }
 
@@ -347,22 +362,19 @@ impl BenchPipelineArgs {
                 .unwrap_or_else(|| "constant velocity".into()),
             self.qos_depth
         );
-        println!(
-            "{:>7}{:>8}{:>9}{:>8}{:>10}{:>10}{:>10}{:>11}{:>9}{:>7}{:>7}{:>7}{:>7}",
-            "agents",
-            "det/fr",
-            "trk/fr",
-            "frames",
-            "e2e med",
-            "e2e p99",
-            "e2e max",
-            "trk p99",
-            "dropped",
-            "det%",
-            "trk%",
-            "fc%",
-            "rec%"
-        );
+        let cols = [
+            "agents", "det/fr", "trk/fr", "frames", "e2e med", "e2e p99", "e2e max", "trk p99",
+            "step p99", "fc p99", "dropped", "det%", "trk%", "fc%", "rec%", "load",
+        ];
+        let widths = [7, 8, 8, 8, 9, 9, 9, 9, 10, 8, 9, 7, 7, 7, 7, 7];
+        let row = |cells: Vec<String>| {
+            cells
+                .iter()
+                .zip(widths)
+                .map(|(c, w)| format!("{c:>w$}"))
+                .collect::<String>()
+        };
+        println!("{}", row(cols.iter().map(|c| c.to_string()).collect()));
         for r in results {
             let ms = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
             let cpu = |n: &str| {
@@ -374,26 +386,34 @@ impl BenchPipelineArgs {
             };
             let dropped: u64 = r.drops.iter().map(|(_, d)| d).sum();
             println!(
-                "{:>7}{:>8.1}{:>9.1}{:>8}{:>10}{:>10}{:>10}{:>11}{:>9}{:>7}{:>7}{:>7}{:>7}",
-                r.agents,
-                r.detections_per_frame,
-                r.tracks_per_frame,
-                r.frames,
-                ms(r.e2e_ms.map(|e| e[0])),
-                ms(r.e2e_ms.map(|e| e[1])),
-                ms(r.e2e_ms.map(|e| e[2])),
-                ms(r.tracker_p99_ms),
-                dropped,
-                cpu("detections"),
-                cpu("tracker"),
-                cpu("forecaster"),
-                cpu("recorder"),
+                "{}",
+                row(vec![
+                    r.agents.to_string(),
+                    format!("{:.1}", r.detections_per_frame),
+                    format!("{:.1}", r.tracks_per_frame),
+                    r.frames.to_string(),
+                    ms(r.e2e_ms.map(|e| e[0])),
+                    ms(r.e2e_ms.map(|e| e[1])),
+                    ms(r.e2e_ms.map(|e| e[2])),
+                    ms(r.tracker_p99_ms),
+                    ms(r.tracker_step_p99_ms),
+                    ms(r.forecast_p99_ms),
+                    dropped.to_string(),
+                    cpu("detections"),
+                    cpu("tracker"),
+                    cpu("forecaster"),
+                    cpu("recorder"),
+                    format!("{:.1}", r.load_1min),
+                ])
             );
         }
         println!(
-            "latencies in ms (e2e: probe receipt of /detections to /predictions of the same stamp; \
-             trk: /detections/valid/primary to /tracks, one DDS hop included); CPU in % of one core \
-             over the playback window"
+            "ms; e2e: probe receipt of /detections to /predictions of the same stamp; trk: \
+             /detections/valid/primary to /tracks (one DDS hop + the tracker); step / fc: the \
+             tracker's step and the forecaster's call inside their nodes (10 us resolution); \
+             CPU: % of one core over the playback window; load: 1-min load average after the \
+             run ({} cores)",
+            std::thread::available_parallelism().map_or(0, |n| n.get())
         );
         for r in results {
             let lost: Vec<String> = r
@@ -594,6 +614,8 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 struct Diag {
     received: BTreeMap<String, u64>,
     published: BTreeMap<String, u64>,
+    /// Stage call times (`NAME_p99_us=...`) of the stage counters.
+    times_us: BTreeMap<String, u64>,
 }
 
 /// The last `diagnostics: received ...; published ...; dropped ...` line of a node's log.
@@ -613,6 +635,13 @@ fn parse_diagnostics(log: &str) -> Diag {
         } else if let Some(r) = part.strip_prefix("published") {
             (&mut d.published, r)
         } else {
+            for kv in part.split_whitespace() {
+                if let Some((k, v)) = kv.split_once('=') {
+                    if let (true, Ok(v)) = (k.ends_with("_us"), v.parse()) {
+                        d.times_us.insert(k.to_string(), v);
+                    }
+                }
+            }
             continue;
         };
         for kv in rest.split_whitespace() {
@@ -632,11 +661,12 @@ mod tests {
 
     #[test]
     fn diagnostics_line_is_parsed() {
-        let log = "x\n2026 INFO node=tracker diagnostics: received /a=3 /b=1; published /tracks=2; dropped none; tracker: frames_in=3\n";
+        let log = "x\n2026 INFO node=tracker diagnostics: received /a=3 /b=1; published /tracks=2; dropped none; tracker: frames_in=3 step_p99_us=40\n";
         let d = parse_diagnostics(log);
         assert_eq!(d.received.get("/a"), Some(&3));
         assert_eq!(d.received.get("/b"), Some(&1));
         assert_eq!(d.published.get("/tracks"), Some(&2));
+        assert_eq!(d.times_us.get("step_p99_us"), Some(&40));
     }
 
     #[test]

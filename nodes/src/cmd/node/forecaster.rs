@@ -11,7 +11,7 @@ use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId, TypedPublisher};
 
-use super::{node_err, StageNode};
+use super::{node_err, CallTimes, StageNode};
 use crate::stages::forecaster::ForecasterStage;
 
 /// The forecaster stage as a node.
@@ -19,6 +19,7 @@ pub(super) struct ForecasterNode {
     stage: ForecasterStage,
     tracks: SubId,
     output: TypedPublisher<PredictedObjects>,
+    forecast_times: CallTimes,
 }
 
 impl StageNode for ForecasterNode {
@@ -101,6 +102,7 @@ impl StageNode for ForecasterNode {
             stage,
             tracks,
             output,
+            forecast_times: CallTimes::new("forecast"),
         })
     }
 
@@ -111,14 +113,19 @@ impl StageNode for ForecasterNode {
         let Some(msg) = node.decode::<TrackedObjects>(m) else {
             return Ok(());
         };
-        for p in self.stage.handle_tracks(&msg) {
+        let stage = &mut self.stage;
+        for p in self.forecast_times.time(|| stage.handle_tracks(&msg)) {
             node.publish(&self.output, &p).map_err(node_err)?;
         }
         Ok(())
     }
 
     fn counters(&self) -> String {
-        format!("forecaster: {}", self.stage.counters())
+        format!(
+            "forecaster: {} {}",
+            self.stage.counters(),
+            self.forecast_times
+        )
     }
 
     fn finish(self, node: &mut RosNode) -> Result<()> {

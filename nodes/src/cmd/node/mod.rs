@@ -124,3 +124,91 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
 fn node_err(e: ppt_ros::RosError) -> anyhow::Error {
     anyhow::Error::new(e)
 }
+
+/// Durations of one kind of stage call (e.g. one tracker step), in 10 µs buckets up to 100 ms,
+/// shown in the diagnostics line as `NAME_p50_us=.. NAME_p99_us=.. NAME_max_us=..`.
+struct CallTimes {
+    name: &'static str,
+    buckets: Vec<u32>,
+    count: u64,
+    max_us: u64,
+}
+
+impl CallTimes {
+    const BUCKET_US: u64 = 10;
+    const BUCKETS: usize = 10_000;
+
+    fn new(name: &'static str) -> Self {
+        Self {
+            name,
+            buckets: vec![0; Self::BUCKETS],
+            count: 0,
+            max_us: 0,
+        }
+    }
+
+    /// Times `f` and records its duration.
+    fn time<T>(&mut self, f: impl FnOnce() -> T) -> T {
+        let start = std::time::Instant::now();
+        let out = f();
+        let us = u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
+        let i = usize::try_from(us / Self::BUCKET_US)
+            .unwrap_or(usize::MAX)
+            .min(Self::BUCKETS - 1);
+        self.buckets[i] += 1;
+        self.count += 1;
+        self.max_us = self.max_us.max(us);
+        out
+    }
+
+    /// Upper edge of the bucket holding quantile `q` (capped at the maximum seen).
+    fn quantile_us(&self, q: f64) -> u64 {
+        let rank = ((self.count as f64 * q).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, n) in self.buckets.iter().enumerate() {
+            seen += u64::from(*n);
+            if seen >= rank {
+                return ((i as u64 + 1) * Self::BUCKET_US).min(self.max_us);
+            }
+        }
+        self.max_us
+    }
+}
+
+impl std::fmt::Display for CallTimes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.count == 0 {
+            return Ok(());
+        }
+        let n = self.name;
+        write!(
+            f,
+            "{n}_p50_us={} {n}_p99_us={} {n}_max_us={}",
+            self.quantile_us(0.5),
+            self.quantile_us(0.99),
+            self.max_us
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn call_time_quantiles() {
+        let mut t = CallTimes::new("step");
+        assert_eq!(t.to_string(), "");
+        for _ in 0..3 {
+            t.time(|| ());
+        }
+        t.time(|| std::thread::sleep(Duration::from_millis(3)));
+        let line = t.to_string();
+        assert!(line.starts_with("step_p50_us="), "{line}");
+        assert!(t.quantile_us(0.5) < 1_000, "{line}");
+        assert!(
+            t.quantile_us(1.0) >= 3_000 && t.quantile_us(1.0) == t.max_us,
+            "{line}"
+        );
+    }
+}

@@ -12,7 +12,7 @@ use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId, TypedPublisher};
 
-use super::{node_err, StageNode};
+use super::{node_err, CallTimes, StageNode};
 use crate::stages::{DetectionFrame, TrackerStage, TrackerStageConfig};
 
 /// The tracker stage as a node.
@@ -23,6 +23,7 @@ pub(super) struct TrackerNode {
     tf: SubId,
     output: TypedPublisher<TrackedObjects>,
     conversion_drops: crate::stages::Counters,
+    step_times: CallTimes,
 }
 
 impl StageNode for TrackerNode {
@@ -97,6 +98,7 @@ impl StageNode for TrackerNode {
             tf,
             output,
             conversion_drops: Default::default(),
+            step_times: CallTimes::new("step"),
         })
     }
 
@@ -124,7 +126,8 @@ impl StageNode for TrackerNode {
                             self.conversion_drops.add(reason, drops.get(reason));
                         }
                     }
-                    self.stage.handle_detections(frame)
+                    let stage = &mut self.stage;
+                    self.step_times.time(|| stage.handle_detections(frame))
                 }
                 None => vec![],
             }
@@ -142,9 +145,10 @@ impl StageNode for TrackerNode {
 
     fn counters(&self) -> String {
         format!(
-            "tracker: {} {}",
+            "tracker: {} {} {}",
             self.stage.counters(),
-            self.conversion_drops
+            self.conversion_drops,
+            self.step_times
         )
     }
 
