@@ -1,47 +1,123 @@
-//! `ppt experiment CONFIG.toml --out DIR [--quick]`: runs one PPT study (see `experiments/`) and
-//! writes `DIR/report.md`, `DIR/results.json` and the plots.
+//! `ppt experiment CONFIG.toml... --out DIR [--quick]`: runs PPT studies (see `experiments/`).
+//! One config writes `DIR/report.md`, `DIR/results.json` and the plots; several write each
+//! study into `DIR/<config stem>/` and an index `DIR/report.md` holding every study's tables, so
+//! `ppt experiment experiments/*.toml --out DIR` reruns the whole suite into one report.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use clap::Args;
 use ppt_experiments::study::{run_study, write_report, StudyConfig};
 
 /// Arguments of `ppt experiment`.
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// Study configuration (TOML), e.g. `experiments/annotation_efficiency_sim.toml`.
-    config: PathBuf,
+    /// Study configurations (TOML), e.g. `experiments/annotation_efficiency_sim.toml`.
+    #[arg(required = true)]
+    configs: Vec<PathBuf>,
     /// Output folder (created).
     #[arg(long)]
     out: PathBuf,
-    /// Apply the config's `[quick]` overrides (a few minutes on two cores).
+    /// Apply each config's `[quick]` overrides (a few minutes on two cores).
     #[arg(long)]
     quick: bool,
 }
 
 impl ExperimentArgs {
-    /// Runs the study and writes its report.
+    /// Runs the studies and writes their reports.
     pub fn run(self) -> anyhow::Result<()> {
-        let text = std::fs::read_to_string(&self.config)
-            .with_context(|| format!("reading {}", self.config.display()))?;
-        let mut cfg = StudyConfig::from_toml(&text, &self.config.display().to_string())?;
-        if self.quick {
-            cfg = cfg.quick();
+        if let [only] = self.configs.as_slice() {
+            return run_one(only, &self.out, self.quick);
         }
         let start = Instant::now();
-        let result = run_study(&cfg, &|m| tracing::info!("{m}"))?;
-        let written = write_report(
-            &self.out,
-            &cfg,
-            self.quick,
-            &result,
-            start.elapsed().as_secs_f64(),
-        )?;
-        for p in written {
-            println!("{}", p.display());
+        let mut index = format!(
+            "# PPT studies{}\n\nEvery study of `{}`, each in its own folder with its plots and \
+             `results.json`.\n\n",
+            if self.quick { " (quick)" } else { "" },
+            self.configs
+                .iter()
+                .map(|c| c.display().to_string())
+                .collect::<Vec<_>>()
+                .join("`, `")
+        );
+        for config in &self.configs {
+            let stem = config
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .with_context(|| format!("config name {}", config.display()))?;
+            let dir = self.out.join(stem);
+            run_one(config, &dir, self.quick)?;
+            let report = dir.join("report.md");
+            let text = std::fs::read_to_string(&report)
+                .with_context(|| format!("reading {}", report.display()))?;
+            index += &nested_report(&text, stem);
+            index += "\n";
         }
+        index += &format!(
+            "Whole suite: {:.0} s wall time.\n",
+            start.elapsed().as_secs_f64()
+        );
+        let path = self.out.join("report.md");
+        std::fs::write(&path, index).with_context(|| format!("writing {}", path.display()))?;
+        println!("{}", path.display());
         Ok(())
+    }
+}
+
+/// Runs one study into `out`.
+fn run_one(config: &Path, out: &Path, quick: bool) -> anyhow::Result<()> {
+    let text =
+        std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
+    let mut cfg = StudyConfig::from_toml(&text, &config.display().to_string())?;
+    if quick {
+        cfg = cfg.quick();
+    }
+    if out.join("report.md").exists() {
+        bail!(
+            "{} already holds a report; choose a fresh --out",
+            out.display()
+        );
+    }
+    let start = Instant::now();
+    let name = cfg.name.clone();
+    let result = run_study(&cfg, &move |m| tracing::info!("{name}: {m}"))?;
+    let written = write_report(out, &cfg, quick, &result, start.elapsed().as_secs_f64())?;
+    for p in written {
+        println!("{}", p.display());
+    }
+    Ok(())
+}
+
+/// A study's report as a section of the index: headings one level down, a link to the study's
+/// own report, and plot paths made relative to the index.
+fn nested_report(text: &str, stem: &str) -> String {
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.replace("](table", &format!("]({stem}/table"));
+        if line.starts_with('#') {
+            out += "#";
+        }
+        out += &line;
+        out += "\n";
+        if i == 0 {
+            out += &format!("\n([report]({stem}/report.md), [numbers]({stem}/results.json))\n");
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nested_report;
+
+    #[test]
+    fn nesting_demotes_headings_and_rebases_plots() {
+        let got = nested_report("# Study\n\n### T\n\n![T](table1.png) x\n", "quality");
+        assert_eq!(
+            got,
+            "## Study\n\n([report](quality/report.md), [numbers](quality/results.json))\n\n\
+             #### T\n\n![T](quality/table1.png) x\n"
+        );
     }
 }
