@@ -519,3 +519,50 @@ echo cyclone=$C tracker=$TRC detections=$DC
         "{logs}"
     );
 }
+
+#[test]
+fn dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Started outside any namespace: the benchmark must re-run itself under scripts/netns.
+    let out = std::process::Command::new(ppt())
+        .args([
+            "bench",
+            "pipeline",
+            "--agents",
+            "10",
+            "--seconds",
+            "3",
+            "--work",
+        ])
+        .arg(dir.path().join("bench"))
+        .env("PPT_LOG", "info,rustdds=warn,ros2_client=warn")
+        .output()
+        .expect("running ppt bench pipeline");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("re-running inside a loopback-only namespace"),
+        "{stderr}"
+    );
+    let row: Vec<&str> = stdout
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some("10"))
+        .unwrap_or_else(|| panic!("no row for 10 agents:\n{stdout}"))
+        .split_whitespace()
+        .collect();
+    assert_eq!(row.len(), 16, "{stdout}");
+    assert_eq!(row[3], "30", "frames seen by the probe\n{stdout}");
+    for (i, cell) in row.iter().enumerate().skip(4).take(6) {
+        assert!(
+            cell.parse::<f64>().is_ok_and(|v| v >= 0.0),
+            "column {i} is not a latency: {cell}\n{stdout}"
+        );
+    }
+}
