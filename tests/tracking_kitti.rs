@@ -1,6 +1,6 @@
 //! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000, 0005 (Car) and
 //! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
-//! was measured with configs/tracker/ab3dmot.toml (Car sAMOTA 87.6, MOTA 81.8, MOTP 77.8;
+//! was measured with configs/tracker/ab3dmot.toml (Car sAMOTA 90.0, MOTA 83.8, MOTP 77.8;
 //! Pedestrian sAMOTA 93.3, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
 //! ground truth against itself, and against a copy perturbed in known ways.
 
@@ -73,8 +73,8 @@ fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
     assert!(n_gt("car") > 1000 && n_gt("pedestrian") > 500, "{v}");
     let (samota, mota, motp, ..) = metrics(&v, "car");
     eprintln!("car sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");
-    assert!(samota >= 0.86, "car sAMOTA {samota}");
-    assert!(mota >= 0.80, "car MOTA {mota}");
+    assert!(samota >= 0.89, "car sAMOTA {samota}");
+    assert!(mota >= 0.82, "car MOTA {mota}");
     assert!(motp >= 0.76, "car MOTP {motp}");
     let (samota, mota, motp, ..) = metrics(&v, "pedestrian");
     eprintln!("pedestrian sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");

@@ -6,6 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use nalgebra::Point3;
 use ppt_dataset::{kitti_objects_to_tracks, KittiTrackSource, State, Track, TrajectoryTable};
 use ppt_geometry::{Detection, StampNs};
 use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS};
@@ -49,7 +50,8 @@ pub fn track_pointrcnn(
             }
         }
         let stamp = f as StampNs * FRAME_PERIOD_NS;
-        for t in tracker.step(stamp, &dets).tracks {
+        let sensor = Point3::from(pose.translation.vector);
+        for t in tracker.step_with_sensor(stamp, Some(sensor), &dets).tracks {
             tracks
                 .entry(t.id)
                 .or_insert_with(|| Track {

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Point3;
 use ppt_geometry::{wrap_angle, Detection, StampNs};
 use ppt_kitti::{write_tracking_results, KittiObject, KittiRoot, KittiType, Sequence};
 use ppt_tracking::{Tracker, TrackerConfig};
@@ -123,7 +124,8 @@ pub fn track_sequence(seq: &Sequence, cfg: &TrackerConfig) -> Result<Vec<KittiOb
                 score,
             });
         }
-        let step = tracker.step(f as StampNs * FRAME_NS, &dets);
+        let sensor = Point3::from(pose.translation.vector);
+        let step = tracker.step_with_sensor(f as StampNs * FRAME_NS, Some(sensor), &dets);
         let base_from_map = pose.inverse();
         for t in step.tracks {
             let cam = seq

@@ -219,7 +219,10 @@ impl TrackerStage {
                 score: d.score,
             })
             .collect();
-        let step = self.tracker.step(frame.stamp, &in_map);
+        let sensor = nalgebra::Point3::from(map_from_base.translation.vector);
+        let step = self
+            .tracker
+            .step_with_sensor(frame.stamp, Some(sensor), &in_map);
         if let Some(r) = step.time_reset {
             self.counters.inc("time_resets");
             self.notices.push(format!(
