@@ -74,6 +74,16 @@ struct Proc {
     log: PathBuf,
 }
 
+impl Drop for Proc {
+    /// A node still running when its run is abandoned (an error) is killed, not left behind.
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            self.child.kill().ok();
+            self.child.wait().ok();
+        }
+    }
+}
+
 /// What one run measured.
 struct RunResult {
     agents: usize,
@@ -220,7 +230,11 @@ impl BenchPipelineArgs {
             .args(["--clock", "--topics", "/tf,/detections"])
             .args(["--wait-subscribers", "1", "--start-delay", "3"])
             .args(["--", "-p", &depth]);
-        let mut play = play.spawn().context("starting ppt play")?;
+        let mut play = Proc {
+            name: "play",
+            child: play.spawn().context("starting ppt play")?,
+            log: play_log.clone(),
+        };
 
         // Sample the nodes' CPU time until playback ends.
         let pids: Vec<u32> = procs.iter().map(|p| p.child.id()).collect();
@@ -231,12 +245,12 @@ impl BenchPipelineArgs {
                 wall_ns(),
                 pids.iter().map(|&p| cpu_ticks(p).unwrap_or(0)).collect(),
             ));
-            if let Some(s) = play.try_wait()? {
+            if let Some(s) = play.child.try_wait()? {
                 break Some(s);
             }
             if Instant::now() > limit {
-                play.kill().ok();
-                play.wait().ok();
+                play.child.kill().ok();
+                play.child.wait().ok();
                 break None;
             }
             std::thread::sleep(Duration::from_millis(100));
