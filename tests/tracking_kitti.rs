@@ -81,6 +81,54 @@ fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
     assert!(samota >= 0.92, "pedestrian sAMOTA {samota}");
     assert!(mota >= 0.87, "pedestrian MOTA {mota}");
     assert!(motp >= 0.50, "pedestrian MOTP {motp}");
+
+    // The same results as a pretraining dataset, back in the map frame: every track of the
+    // result files of the three sequences, under the given source name.
+    let ds = out.path().join("dataset");
+    common::ppt(&[
+        "dataset",
+        "from-kitti",
+        "--root",
+        data,
+        "--source",
+        "results",
+        "--results",
+        tracks.to_str().unwrap(),
+        "--name",
+        "ab3dmot",
+        "--sequences",
+        seqs,
+        "--out",
+        ds.to_str().unwrap(),
+    ]);
+    let (manifest, table) = ppt_dataset::read_dataset(&ds).unwrap();
+    assert_eq!(manifest.provenance.tracker, "ab3dmot");
+    let logs: std::collections::BTreeSet<&str> =
+        table.tracks.iter().map(|t| t.log.as_str()).collect();
+    assert_eq!(logs, ["0000", "0005", "0017"].into());
+    assert!(table.tracks.iter().all(|t| t.source == "ab3dmot"));
+    let ids_in_files: std::collections::BTreeSet<String> = ["0000", "0005", "0017"]
+        .iter()
+        .flat_map(|s| {
+            let text = std::fs::read_to_string(tracks.join(format!("{s}.txt"))).unwrap();
+            text.lines()
+                .filter_map(|l| l.split_whitespace().nth(1).map(|id| format!("{s}/{id}")))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let ids_in_table: std::collections::BTreeSet<String> = table
+        .tracks
+        .iter()
+        .map(|t| format!("{}/{}", t.log, t.track_id))
+        .collect();
+    // Cleaning cuts tracks at impossible jumps (later pieces get fresh ids) and drops one-state
+    // pieces (one-hit tracks), so most, not all, result tracks keep their id.
+    let kept = ids_in_table.intersection(&ids_in_files).count();
+    assert!(
+        kept * 2 >= ids_in_files.len(),
+        "{kept} of {} result tracks in the dataset",
+        ids_in_files.len()
+    );
 }
 
 /// What the perturbation did to the car ground truth: (boxes moved away, identity switches).

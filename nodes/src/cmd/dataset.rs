@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use clap::{Subcommand, ValueEnum};
 use ppt_dataset::{
     clean_table, kitti_objects_to_tracks, parse_table, read_dataset, write_dataset, CleanBounds,
@@ -17,6 +17,9 @@ pub enum KittiSource {
     Labels,
     /// PC3T tracks on PointRCNN detections.
     Pc3t,
+    /// Tracking results in the KITTI format under `--results` (one `NNNN.txt` per sequence,
+    /// camera frame), e.g. what `ppt track --kitti --kitti-out DIR` writes.
+    Results,
 }
 
 /// Dataset builders.
@@ -42,7 +45,8 @@ pub enum DatasetCommand {
         #[arg(long, default_value = "pedestrian")]
         class: ObjectClass,
     },
-    /// Export KITTI tracking labels or PC3T tracks in the map frame.
+    /// Export KITTI tracking labels, PC3T tracks or any tracker's KITTI-format results in the
+    /// map frame.
     FromKitti {
         /// KITTI data folder (with calib/, oxts/, labels/, tracks/).
         #[arg(long)]
@@ -50,6 +54,13 @@ pub enum DatasetCommand {
         /// Which tracks.
         #[arg(long, value_enum)]
         source: KittiSource,
+        /// With `--source results`: the folder of `NNNN.txt` result files.
+        #[arg(long, required_if_eq("source", "results"))]
+        results: Option<PathBuf>,
+        /// With `--source results`: the source name stored in the rows and the manifest's
+        /// tracker (e.g. `ab3dmot`).
+        #[arg(long, default_value = "ppt-tracker")]
+        name: String,
         /// Sequences to export (comma-separated numbers); default: all that have the source.
         #[arg(long, value_delimiter = ',')]
         sequences: Vec<u32>,
@@ -124,38 +135,71 @@ impl DatasetCommand {
             DatasetCommand::FromKitti {
                 root,
                 source,
+                results,
+                name,
                 sequences,
                 out,
             } => {
                 let kroot = ppt_kitti::KittiRoot::new(&root);
-                let src = match source {
-                    KittiSource::Labels => KittiTrackSource::Labels,
-                    KittiSource::Pc3t => KittiTrackSource::Pc3t,
-                };
                 let seqs = if sequences.is_empty() {
                     kroot.sequences()?
                 } else {
                     sequences
+                };
+                let (source_name, detector, tracker) = match source {
+                    KittiSource::Labels => (
+                        KittiTrackSource::Labels.name().to_string(),
+                        "ground-truth",
+                        "ground-truth".to_string(),
+                    ),
+                    KittiSource::Pc3t => (
+                        KittiTrackSource::Pc3t.name().to_string(),
+                        "pointrcnn",
+                        "pc3t".to_string(),
+                    ),
+                    KittiSource::Results => (name.clone(), "pointrcnn", name.clone()),
                 };
                 let mut table = TrajectoryTable::default();
                 for s in seqs {
                     let seq = kroot
                         .load_sequence(s)
                         .with_context(|| format!("loading KITTI sequence {s:04}"))?;
-                    if let Some(objs) = src.objects(&seq) {
-                        table.extend(kitti_objects_to_tracks(&seq, objs, src.name()));
-                    } else {
-                        tracing::warn!("sequence {s:04} has no {} tracks; skipped", src.name());
+                    let objects = match (source, &results) {
+                        (KittiSource::Labels, _) => seq.labels.clone(),
+                        (KittiSource::Pc3t, _) => seq.pc3t.clone(),
+                        (KittiSource::Results, Some(dir)) => {
+                            let path = dir.join(format!("{s:04}.txt"));
+                            if path.exists() {
+                                let parsed = ppt_kitti::parse_tracking_file(&path)?;
+                                if !parsed.skipped.is_empty() {
+                                    tracing::warn!(
+                                        "{}: {} malformed lines skipped",
+                                        path.display(),
+                                        parsed.skipped.len()
+                                    );
+                                }
+                                Some(parsed.items)
+                            } else {
+                                None
+                            }
+                        }
+                        (KittiSource::Results, None) => {
+                            bail!("--source results needs --results DIR")
+                        }
+                    };
+                    match objects {
+                        Some(objs) => {
+                            table.extend(kitti_objects_to_tracks(&seq, &objs, &source_name))
+                        }
+                        None => {
+                            tracing::warn!("sequence {s:04} has no {source_name} tracks; skipped")
+                        }
                     }
                 }
-                let (detector, tracker) = match source {
-                    KittiSource::Labels => ("ground-truth", "ground-truth"),
-                    KittiSource::Pc3t => ("pointrcnn", "pc3t"),
-                };
                 let provenance = Provenance {
                     detector: detector.into(),
-                    tracker: tracker.into(),
-                    source_bag: root.display().to_string(),
+                    tracker,
+                    source_bag: results.as_ref().unwrap_or(&root).display().to_string(),
                     software_version: env!("CARGO_PKG_VERSION").into(),
                     ..Default::default()
                 };
