@@ -15,7 +15,7 @@ mod support;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use ppt_msgs::autoware_perception_msgs::PredictedObjects;
+use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_msgs::RosMessage;
@@ -331,6 +331,11 @@ echo play=$P alive=$ALIVE recorder2=$RC
     // Every committed shard reads back (read_dataset checks the manifest against the table),
     // those of the killed recorder included; nothing is left open; numbering continued.
     let all = shards(&t.join("dataset"));
+    println!(
+        "shards committed before the SIGKILL: {}, in all: {}",
+        after_kill.len(),
+        all.len()
+    );
     for name in &after_kill {
         assert!(all.contains_key(name), "{name} vanished\n{logs}");
     }
@@ -359,7 +364,9 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
     }
     let dir = tempfile::tempdir().unwrap();
     let t = dir.path();
-    // A bag of three malformed payloads followed by a valid transform and frame.
+    // A bag of three malformed payloads followed by a valid transform and frame, for the
+    // tracker; and for the forecaster and recorder, three malformed /tracks payloads and one
+    // well-formed frame of two invalid objects (no class; NaN velocity).
     let stamp0: i64 = 1_767_225_600_000_000_000;
     {
         let mut w = BagWriter::create(t.join("bad"), WriterOptions::default()).unwrap();
@@ -372,6 +379,9 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
             .add_topic(&topic("/detections/valid/primary", Detection3DArray::INFO))
             .unwrap();
         let tf = w.add_topic(&topic("/tf", TFMessage::INFO)).unwrap();
+        let tracks_topic = w
+            .add_topic(&topic("/tracks", TrackedObjects::INFO))
+            .unwrap();
         let t0 = stamp0 as u64;
         for (i, garbage) in [
             vec![0x00, 0x01, 0x00, 0x00, 0xff, 0xff, 0xff, 0x7f],
@@ -385,6 +395,12 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
         {
             // 300 ms apart, so each is published on its own.
             w.write(det, t0 + i as u64 * 300_000_000, garbage).unwrap();
+            w.write(
+                tracks_topic,
+                t0 + 150_000_000 + i as u64 * 300_000_000,
+                garbage,
+            )
+            .unwrap();
         }
         let time = ppt_msgs::builtin_interfaces::Time {
             sec: (stamp0 / 1_000_000_000) as i32,
@@ -400,6 +416,33 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
             ..Default::default()
         };
         transform.transform.translation.x = 1.0;
+        let mut nan_object = ppt_msgs::autoware_perception_msgs::TrackedObject {
+            classification: vec![ppt_msgs::autoware_perception_msgs::ObjectClassification {
+                label: 1,
+                probability: 1.0,
+            }],
+            ..Default::default()
+        };
+        nan_object
+            .kinematics
+            .pose_with_covariance
+            .pose
+            .orientation
+            .w = 1.0;
+        nan_object.shape.dimensions.x = 4.0;
+        nan_object.shape.dimensions.y = 1.8;
+        nan_object.shape.dimensions.z = 1.5;
+        nan_object.kinematics.twist_with_covariance.twist.linear.x = f64::NAN;
+        let bad_tracks = TrackedObjects {
+            header: header.clone(),
+            objects: vec![Default::default(), nan_object],
+        };
+        w.write(
+            tracks_topic,
+            t0 + 900_000_000,
+            &ppt_msgs::cdr::to_bytes(&bad_tracks).unwrap(),
+        )
+        .unwrap();
         let tf_msg = TFMessage {
             transforms: vec![transform],
         };
@@ -427,14 +470,22 @@ fn dds_malformed_payloads_are_counted_and_dropped() {
     let script = "
 $PPT node tracker --ros-args -p diagnostics_period_s:=0.3 >$T/tracker.log 2>&1 &
 TR=$!
+$PPT node forecaster >$T/forecaster.log 2>&1 &
+F=$!
+$PPT node recorder --ros-args -p output:=$T/dataset >$T/recorder.log 2>&1 &
+R=$!
 sleep 2
 $PPT play $T/bad --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
 P=$?
 sleep 1.5
 kill -0 $TR; ALIVE=$?
-kill -TERM $TR
+kill -0 $F; FA=$?
+kill -0 $R; RA=$?
+kill -TERM $TR $F $R
 wait $TR; TRC=$?
-echo play=$P alive=$ALIVE tracker=$TRC
+wait $F; FC=$?
+wait $R; RC=$?
+echo play=$P alive=$ALIVE tracker=$TRC forecaster=$FA,$FC recorder=$RA,$RC
 ";
     let out = in_netns(script, t, 90);
     let tracker = log(t, "tracker.log");
@@ -443,10 +494,33 @@ echo play=$P alive=$ALIVE tracker=$TRC
         String::from_utf8_lossy(&out.stdout),
         log(t, "play.log"),
     );
+    let logs = format!(
+        "{logs}\nforecaster:\n{}\nrecorder:\n{}",
+        log(t, "forecaster.log"),
+        log(t, "recorder.log")
+    );
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("play=0 alive=0 tracker=0"),
+        String::from_utf8_lossy(&out.stdout)
+            .contains("play=0 alive=0 tracker=0 forecaster=0,0 recorder=0,0"),
         "{logs}"
     );
+    // The forecaster and recorder dropped the malformed payloads and the invalid objects,
+    // counted by reason, and kept going.
+    for name in ["forecaster.log", "recorder.log"] {
+        let l = log(t, name);
+        let last = l
+            .lines()
+            .rfind(|l| l.contains("diagnostics:"))
+            .unwrap_or_default();
+        assert!(
+            last.contains("dropped malformed_cdr=3"),
+            "{name}: {last}\n{logs}"
+        );
+        assert!(
+            last.contains("no_class=1") && last.contains("non_finite=1"),
+            "{name}: {last}\n{logs}"
+        );
+    }
     // A periodic line (not only the final one) already showed the count.
     let lines: Vec<&str> = tracker
         .lines()
