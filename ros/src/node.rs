@@ -94,6 +94,9 @@ impl RawPublisher {
     }
 }
 
+/// Longest single sleep of [`RosNode::wait`] between looks at the readers.
+pub const MAX_SLEEP: Duration = Duration::from_millis(5);
+
 /// A publisher of one message type.
 pub struct TypedPublisher<M> {
     raw: RawPublisher,
@@ -120,6 +123,10 @@ pub struct RosNode {
     dds_pub: rustdds::Publisher,
     dds_sub: rustdds::Subscriber,
     subs: Vec<Sub>,
+    /// Readiness of the readers (token = subscription index), so `wait` sleeps until data
+    /// arrives instead of polling on a timer.
+    readiness: mio::Poll,
+    events: mio::Events,
     clock: Option<SubId>,
     sim_now: Option<i64>,
     logger: NodeLoggingHandle,
@@ -208,6 +215,8 @@ impl RosNode {
             dds_pub,
             dds_sub,
             subs: Vec::new(),
+            readiness: mio::Poll::new().map_err(|e| RosError::dds("readiness poll", e))?,
+            events: mio::Events::with_capacity(64),
             clock: None,
             sim_now: None,
             logger,
@@ -283,11 +292,17 @@ impl RosNode {
                 Some(qos::dds_policies(qos)),
             )
             .map_err(|e| RosError::dds(format!("reader on {resolved}"), e))?;
+        let mut reader = reader;
+        let id = self.subs.len();
+        self.readiness
+            .registry()
+            .register(&mut reader, mio::Token(id), mio::Interest::READABLE)
+            .map_err(|e| RosError::dds(format!("readiness of the reader on {resolved}"), e))?;
         self.subs.push(Sub {
             topic: resolved,
             reader,
         });
-        Ok(SubId(self.subs.len() - 1))
+        Ok(SubId(id))
     }
 
     /// The resolved topic of a subscription.
@@ -386,15 +401,23 @@ impl RosNode {
         out
     }
 
-    /// Polls until something arrives or `timeout` passes.
+    /// Returns what arrived, sleeping until a reader has data or `timeout` passes. The sleep
+    /// is on the readers' readiness events (a hop costs no polling delay); it is capped at
+    /// [`MAX_SLEEP`] per round so that a lost wake-up costs a few milliseconds at most.
     pub fn wait(&mut self, timeout: Duration) -> Vec<Incoming> {
         let start = Instant::now();
         loop {
             let got = self.poll();
-            if !got.is_empty() || start.elapsed() >= timeout {
+            let left = timeout.saturating_sub(start.elapsed());
+            if !got.is_empty() || left.is_zero() {
                 return got;
             }
-            std::thread::sleep(Duration::from_millis(1));
+            if let Err(e) = self.readiness.poll(&mut self.events, Some(left.min(MAX_SLEEP))) {
+                if e.kind() != std::io::ErrorKind::Interrupted {
+                    tracing::warn!("waiting for readers: {e}; falling back to a short sleep");
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
         }
     }
 
