@@ -412,7 +412,10 @@ impl RosNode {
             if !got.is_empty() || left.is_zero() {
                 return got;
             }
-            if let Err(e) = self.readiness.poll(&mut self.events, Some(left.min(MAX_SLEEP))) {
+            if let Err(e) = self
+                .readiness
+                .poll(&mut self.events, Some(left.min(MAX_SLEEP)))
+            {
                 if e.kind() != std::io::ErrorKind::Interrupted {
                     tracing::warn!("waiting for readers: {e}; falling back to a short sleep");
                     std::thread::sleep(Duration::from_millis(1));
