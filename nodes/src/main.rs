@@ -45,7 +45,8 @@ enum Command {
     Run(cmd::run::RunArgs),
     /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
     Track(cmd::kitti_tracking::TrackArgs),
-    /// Run one pipeline stage as a ROS 2 node (detections, tracker, echo) with --ros-args.
+    /// Run one pipeline stage as a ROS 2 node (detections, tracker, forecaster, recorder; echo and
+    /// probe for recording and timing) with --ros-args.
     Node(cmd::node::NodeArgs),
     /// Publish a bag's topics on DDS with their original timing.
     Play(cmd::play::PlayArgs),

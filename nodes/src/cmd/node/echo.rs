@@ -1,21 +1,17 @@
 //! `ppt node echo`: records topics into a rosbag2 bag (payloads as received, log time = receive
 //! wall time).
 
-use std::time::{Duration, Instant};
-
 use anyhow::{Context, Result};
-use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId};
 use ppt_rosbag::{BagWriter, TopicId, TopicInfo, WriterOptions};
 
-use super::{node_err, StageNode};
+use super::{subscribe_topic_list, topic_list_params, IdleStop, StageNode};
 
 /// Records topics into a bag.
 pub(super) struct EchoNode {
     writer: Option<BagWriter>,
     topics: Vec<(SubId, TopicId)>,
-    idle: Option<Duration>,
-    last: Option<Instant>,
+    idle: IdleStop,
     written: u64,
 }
 
@@ -23,59 +19,40 @@ impl StageNode for EchoNode {
     const NAME: &'static str = "echo";
 
     fn params() -> Vec<ParamDecl> {
-        let strings =
-            |v: &[&str]| ParameterValue::StringArray(v.iter().map(|s| s.to_string()).collect());
-        vec![
-            ParamDecl::new("topics", strings(&["/tracks"]), "topics to record"),
-            ParamDecl::new(
-                "types",
-                strings(&["autoware_perception_msgs/msg/TrackedObjects"]),
-                "ROS type of each topic",
-            ),
-            ParamDecl::new(
-                "output",
-                ParameterValue::String(String::new()),
-                "bag directory to write (required)",
-            ),
-            ParamDecl::new(
-                "idle_timeout_s",
-                ParameterValue::Double(0.0),
-                "stop after this long without messages once one arrived (0: run until signalled)",
-            ),
-        ]
+        let mut params = topic_list_params(
+            &["/tracks"],
+            &["autoware_perception_msgs/msg/TrackedObjects"],
+            "topics to record",
+        )
+        .to_vec();
+        params.push(ParamDecl::new(
+            "output",
+            ParameterValue::String(String::new()),
+            "bag directory to write (required)",
+        ));
+        params.push(IdleStop::param());
+        params
     }
 
     fn setup(node: &mut RosNode) -> Result<Self> {
         let p = node.params().clone();
         let out = p.string("output")?;
         anyhow::ensure!(!out.is_empty(), "echo needs -p output:=BAG_DIR");
-        let topics = p.strings("topics")?;
-        let types = p.strings("types")?;
-        anyhow::ensure!(
-            topics.len() == types.len(),
-            "topics and types must have the same length"
-        );
         let mut writer = BagWriter::create(out, WriterOptions::default())
             .with_context(|| format!("creating bag {out}"))?;
-        let q = qos::reliable(node.depth());
         let mut ids = Vec::new();
-        for (topic, ty) in topics.iter().zip(types) {
-            let info = ppt_msgs::registry::lookup(ty)
-                .with_context(|| format!("unknown message type {ty}"))?;
-            let sub = node.subscribe(topic, info, &q).map_err(node_err)?;
+        for (sub, info) in subscribe_topic_list(node)? {
             let mut t = TopicInfo::new(node.sub_topic(sub), info.ros_type, info.definition);
             t.type_hash = Some(info.type_hash.to_string());
             let id = writer
                 .add_topic(&t)
-                .with_context(|| format!("adding {topic}"))?;
+                .with_context(|| format!("adding {}", node.sub_topic(sub)))?;
             ids.push((sub, id));
         }
-        let idle = p.double("idle_timeout_s")?;
         Ok(Self {
             writer: Some(writer),
             topics: ids,
-            idle: (idle > 0.0 && idle.is_finite()).then(|| Duration::from_secs_f64(idle)),
-            last: None,
+            idle: IdleStop::from_params(&p)?,
             written: 0,
         })
     }
@@ -95,7 +72,7 @@ impl StageNode for EchoNode {
             .write(*id, t, &m.payload.0)
             .context("writing to the bag")?;
         self.written += 1;
-        self.last = Some(Instant::now());
+        self.idle.saw_message();
         Ok(())
     }
 
@@ -104,7 +81,7 @@ impl StageNode for EchoNode {
     }
 
     fn done(&self) -> bool {
-        matches!((self.idle, self.last), (Some(idle), Some(last)) if last.elapsed() >= idle)
+        self.idle.done()
     }
 
     fn finish(mut self, node: &mut RosNode) -> Result<()> {

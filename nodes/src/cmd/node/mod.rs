@@ -121,6 +121,74 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
+/// Ends a recording node once no message has arrived for `idle_timeout_s` after the first one
+/// (0: run until signalled), so scripted runs stop by themselves when a bag finishes.
+struct IdleStop {
+    idle: Option<std::time::Duration>,
+    last: Option<std::time::Instant>,
+}
+
+impl IdleStop {
+    /// The `idle_timeout_s` parameter.
+    fn param() -> ParamDecl {
+        ParamDecl::new(
+            "idle_timeout_s",
+            ppt_ros::ParameterValue::Double(0.0),
+            "stop after this long without messages once one arrived (0: run until signalled)",
+        )
+    }
+
+    /// From the node's parameters.
+    fn from_params(p: &ppt_ros::ParamSet) -> Result<Self> {
+        let idle = p.double("idle_timeout_s")?;
+        Ok(Self {
+            idle: (idle > 0.0 && idle.is_finite()).then(|| Duration::from_secs_f64(idle)),
+            last: None,
+        })
+    }
+
+    /// Notes that a message arrived.
+    fn saw_message(&mut self) {
+        self.last = Some(std::time::Instant::now());
+    }
+
+    /// Whether the node has been idle long enough to stop.
+    fn done(&self) -> bool {
+        matches!((self.idle, self.last), (Some(idle), Some(last)) if last.elapsed() >= idle)
+    }
+}
+
+/// The `topics` and `types` parameters of nodes that subscribe to a configurable list.
+fn topic_list_params(topics: &[&str], types: &[&str], help: &'static str) -> [ParamDecl; 2] {
+    let strings = |v: &[&str]| {
+        ppt_ros::ParameterValue::StringArray(v.iter().map(|s| s.to_string()).collect())
+    };
+    [
+        ParamDecl::new("topics", strings(topics), help),
+        ParamDecl::new("types", strings(types), "ROS type of each topic"),
+    ]
+}
+
+/// Subscribes to every topic of the `topics`/`types` parameters (reliable, the node's depth).
+fn subscribe_topic_list(node: &mut RosNode) -> Result<Vec<(ppt_ros::SubId, ppt_msgs::TypeInfo)>> {
+    let p = node.params().clone();
+    let topics = p.strings("topics")?;
+    let types = p.strings("types")?;
+    anyhow::ensure!(
+        topics.len() == types.len(),
+        "topics and types must have the same length"
+    );
+    let q = ppt_ros::qos::reliable(node.depth());
+    let mut subs = Vec::new();
+    for (topic, ty) in topics.iter().zip(types) {
+        let info =
+            ppt_msgs::registry::lookup(ty).with_context(|| format!("unknown message type {ty}"))?;
+        let sub = node.subscribe(topic, info, &q).map_err(node_err)?;
+        subs.push((sub, info));
+    }
+    Ok(subs)
+}
+
 fn node_err(e: ppt_ros::RosError) -> anyhow::Error {
     anyhow::Error::new(e)
 }

@@ -7,13 +7,12 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result};
-use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId};
 
-use super::{node_err, StageNode};
+use super::{subscribe_topic_list, topic_list_params, IdleStop, StageNode};
 
 /// Header fields of the CSV the probe writes.
 pub const PROBE_CSV_HEADER: &str = "topic,stamp_ns,recv_ns,bytes,objects";
@@ -22,8 +21,7 @@ pub const PROBE_CSV_HEADER: &str = "topic,stamp_ns,recv_ns,bytes,objects";
 pub(super) struct ProbeNode {
     out: Option<BufWriter<File>>,
     topics: Vec<(SubId, String)>,
-    idle: Option<Duration>,
-    last: Option<Instant>,
+    idle: IdleStop,
     lines: u64,
 }
 
@@ -69,69 +67,46 @@ impl StageNode for ProbeNode {
     const NAME: &'static str = "probe";
 
     fn params() -> Vec<ParamDecl> {
-        let strings =
-            |v: &[&str]| ParameterValue::StringArray(v.iter().map(|s| s.to_string()).collect());
-        vec![
-            ParamDecl::new(
-                "topics",
-                strings(&[
-                    "/detections",
-                    "/detections/valid/primary",
-                    "/tracks",
-                    "/predictions",
-                ]),
-                "stamped topics to time",
-            ),
-            ParamDecl::new(
-                "types",
-                strings(&[
-                    "vision_msgs/msg/Detection3DArray",
-                    "vision_msgs/msg/Detection3DArray",
-                    "autoware_perception_msgs/msg/TrackedObjects",
-                    "autoware_perception_msgs/msg/PredictedObjects",
-                ]),
-                "ROS type of each topic",
-            ),
-            ParamDecl::new(
-                "output",
-                ParameterValue::String(String::new()),
-                "CSV file to write (required)",
-            ),
-            ParamDecl::new(
-                "idle_timeout_s",
-                ParameterValue::Double(0.0),
-                "stop after this long without messages once one arrived (0: run until signalled)",
-            ),
-        ]
+        let mut params = topic_list_params(
+            &[
+                "/detections",
+                "/detections/valid/primary",
+                "/tracks",
+                "/predictions",
+            ],
+            &[
+                "vision_msgs/msg/Detection3DArray",
+                "vision_msgs/msg/Detection3DArray",
+                "autoware_perception_msgs/msg/TrackedObjects",
+                "autoware_perception_msgs/msg/PredictedObjects",
+            ],
+            "stamped topics to time",
+        )
+        .to_vec();
+        params.push(ParamDecl::new(
+            "output",
+            ParameterValue::String(String::new()),
+            "CSV file to write (required)",
+        ));
+        params.push(IdleStop::param());
+        params
     }
 
     fn setup(node: &mut RosNode) -> Result<Self> {
         let p = node.params().clone();
         let out = p.string("output")?;
         anyhow::ensure!(!out.is_empty(), "probe needs -p output:=FILE.csv");
-        let topics = p.strings("topics")?;
-        let types = p.strings("types")?;
-        anyhow::ensure!(
-            topics.len() == types.len(),
-            "topics and types must have the same length"
-        );
         let mut file =
             BufWriter::new(File::create(out).with_context(|| format!("creating {out}"))?);
         writeln!(file, "{PROBE_CSV_HEADER}").with_context(|| format!("writing {out}"))?;
-        let q = qos::reliable(node.depth());
-        let mut subs = Vec::new();
-        for (topic, ty) in topics.iter().zip(types) {
-            let info = ppt_msgs::registry::lookup(ty)
-                .with_context(|| format!("unknown message type {ty}"))?;
-            let sub = node.subscribe(topic, info, &q).map_err(node_err)?;
-            subs.push((sub, node.sub_topic(sub).to_string()));
-        }
-        let idle = p.double("idle_timeout_s")?;
+        let topics = subscribe_topic_list(node)?
+            .into_iter()
+            .map(|(sub, _)| (sub, node.sub_topic(sub).to_string()))
+            .collect();
         Ok(Self {
             out: Some(file),
-            topics: subs,
-            idle: (idle > 0.0 && idle.is_finite()).then(|| Duration::from_secs_f64(idle)),
-            last: None,
+            topics,
+            idle: IdleStop::from_params(&p)?,
             lines: 0,
         })
     }
@@ -147,7 +122,7 @@ impl StageNode for ProbeNode {
         ) else {
             return Ok(());
         };
-        self.last = Some(Instant::now());
+        self.idle.saw_message();
         let Some((stamp, objects)) = header_stamp_and_len(&m.payload.0) else {
             node.diagnostics_mut().dropped("no_header", 1);
             return Ok(());
@@ -168,7 +143,7 @@ impl StageNode for ProbeNode {
     }
 
     fn done(&self) -> bool {
-        matches!((self.idle, self.last), (Some(idle), Some(last)) if last.elapsed() >= idle)
+        self.idle.done()
     }
 
     fn finish(mut self, _node: &mut RosNode) -> Result<()> {

@@ -4,7 +4,6 @@
 //! SIGTERM commits the open shard and closes the bag; a crash loses at most the open shard.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use ppt_dataset::Provenance;
@@ -15,7 +14,7 @@ use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, ParameterValue, RosNode, SubId};
 use ppt_rosbag::{BagWriter, TopicId, TopicInfo, WriterOptions};
 
-use super::{node_err, StageNode};
+use super::{node_err, IdleStop, StageNode};
 use crate::stages::recorder::{RecorderConfig, RecorderStage};
 
 /// The recorder stage as a node.
@@ -26,8 +25,7 @@ pub(super) struct RecorderNode {
     detections: Option<SubId>,
     /// The bag of what was received, with the topic id of each subscription.
     bag: Option<(BagWriter, Vec<(SubId, TopicId)>)>,
-    idle: Option<Duration>,
-    last: Option<Instant>,
+    idle: IdleStop,
     bag_written: u64,
 }
 
@@ -77,11 +75,7 @@ impl StageNode for RecorderNode {
                 s(""),
                 "raw detections (vision_msgs/Detection3DArray) to add to the bag (empty: none)",
             ),
-            ParamDecl::new(
-                "idle_timeout_s",
-                ParameterValue::Double(0.0),
-                "stop after this long without messages once one arrived (0: run until signalled)",
-            ),
+            IdleStop::param(),
         ]
     }
 
@@ -147,14 +141,12 @@ impl StageNode for RecorderNode {
             }
             Some((w, ids))
         };
-        let idle = p.double("idle_timeout_s")?;
         Ok(Self {
             stage: Some(stage),
             tracks,
             detections,
             bag,
-            idle: (idle > 0.0 && idle.is_finite()).then(|| Duration::from_secs_f64(idle)),
-            last: None,
+            idle: IdleStop::from_params(&p)?,
             bag_written: 0,
         })
     }
@@ -163,7 +155,7 @@ impl StageNode for RecorderNode {
         if m.sub != self.tracks && Some(m.sub) != self.detections {
             return Ok(());
         }
-        self.last = Some(Instant::now());
+        self.idle.saw_message();
         if m.sub == self.tracks {
             let Some(msg) = node.decode::<TrackedObjects>(m) else {
                 return Ok(());
@@ -204,7 +196,7 @@ impl StageNode for RecorderNode {
     }
 
     fn done(&self) -> bool {
-        matches!((self.idle, self.last), (Some(idle), Some(last)) if last.elapsed() >= idle)
+        self.idle.done()
     }
 
     /// Commits the open shard and closes the bag.
