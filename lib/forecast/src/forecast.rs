@@ -124,11 +124,19 @@ impl ModelForecaster<'_> {
 }
 
 impl Forecaster for ModelForecaster<'_> {
+    /// Scenes are batched in order of size (a batch is padded to its largest scene), and the
+    /// forecasts returned in the order of `scenes`.
     fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
-        let refs: Vec<&Scene> = scenes.iter().collect();
-        let mut out = Vec::with_capacity(scenes.len());
-        for chunk in refs.chunks(self.batch_scenes.max(1)) {
-            out.extend(self.forecast_batch(chunk)?);
+        let mut order: Vec<usize> = (0..scenes.len()).collect();
+        order.sort_by_key(|&i| scenes.get(i).map_or(0, |s| s.agents.len()));
+        let mut out: Vec<Vec<AgentForecast>> = vec![Vec::new(); scenes.len()];
+        for chunk in order.chunks(self.batch_scenes.max(1)) {
+            let refs: Vec<&Scene> = chunk.iter().filter_map(|&i| scenes.get(i)).collect();
+            for (&i, f) in chunk.iter().zip(self.forecast_batch(&refs)?) {
+                if let Some(slot) = out.get_mut(i) {
+                    *slot = f;
+                }
+            }
         }
         Ok(out)
     }

@@ -134,6 +134,32 @@ pub struct TrainReport {
     pub best_val_min_ade: f64,
 }
 
+/// Batches per pool of [`size_bucketed`].
+const BUCKET_POOL_BATCHES: usize = 32;
+
+/// Cuts a shuffled scene order into batches of similar scene size: consecutive pools of
+/// [`BUCKET_POOL_BATCHES`] batches are sorted by agent count, cut into batches, and the batches
+/// of a pool shuffled again. A batch is padded to its largest scene, so mixing a 60-agent scene
+/// with 3-agent ones multiplies the work of the small ones; bucketing keeps most of the order's
+/// randomness while cutting that padding.
+pub fn size_bucketed(
+    order: &[usize],
+    size: impl Fn(usize) -> usize,
+    batch: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<usize>> {
+    let batch = batch.max(1);
+    let mut out = Vec::with_capacity(order.len().div_ceil(batch));
+    for pool in order.chunks(batch * BUCKET_POOL_BATCHES) {
+        let mut pool = pool.to_vec();
+        pool.sort_by_key(|&i| size(i));
+        let mut batches: Vec<Vec<usize>> = pool.chunks(batch).map(<[usize]>::to_vec).collect();
+        batches.shuffle(rng);
+        out.extend(batches);
+    }
+    out
+}
+
 /// Trains `model` on `train` scenes, validating on `val` after each epoch; leaves the best
 /// epoch's weights in the model. Deterministic for a given seed and data.
 pub fn train(
@@ -172,9 +198,15 @@ pub fn train(
     let mut epochs = Vec::new();
     for epoch in 1..=cfg.epochs {
         order.shuffle(&mut rng);
+        let batches = size_bucketed(
+            &order,
+            |i| train.get(i).map_or(0, |s| s.agents.len()),
+            bs,
+            &mut rng,
+        );
         let start = Instant::now();
         let (mut loss_sum, mut loss_n, mut targets) = (0f64, 0usize, 0usize);
-        for chunk in order.chunks(bs) {
+        for chunk in &batches {
             let scenes: Vec<&Scene> = chunk.iter().filter_map(|&i| train.get(i)).collect();
             let lr = learning_rate(cfg, step, total);
             opt.set_learning_rate(lr);
@@ -245,6 +277,36 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn size_bucketing_keeps_every_scene_once_and_groups_sizes() {
+        let sizes: Vec<usize> = (0..1000).map(|i| (i * 37) % 61 + 1).collect();
+        let mut order: Vec<usize> = (0..sizes.len()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        order.shuffle(&mut rng);
+        let batches = size_bucketed(&order, |i| sizes[i], 16, &mut rng.clone());
+        let mut seen: Vec<usize> = batches.iter().flatten().copied().collect();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..sizes.len()).collect::<Vec<_>>());
+        assert!(batches.iter().all(|b| !b.is_empty() && b.len() <= 16));
+        // Padding: sum over batches of (largest size x batch length) against the plain cut.
+        let padded = |bs: &[Vec<usize>]| -> usize {
+            bs.iter()
+                .map(|b| b.iter().map(|&i| sizes[i]).max().unwrap_or(0) * b.len())
+                .sum()
+        };
+        let plain: Vec<Vec<usize>> = order.chunks(16).map(<[usize]>::to_vec).collect();
+        assert!(
+            padded(&batches) * 10 < padded(&plain) * 6,
+            "{} vs {}",
+            padded(&batches),
+            padded(&plain)
+        );
+        assert_eq!(
+            batches,
+            size_bucketed(&order, |i| sizes[i], 16, &mut rng.clone())
+        );
+    }
 
     #[test]
     fn schedule_warms_up_then_decays() {
