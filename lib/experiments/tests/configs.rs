@@ -37,6 +37,7 @@ fn every_experiment_config_parses() {
             "e2e_sim",
             "postprocessing_sim",
             "quality",
+            "quality_kitti",
         ]
     );
 }
