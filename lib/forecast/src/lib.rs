@@ -25,7 +25,7 @@ pub use candle_core::Device;
 pub use checkpoint::{load_model, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE};
 pub use error::ForecastError;
 pub use forecast::{AgentForecast, ConstantVelocity, Forecaster, ModelForecaster};
-pub use live::live_scene;
+pub use live::live_scenes;
 pub use metrics::{evaluate, MetricsReport, MetricsRow};
 pub use model::{ForecastModel, ModelConfig};
 pub use plot::plot_curves;

@@ -197,7 +197,7 @@ impl BenchPipelineArgs {
         );
 
         let depth = format!("qos_depth:={}", self.qos_depth);
-        let mut forecaster = vec!["max_agents:=1000000".to_string()];
+        let mut forecaster = Vec::new();
         if let Some(m) = &self.model {
             forecaster.push(format!("model:={}", m.display()));
         }

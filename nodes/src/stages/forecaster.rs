@@ -10,7 +10,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 use ppt_dataset::Track;
 use ppt_forecast::{
-    live_scene, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
+    live_scenes, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
     ModelForecaster, SampleConfig,
 };
 use ppt_geometry::pose_from_xyz_yaw;
@@ -74,7 +74,8 @@ impl ForecasterStage {
         &self.sample
     }
 
-    /// Forecasts at most `n` objects per frame (nearest to the first one first; default 64).
+    /// Puts at most `n` objects in one scene (default 64); a frame with more is split into
+    /// scenes of nearby objects, all forecast in one batch.
     pub fn set_max_agents(&mut self, n: usize) {
         self.sample.max_agents = n.max(1);
     }
@@ -153,21 +154,21 @@ impl ForecasterStage {
             .values()
             .filter(|t| ids.contains_key(&t.track_id))
             .collect();
-        let scene = live_scene("live", &present, stamp, &self.sample);
+        let scenes = live_scenes("live", &present, stamp, &self.sample);
         let forecasts = match &self.backend {
             ForecastBackend::ConstantVelocity => ConstantVelocity {
                 sample: self.sample,
             }
-            .forecast(std::slice::from_ref(&scene)),
+            .forecast(&scenes),
             ForecastBackend::Model(model) => ModelForecaster {
                 model,
                 sample: self.sample,
-                batch_scenes: 1,
+                batch_scenes: scenes.len().max(1),
             }
-            .forecast(std::slice::from_ref(&scene)),
+            .forecast(&scenes),
         };
-        let forecasts = match forecasts {
-            Ok(mut f) => f.pop().unwrap_or_default(),
+        let forecasts: Vec<AgentForecast> = match forecasts {
+            Ok(f) => f.into_iter().flatten().collect(),
             Err(e) => {
                 tracing::warn!("forecast failed at {stamp} ns: {e}");
                 self.counters.inc("forecast_error");

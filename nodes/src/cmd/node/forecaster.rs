@@ -56,7 +56,7 @@ impl StageNode for ForecasterNode {
             ParamDecl::new(
                 "max_agents",
                 ParameterValue::Integer(64),
-                "most objects forecast per frame, nearest to the first one first",
+                "most objects in one scene; frames with more are split into scenes of nearby objects",
             ),
         ]
     }
