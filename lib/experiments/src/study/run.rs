@@ -227,13 +227,14 @@ impl StudyResult {
 
 fn table_mut<'a>(
     result: &'a mut StudyResult,
-    make: impl FnOnce() -> Table,
     title: &str,
+    columns: &[(&str, Better)],
+    baseline: Option<usize>,
 ) -> &'a mut Table {
     let i = match result.tables.iter().position(|t| t.title == title) {
         Some(i) => i,
         None => {
-            result.tables.push(make());
+            result.tables.push(Table::new(title, columns, baseline));
             result.tables.len() - 1
         }
     };
@@ -251,20 +252,15 @@ fn quality(cfg: &StudyConfig, data: &SeedData, result: &mut StudyResult) {
     let title = "Pseudo-label quality: pseudo-label continuations scored as forecasts of the labelled future";
     let t = table_mut(
         result,
-        || {
-            Table::new(
-                title,
-                &[
-                    ("minADE", Better::Lower),
-                    ("minFDE", Better::Lower),
-                    ("MR", Better::Lower),
-                    ("MR (missing = miss)", Better::Lower),
-                    ("coverage", Better::Higher),
-                ],
-                None,
-            )
-        },
         title,
+        &[
+            ("minADE", Better::Lower),
+            ("minFDE", Better::Lower),
+            ("MR", Better::Lower),
+            ("MR (missing = miss)", Better::Lower),
+            ("coverage", Better::Higher),
+        ],
+        None,
     );
     for (source, table) in &data.pseudo {
         let q = pseudo_label_quality(&data.train_gt, table, &qcfg);
@@ -277,21 +273,16 @@ fn quality(cfg: &StudyConfig, data: &SeedData, result: &mut StudyResult) {
     let title = "Tracking metrics of the pseudo-label sources (ppt-tracking evaluation)";
     let t = table_mut(
         result,
-        || {
-            Table::new(
-                title,
-                &[
-                    ("MOTA (2 m)", Better::Higher),
-                    ("MOTP (m)", Better::Lower),
-                    ("IDS", Better::Lower),
-                    ("sAMOTA", Better::Higher),
-                    ("AMOTA", Better::Higher),
-                    ("HOTA", Better::Higher),
-                ],
-                None,
-            )
-        },
         title,
+        &[
+            ("MOTA (2 m)", Better::Higher),
+            ("MOTP (m)", Better::Lower),
+            ("IDS", Better::Lower),
+            ("sAMOTA", Better::Higher),
+            ("AMOTA", Better::Higher),
+            ("HOTA", Better::Higher),
+        ],
+        None,
     );
     for (source, table) in &data.pseudo {
         let m = tracking_metrics(&data.train_gt, table);
@@ -344,11 +335,7 @@ fn annotation(
             "Annotation efficiency, {:.0}% of the labels",
             fraction * 100.0
         );
-        let t = table_mut(
-            result,
-            || Table::new(&title, &FORECAST_COLUMNS, Some(0)),
-            &title,
-        );
+        let t = table_mut(result, &title, &FORECAST_COLUMNS, Some(0));
         t.push("no pretraining", &forecast_values(&scratch));
         t.push("PPT without finetuning", &forecast_values(&zero_shot));
         t.push("PPT (pretrain + finetune, lr x0.1)", &forecast_values(&ppt));
@@ -452,21 +439,13 @@ fn diversity(
         "Diversity: equal-size pretraining sets, finetuned on {:.0}% of the labels",
         cfg.finetune_fraction * 100.0
     );
-    table_mut(
-        result,
-        || Table::new(&title, &FORECAST_COLUMNS, Some(0)),
-        &title,
-    )
-    .push("no pretraining", &forecast_values(&scratch));
+    table_mut(result, &title, &FORECAST_COLUMNS, Some(0))
+        .push("no pretraining", &forecast_values(&scratch));
     for (name, sources) in &configs {
         log(&format!("seed {seed}: diversity {name}"));
         let pre = train_on(&sample_tracks(data, sources, n, seed), setup, None, seed)?;
         let ft = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
-        let t = table_mut(
-            result,
-            || Table::new(&title, &FORECAST_COLUMNS, Some(0)),
-            &title,
-        );
+        let t = table_mut(result, &title, &FORECAST_COLUMNS, Some(0));
         t.push(name, &forecast_values(&ft));
     }
     Ok(())
@@ -498,14 +477,12 @@ fn postprocessing(
         let zero = score(&pre, setup, &val)?;
         let ft = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
         let t1 = "Post-processing: pretrained only";
-        table_mut(result, || Table::new(t1, &FORECAST_COLUMNS, Some(0)), t1)
-            .push(name, &forecast_values(&zero));
+        table_mut(result, t1, &FORECAST_COLUMNS, Some(0)).push(name, &forecast_values(&zero));
         let t2 = format!(
             "Post-processing: finetuned on {:.0}% of the labels",
             cfg.finetune_fraction * 100.0
         );
-        table_mut(result, || Table::new(&t2, &FORECAST_COLUMNS, Some(0)), &t2)
-            .push(name, &forecast_values(&ft));
+        table_mut(result, &t2, &FORECAST_COLUMNS, Some(0)).push(name, &forecast_values(&ft));
     }
     Ok(())
 }
@@ -578,21 +555,16 @@ fn end_to_end(
         );
         let t = table_mut(
             result,
-            || {
-                Table::new(
-                    &title,
-                    &[
-                        ("mAP_f", Better::Higher),
-                        ("mAP_f static", Better::Higher),
-                        ("mAP_f linear", Better::Higher),
-                        ("mAP_f non-linear", Better::Higher),
-                        ("ADE", Better::Lower),
-                        ("FDE", Better::Lower),
-                    ],
-                    Some(0),
-                )
-            },
             &title,
+            &[
+                ("mAP_f", Better::Higher),
+                ("mAP_f static", Better::Higher),
+                ("mAP_f linear", Better::Higher),
+                ("mAP_f non-linear", Better::Higher),
+                ("ADE", Better::Lower),
+                ("FDE", Better::Lower),
+            ],
+            Some(0),
         );
         t.push(
             name,
@@ -628,12 +600,8 @@ fn transfer_rows(
         cfg.finetune_fraction * 100.0
     );
     let scratch = score(&train_on(&labels, setup, None, seed)?, setup, &val)?;
-    table_mut(
-        result,
-        || Table::new(&title, &FORECAST_COLUMNS, Some(0)),
-        &title,
-    )
-    .push("no pretraining", &forecast_values(&scratch));
+    table_mut(result, &title, &FORECAST_COLUMNS, Some(0))
+        .push("no pretraining", &forecast_values(&scratch));
     for (name, source) in pretrainings {
         log(&format!("seed {seed}: {target_name} <- {name}"));
         let pre = train_on(
@@ -643,12 +611,7 @@ fn transfer_rows(
             seed,
         )?;
         let ft = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
-        table_mut(
-            result,
-            || Table::new(&title, &FORECAST_COLUMNS, Some(0)),
-            &title,
-        )
-        .push(
+        table_mut(result, &title, &FORECAST_COLUMNS, Some(0)).push(
             &format!("pretrained on {name} pseudo-labels"),
             &forecast_values(&ft),
         );
