@@ -9,7 +9,7 @@
 mod sampler;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use ppt_msgs::{cdr, registry, RosMessage};
@@ -22,28 +22,11 @@ fn manifest_dir() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn python() -> Option<PathBuf> {
-    let candidate = std::env::var_os("PPT_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| manifest_dir().join("../.venv/bin/python"));
-    if candidate.exists() {
-        return Some(candidate);
-    }
-    let msg = format!(
-        "SKIP: no Python with rosbags at {} (set PPT_PYTHON or run scripts/test once)",
-        candidate.display()
-    );
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{msg} — required when CI is set"
-    );
-    println!("{msg}");
-    None
-}
-
 #[test]
 fn rosbags_reencodes_our_cdr_identically_and_agrees_on_hashes() {
-    let Some(python) = python() else { return };
+    let Some(python) = ppt_testkit::interop_python(&["rosbags"]) else {
+        return;
+    };
     let dir = std::env::temp_dir().join(format!("ppt-msgs-interop-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
 

@@ -11,26 +11,6 @@ use common::*;
 use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
 use serde_json::Value;
 
-fn python() -> Option<PathBuf> {
-    let candidate = std::env::var_os("PPT_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    if candidate.exists() {
-        return Some(candidate);
-    }
-    let msg = format!(
-        "SKIP: no Python with rosbags at {} (set PPT_PYTHON or run: python3 -m venv .venv && \
-         .venv/bin/pip install -r tests/python-requirements.txt)",
-        candidate.display()
-    );
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{msg} — required when CI is set"
-    );
-    println!("{msg}");
-    None
-}
-
 fn run_script(python: &PathBuf, script: &str, arg: &std::path::Path) -> Value {
     let script = workspace_root().join("tests/interop").join(script);
     let out = Command::new(python).arg(&script).arg(arg).output().unwrap();
@@ -84,7 +64,9 @@ fn point_stamped_cdr(sec: i32, nanosec: u32, frame: &str, p: [f64; 3]) -> Vec<u8
 
 #[test]
 fn rosbags_reads_what_we_write() {
-    let Some(python) = python() else { return };
+    let Some(python) = ppt_testkit::interop_python(&["rosbags"]) else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("ours");
     let options = WriterOptions {
@@ -140,7 +122,9 @@ fn rosbags_reads_what_we_write() {
 
 #[test]
 fn we_read_what_rosbags_writes() {
-    let Some(python) = python() else { return };
+    let Some(python) = ppt_testkit::interop_python(&["rosbags"]) else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("theirs");
     let expected = run_script(&python, "rosbags_write.py", &dir);

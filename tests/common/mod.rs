@@ -22,25 +22,9 @@ pub fn kitti_data() -> Option<PathBuf> {
     }
 }
 
-/// The Python interpreter with the interop packages: `$PPT_PYTHON` or `.venv/bin/python`.
-/// Where neither exists the test is skipped, except under CI (`CI` set), where that is a failure.
+/// The Python interpreter with the interop packages ([`ppt_testkit::interop_python`]).
 pub fn python() -> Option<PathBuf> {
-    let candidate = std::env::var_os("PPT_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    if candidate.exists() {
-        return Some(candidate);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "interop Python not found at {} (run scripts/test, which creates .venv)",
-        candidate.display()
-    );
-    eprintln!(
-        "SKIP: interop Python not found at {}; run scripts/test",
-        candidate.display()
-    );
-    None
+    ppt_testkit::interop_python(&[])
 }
 
 /// Runs the `ppt` binary with `args`, asserting success, and returns its output.

@@ -1,43 +1,15 @@
 //! Interop: a dataset written here must be readable by pandas/pyarrow with the same values.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use ppt_dataset::{write_dataset, Provenance, State, Track, TrajectoryTable, TABLE_FILE};
 use ppt_geometry::ObjectClass;
 
-fn python() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("PPT_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    p.exists().then_some(p)
-}
-
 #[test]
 fn pandas_reads_the_table() {
-    let Some(py) = python() else {
-        assert!(
-            std::env::var("CI").is_err(),
-            "CI must provide python (PPT_PYTHON)"
-        );
-        eprintln!("skipping: no python at $PPT_PYTHON or <workspace>/.venv/bin/python");
+    let Some(py) = ppt_testkit::interop_python(&["pyarrow", "pandas"]) else {
         return;
     };
-    let probe = Command::new(&py)
-        .args(["-c", "import pyarrow, pandas"])
-        .status();
-    if !probe.map(|s| s.success()).unwrap_or(false) {
-        assert!(
-            std::env::var("CI").is_err(),
-            "CI python lacks pyarrow/pandas"
-        );
-        eprintln!(
-            "skipping: {} cannot import pyarrow and pandas",
-            py.display()
-        );
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
     let state = |k: i64| State {
         stamp_ns: k * 100_000_000,

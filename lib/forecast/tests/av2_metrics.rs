@@ -1,38 +1,17 @@
 //! Our per-sample metrics against `av2.datasets.motion_forecasting.eval.metrics` on the same arrays.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use ppt_forecast::metrics::{ade, fde, score, MISS_THRESHOLD_M};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn python() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("PPT_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    p.exists().then_some(p)
-}
-
 #[test]
 fn metrics_match_av2() {
-    let Some(py) = python() else {
-        assert!(
-            std::env::var("CI").is_err(),
-            "CI must provide python (PPT_PYTHON)"
-        );
-        eprintln!("skipping: no python at $PPT_PYTHON or <workspace>/.venv/bin/python");
+    let Some(py) = ppt_testkit::interop_python(&["av2.datasets.motion_forecasting.eval.metrics"])
+    else {
         return;
     };
-    let probe = Command::new(&py)
-        .args(["-c", "import av2.datasets.motion_forecasting.eval.metrics"])
-        .status();
-    if !probe.map(|s| s.success()).unwrap_or(false) {
-        assert!(std::env::var("CI").is_err(), "CI python lacks av2");
-        eprintln!("skipping: {} cannot import av2", py.display());
-        return;
-    }
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let (k, t, cases) = (6usize, 30usize, 20usize);
     let mut inputs = Vec::new();

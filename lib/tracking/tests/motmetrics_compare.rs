@@ -4,28 +4,12 @@
 //! Python is `$PPT_PYTHON` or `<workspace>/.venv/bin/python`; without it (or without motmetrics)
 //! the test skips with a message, unless `CI` is set, where it fails.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use ppt_tracking::assignment::CostMatrix;
 use ppt_tracking::eval::MotAccumulator;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn python() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("PPT_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    venv.exists().then_some(venv)
-}
-
-fn skip_or_fail(msg: &str) {
-    if std::env::var_os("CI").is_some() {
-        panic!("{msg} (CI is set, so this is a failure)");
-    }
-    eprintln!("SKIPPED: {msg}");
-}
 
 const SCRIPT: &str = r#"
 import json, sys, math
@@ -44,19 +28,9 @@ print(json.dumps({k: float(s[k].iloc[0]) for k in s.columns}))
 
 #[test]
 fn agrees_with_python_motmetrics() {
-    let Some(py) = python() else {
-        skip_or_fail("no Python found ($PPT_PYTHON or .venv/bin/python)");
+    let Some(py) = ppt_testkit::interop_python(&["motmetrics"]) else {
         return;
     };
-    let ok = Command::new(&py)
-        .args(["-c", "import motmetrics"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !ok {
-        skip_or_fail("python has no motmetrics (pip install -r tests/python-requirements.txt)");
-        return;
-    }
     // 6 objects and up to 7 hypotheses moving on a line with noise; ids of hypotheses swap now
     // and then, some objects vanish, some hypotheses are clutter.
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
