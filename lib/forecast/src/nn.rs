@@ -189,22 +189,15 @@ pub struct PairTerms<'a> {
 /// history embedding is computed once; the pair terms stay factored ([`PairTerms`]), so the cost
 /// per pair is `dz * heads` multiply-adds instead of `dz * 2d`.
 pub struct PairAttention {
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    o: Linear,
-    heads: usize,
+    /// The query/key/value/output projections, as in plain attention.
+    proj: Attention,
 }
 
 impl PairAttention {
-    /// Projections of width `d`, `heads` heads.
+    /// Projections of width `d`, `heads` heads (the same parameters as [`Attention`]).
     pub fn new(p: &mut ParamStore, name: &str, d: usize, heads: usize) -> Result<Self> {
         Ok(Self {
-            q: Linear::new(p, &format!("{name}.q"), d, d)?,
-            k: Linear::new(p, &format!("{name}.k"), d, d)?,
-            v: Linear::new(p, &format!("{name}.v"), d, d)?,
-            o: Linear::new(p, &format!("{name}.o"), d, d)?,
-            heads,
+            proj: Attention::new(p, name, d, heads)?,
         })
     }
 
@@ -215,12 +208,12 @@ impl PairAttention {
     /// `sum_j att_hij e^v_ijh = (W^v_h)^T (sum_j att_hij z_ij) + b^v_h` (the weights sum to 1).
     pub fn forward(&self, h: &Tensor, pair: &PairTerms<'_>, bias: &Tensor) -> Result<Tensor> {
         let (b, a, d) = h.dims3()?;
-        let hh = self.heads;
+        let hh = self.proj.heads;
         let dh = d / hh;
         let dz = pair.z.dim(3)?;
-        let q = self.q.forward(h)?; // [B, A, d]
-        let k = self.k.forward(h)?;
-        let v = self.v.forward(h)?;
+        let q = self.proj.q.forward(h)?; // [B, A, d]
+        let k = self.proj.k.forward(h)?;
+        let v = self.proj.v.forward(h)?;
         let qh = split_heads(&q, hh)?; // [B, H, A, dh]
         let content = qh.matmul(&split_heads(&k, hh)?.transpose(2, 3)?.contiguous()?)?; // [B,H,A,A]
                                                                                         // Per-head weights as [H, dz, dh].
@@ -258,7 +251,7 @@ impl PairAttention {
             .broadcast_add(&pair.bv.reshape((hh, dh))?)?
             .reshape((b, a, hh, dh))?;
         let out = (out_content + out_pair)?.reshape((b, a, d))?;
-        self.o.forward(&out)
+        self.proj.o.forward(&out)
     }
 }
 
@@ -344,9 +337,9 @@ mod tests {
 
         let host = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let e = host(&mlp.forward(&pairs).unwrap()); // [B, A, A, 2d]: keys then values
-        let q = host(&att.q.forward(&h).unwrap());
-        let k = host(&att.k.forward(&h).unwrap());
-        let v = host(&att.v.forward(&h).unwrap());
+        let q = host(&att.proj.q.forward(&h).unwrap());
+        let k = host(&att.proj.k.forward(&h).unwrap());
+        let v = host(&att.proj.v.forward(&h).unwrap());
         let mut pre_o = vec![0f32; b * a * d];
         for bi in 0..b {
             for i in 0..a {
@@ -380,7 +373,7 @@ mod tests {
             }
         }
         let pre_o = Tensor::from_slice(&pre_o, (b, a, d), &dev).unwrap();
-        let want = host(&att.o.forward(&pre_o).unwrap());
+        let want = host(&att.proj.o.forward(&pre_o).unwrap());
         let got = host(&got);
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() < 1e-4, "{g} vs {w}");
