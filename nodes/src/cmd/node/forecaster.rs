@@ -114,7 +114,7 @@ impl StageNode for ForecasterNode {
             return Ok(());
         };
         let stage = &mut self.stage;
-        for p in self.forecast_times.time(|| stage.handle_tracks(&msg)) {
+        for p in self.forecast_times.time_each(|| stage.handle_tracks(&msg)) {
             node.publish(&self.output, &p).map_err(node_err)?;
         }
         Ok(())

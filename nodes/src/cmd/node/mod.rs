@@ -215,18 +215,28 @@ impl CallTimes {
         }
     }
 
-    /// Times `f` and records its duration.
-    fn time<T>(&mut self, f: impl FnOnce() -> T) -> T {
+    /// Times `f`, which returns one output per frame it completed, and records the duration
+    /// shared out over those frames (a call that releases two buffered frames counts as two
+    /// frames of half the time; one that only buffers records nothing).
+    fn time_each<T>(&mut self, f: impl FnOnce() -> Vec<T>) -> Vec<T> {
         let start = std::time::Instant::now();
         let out = f();
-        let us = u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
+        let total = u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
+        if let Ok(n) = u64::try_from(out.len()) {
+            for _ in 0..n {
+                self.record(total / n.max(1));
+            }
+        }
+        out
+    }
+
+    fn record(&mut self, us: u64) {
         let i = usize::try_from(us / Self::BUCKET_US)
             .unwrap_or(usize::MAX)
             .min(Self::BUCKETS - 1);
         self.buckets[i] += 1;
         self.count += 1;
         self.max_us = self.max_us.max(us);
-        out
     }
 
     /// Upper edge of the bucket holding quantile `q` (capped at the maximum seen).
@@ -268,9 +278,17 @@ mod tests {
         let mut t = CallTimes::new("step");
         assert_eq!(t.to_string(), "");
         for _ in 0..3 {
-            t.time(|| ());
+            t.time_each(|| vec![()]);
         }
-        t.time(|| std::thread::sleep(Duration::from_millis(3)));
+        t.time_each(|| {
+            std::thread::sleep(Duration::from_millis(6));
+            vec![(), ()]
+        });
+        assert!(t.time_each(Vec::<()>::new).is_empty());
+        assert_eq!(
+            t.count, 5,
+            "two frames released by one call, none by a buffering one"
+        );
         let line = t.to_string();
         assert!(line.starts_with("step_p50_us="), "{line}");
         assert!(t.quantile_us(0.5) < 1_000, "{line}");

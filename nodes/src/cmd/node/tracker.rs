@@ -105,7 +105,10 @@ impl StageNode for TrackerNode {
     fn on_message(&mut self, node: &mut RosNode, m: &Incoming) -> Result<()> {
         let tracks = if m.sub == self.tf {
             match node.decode::<TFMessage>(m) {
-                Some(tf) => self.stage.handle_tf(&tf),
+                Some(tf) => {
+                    let stage = &mut self.stage;
+                    self.step_times.time_each(|| stage.handle_tf(&tf))
+                }
                 None => vec![],
             }
         } else if m.sub == self.detections {
@@ -127,7 +130,7 @@ impl StageNode for TrackerNode {
                         }
                     }
                     let stage = &mut self.stage;
-                    self.step_times.time(|| stage.handle_detections(frame))
+                    self.step_times.time_each(|| stage.handle_detections(frame))
                 }
                 None => vec![],
             }
