@@ -55,19 +55,12 @@ pub fn kitti_objects_to_tracks(
             continue;
         };
         let b = seq.calib.cam_box_to_base(&o.cam).transformed(pose);
-        let state = State {
-            stamp_ns: i64::from(o.frame) * FRAME_NS,
-            x: b.center.x,
-            y: b.center.y,
-            z: b.center.z,
-            yaw: b.yaw,
-            l: b.size.x,
-            w: b.size.y,
-            h: b.size.z,
-            vx: 0.0,
-            vy: 0.0,
-            score: o.score.unwrap_or(1.0),
-        };
+        let state = State::from_box(
+            i64::from(o.frame) * FRAME_NS,
+            &b,
+            (0.0, 0.0),
+            o.score.unwrap_or(1.0),
+        );
         grouped
             .entry(id)
             .or_insert_with(|| (class, Vec::new()))

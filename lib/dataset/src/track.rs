@@ -1,4 +1,4 @@
-use ppt_geometry::{ObjectClass, StampNs};
+use ppt_geometry::{Box3, ObjectClass, StampNs};
 
 /// One observed state of a track: a box and its velocity in the `map` frame at one timestamp.
 ///
@@ -25,6 +25,24 @@ pub struct State {
 }
 
 impl State {
+    /// The row of a box at `stamp_ns` with planar velocity `(vx, vy)` and a score: the one
+    /// conversion every producer of rows (tracker output, KITTI files, live tracks) shares.
+    pub fn from_box(stamp_ns: StampNs, b: &Box3, (vx, vy): (f64, f64), score: f64) -> Self {
+        Self {
+            stamp_ns,
+            x: b.center.x,
+            y: b.center.y,
+            z: b.center.z,
+            yaw: b.yaw,
+            l: b.size.x,
+            w: b.size.y,
+            h: b.size.z,
+            vx,
+            vy,
+            score,
+        }
+    }
+
     /// True when every numeric field is finite, the condition for a state to be kept.
     pub fn is_finite(&self) -> bool {
         [

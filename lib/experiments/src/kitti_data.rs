@@ -7,11 +7,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::Point3;
-use ppt_dataset::{kitti_objects_to_tracks, KittiTrackSource, State, Track, TrajectoryTable};
+use ppt_dataset::{kitti_objects_to_tracks, KittiTrackSource, Track, TrajectoryTable};
 use ppt_geometry::{Detection, StampNs};
 use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS};
 use ppt_tracking::{Tracker, TrackerConfig};
 
+use crate::sim_data::output_state;
 use crate::study::data::SeedData;
 use crate::ExperimentError;
 
@@ -62,19 +63,7 @@ pub fn track_pointrcnn(
                     states: Vec::new(),
                 })
                 .states
-                .push(State {
-                    stamp_ns: stamp,
-                    x: t.bbox.center.x,
-                    y: t.bbox.center.y,
-                    z: t.bbox.center.z,
-                    yaw: t.bbox.yaw,
-                    l: t.bbox.size.x,
-                    w: t.bbox.size.y,
-                    h: t.bbox.size.z,
-                    vx: t.velocity.x,
-                    vy: t.velocity.y,
-                    score: t.score,
-                });
+                .push(output_state(stamp, &t));
         }
     }
     Ok(TrajectoryTable {

@@ -47,20 +47,9 @@ fn push_state(tracks: &mut BTreeMap<i64, Track>, key: i64, template: Track, stat
     tracks.entry(key).or_insert(template).states.push(state);
 }
 
-fn output_state(stamp: StampNs, t: &TrackOutput) -> State {
-    State {
-        stamp_ns: stamp,
-        x: t.bbox.center.x,
-        y: t.bbox.center.y,
-        z: t.bbox.center.z,
-        yaw: t.bbox.yaw,
-        l: t.bbox.size.x,
-        w: t.bbox.size.y,
-        h: t.bbox.size.z,
-        vx: t.velocity.x,
-        vy: t.velocity.y,
-        score: t.score,
-    }
+/// The dataset row of one tracker output.
+pub(crate) fn output_state(stamp: StampNs, t: &TrackOutput) -> State {
+    State::from_box(stamp, &t.bbox, (t.velocity.x, t.velocity.y), t.score)
 }
 
 /// Runs one simulated log.

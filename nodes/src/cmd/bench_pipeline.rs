@@ -280,7 +280,7 @@ impl BenchPipelineArgs {
         anyhow::ensure!(
             frames > 0,
             "the probe saw no /detections:\n{}",
-            tail(&procs[0].log)
+            procs.first().map(|p| tail(&p.log)).unwrap_or_default()
         );
         let latencies = |from: &str, to: &str| -> Vec<f64> {
             let (Some(a), Some(b)) = (probe.get(from), probe.get(to)) else {

@@ -19,18 +19,5 @@ pub(crate) fn dataset_state(
     stamp: ppt_geometry::StampNs,
     s: &crate::convert::TrackedState,
 ) -> ppt_dataset::State {
-    let b = &s.bbox;
-    ppt_dataset::State {
-        stamp_ns: stamp,
-        x: b.center.x,
-        y: b.center.y,
-        z: b.center.z,
-        yaw: b.yaw,
-        l: b.size.x,
-        w: b.size.y,
-        h: b.size.z,
-        vx: s.velocity.x,
-        vy: s.velocity.y,
-        score: s.score,
-    }
+    ppt_dataset::State::from_box(stamp, &s.bbox, (s.velocity.x, s.velocity.y), s.score)
 }
