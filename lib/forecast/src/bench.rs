@@ -12,6 +12,7 @@ use ppt_geometry::ObjectClass;
 
 use crate::batch::Batch;
 use crate::forecast::{Forecaster, ModelForecaster};
+use crate::live::live_scenes;
 use crate::model::ForecastModel;
 use crate::scene::{build_scenes, SampleConfig, Scene};
 use crate::train::clip_gradients;
@@ -78,6 +79,40 @@ fn percentiles(mut ms: Vec<f64>) -> Latency {
     }
 }
 
+/// Latency of forecasting one live frame of `tracks` tracks the way the forecaster node does:
+/// split into scenes of at most `sample.max_agents` nearby agents, `scenes_per_batch` scenes per
+/// forward pass, up to `threads` passes at once. Returns the latency and the scene sizes.
+pub fn frame_latency(
+    model: &ForecastModel,
+    sample: &SampleConfig,
+    tracks: usize,
+    (scenes_per_batch, threads): (usize, usize),
+    iters: usize,
+) -> Result<(Latency, Vec<usize>), ForecastError> {
+    let table = synthetic_table(tracks.max(1), sample.past_steps + 1, 1);
+    let refs: Vec<&Track> = table.tracks.iter().collect();
+    let t0 = sample.past_steps as i64 * sample.step_ns();
+    let scenes = live_scenes("bench", &refs, t0, sample);
+    let fc = ModelForecaster {
+        model,
+        sample: *sample,
+        batch_scenes: scenes_per_batch,
+        threads,
+    };
+    let mut ms = Vec::with_capacity(iters);
+    for i in 0..iters + 2 {
+        let t = Instant::now();
+        fc.forecast(&scenes)?;
+        if i >= 2 {
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok((
+        percentiles(ms),
+        scenes.iter().map(|s| s.agents.len()).collect(),
+    ))
+}
+
 /// Latency of forecasting one scene of `agents` agents (batch building included), `iters` runs
 /// after two warm-up runs.
 pub fn inference_latency(
@@ -100,6 +135,7 @@ pub fn inference_latency(
         model,
         sample: cfg,
         batch_scenes: 1,
+        threads: 1,
     };
     let one = [scene];
     let mut ms = Vec::with_capacity(iters);

@@ -55,6 +55,11 @@ impl Forecaster for ConstantVelocity {
     }
 }
 
+/// Scenes per forward pass for live frames: a frame of 100-160 tracks makes four scenes (see
+/// [`crate::live_scenes`]), so two batches that two threads can run at once, and a batch still
+/// amortises the per-op overhead.
+pub const LIVE_SCENES_PER_BATCH: usize = 2;
+
 /// The learned model as a [`Forecaster`], running scenes in batches.
 pub struct ModelForecaster<'a> {
     /// The network.
@@ -63,6 +68,9 @@ pub struct ModelForecaster<'a> {
     pub sample: SampleConfig,
     /// Scenes per forward pass.
     pub batch_scenes: usize,
+    /// Forward passes run at once, each on its own thread (1: one after the other). The batches
+    /// are the same whatever the number, so the forecasts are too.
+    pub threads: usize,
 }
 
 impl ModelForecaster<'_> {
@@ -129,10 +137,56 @@ impl Forecaster for ModelForecaster<'_> {
     fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
         let mut order: Vec<usize> = (0..scenes.len()).collect();
         order.sort_by_key(|&i| scenes.get(i).map_or(0, |s| s.agents.len()));
-        let mut out: Vec<Vec<AgentForecast>> = vec![Vec::new(); scenes.len()];
-        for chunk in order.chunks(self.batch_scenes.max(1)) {
+        let chunks: Vec<&[usize]> = order.chunks(self.batch_scenes.max(1)).collect();
+        let run = |chunk: &[usize]| {
             let refs: Vec<&Scene> = chunk.iter().filter_map(|&i| scenes.get(i)).collect();
-            for (&i, f) in chunk.iter().zip(self.forecast_batch(&refs)?) {
+            self.forecast_batch(&refs)
+        };
+        let threads = self.threads.clamp(1, chunks.len().max(1));
+        let results: Vec<Result<Vec<Vec<AgentForecast>>, ForecastError>> = if threads == 1 {
+            chunks.iter().map(|c| run(c)).collect()
+        } else {
+            // Batch `i` goes to thread `i % threads`; batches are sorted by size, so each
+            // thread gets a similar share.
+            std::thread::scope(|scope| {
+                let workers: Vec<_> = (0..threads)
+                    .map(|t| {
+                        let (chunks, run) = (&chunks, &run);
+                        scope.spawn(move || {
+                            chunks
+                                .iter()
+                                .skip(t)
+                                .step_by(threads)
+                                .map(|c| run(c))
+                                .collect::<Vec<_>>()
+                        })
+                    })
+                    .collect();
+                let mut per_worker: Vec<std::vec::IntoIter<_>> = workers
+                    .into_iter()
+                    .map(|w| match w.join() {
+                        Ok(r) => r.into_iter(),
+                        Err(_) => vec![Err(ForecastError::Data(
+                            "a forecasting thread panicked".into(),
+                        ))]
+                        .into_iter(),
+                    })
+                    .collect();
+                (0..chunks.len())
+                    .map(|i| {
+                        per_worker
+                            .get_mut(i % threads)
+                            .and_then(Iterator::next)
+                            .unwrap_or_else(|| {
+                                Err(ForecastError::Data("a forecasting thread stopped".into()))
+                            })
+                    })
+                    .collect()
+            })
+        };
+        let mut out: Vec<Vec<AgentForecast>> = vec![Vec::new(); scenes.len()];
+        for (chunk, result) in chunks.iter().zip(results) {
+            for (&i, f) in chunk.iter().zip(result?) {
                 if let Some(slot) = out.get_mut(i) {
                     *slot = f;
                 }

@@ -7,6 +7,7 @@ pub mod bench;
 mod checkpoint;
 mod error;
 mod forecast;
+mod fused;
 pub mod grid;
 mod live;
 pub mod metrics;
@@ -24,7 +25,9 @@ pub use batch::{constant_velocity, Batch};
 pub use candle_core::Device;
 pub use checkpoint::{load_model, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE};
 pub use error::ForecastError;
-pub use forecast::{AgentForecast, ConstantVelocity, Forecaster, ModelForecaster};
+pub use forecast::{
+    AgentForecast, ConstantVelocity, Forecaster, ModelForecaster, LIVE_SCENES_PER_BATCH,
+};
 pub use live::live_scenes;
 pub use metrics::{evaluate, MetricsReport, MetricsRow};
 pub use model::{ForecastModel, ModelConfig};

@@ -4,6 +4,8 @@
 //! -> K learned mode queries cross-attending to the agent's context -> K trajectories + K logits.
 //! Trajectories are residuals on a constant-velocity extrapolation, in the agent's own frame.
 
+use std::path::Path;
+
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -110,13 +112,27 @@ pub struct ForecastModel {
 impl ForecastModel {
     /// Builds a freshly initialised model; the same seed gives the same weights.
     pub fn new(config: ModelConfig, seed: u64, device: &Device) -> Result<Self> {
+        Self::build(config, ParamStore::new(seed, device))
+    }
+
+    /// The same network with the same weights, for inference only: its forward pass records no
+    /// graph and runs the fused kernels (same outputs, several times faster on CPU).
+    pub fn frozen(&self) -> Result<Self> {
+        let model = Self::build(self.config, ParamStore::frozen(0, self.params.device()))?;
+        model
+            .params
+            .restore(&self.params.snapshot()?, Path::new("(in memory)"))?;
+        Ok(model)
+    }
+
+    /// Creates the modules' parameters in `p`, in a fixed order.
+    fn build(config: ModelConfig, mut p: ParamStore) -> Result<Self> {
         if config.heads == 0 || !config.d_model.is_multiple_of(config.heads) || config.modes == 0 {
             return Err(ForecastError::Data(format!(
                 "invalid model config {config:?}: heads must divide d_model and modes > 0"
             )));
         }
         let d = config.d_model;
-        let mut p = ParamStore::new(seed, device);
         let input = Mlp::new(&mut p, "input", STEP_INPUT, d, d)?;
         let time = p.uniform("time_embedding", &[config.past_steps.max(1), d], 0.1)?;
         let class = Linear::new(&mut p, "class_embedding", NUM_CLASSES, d)?;
@@ -340,6 +356,50 @@ mod tests {
                 norm > 0.0 && norm.is_finite(),
                 "{name}: gradient norm {norm}"
             );
+        }
+    }
+
+    /// The frozen copy runs the fused kernels yet computes the same forecasts, padding and
+    /// masked steps included, and records no graph.
+    #[test]
+    fn frozen_model_matches_the_trainable_one() {
+        let (cfg, scenes) = tiny_setup();
+        let model = ForecastModel::new(
+            ModelConfig {
+                temporal_layers: 2,
+                social_layers: 2,
+                ..ModelConfig::for_samples(&cfg)
+            },
+            7,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let frozen = model.frozen().unwrap();
+        // Scenes of different sizes in one batch, so some agents are padding.
+        let refs: Vec<&crate::Scene> = scenes.iter().take(5).collect();
+        let batch = Batch::new(&refs, &cfg, &Device::Cpu).unwrap();
+        let (a, b) = (
+            model.forward(&batch).unwrap(),
+            frozen.forward(&batch).unwrap(),
+        );
+        assert!(a.traj.track_op() && !b.traj.track_op());
+        let host = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        for (x, y) in [(&a.traj, &b.traj), (&a.logits, &b.logits)] {
+            let (x, y) = (host(x), host(y));
+            assert_eq!(x.len(), y.len());
+            let worst = x
+                .iter()
+                .zip(&y)
+                .map(|(p, q)| (p - q).abs() / p.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-4, "largest relative difference {worst}");
+        }
+        let (pa, pb) = (
+            host(&ForecastModel::probabilities(&a).unwrap()),
+            host(&ForecastModel::probabilities(&b).unwrap()),
+        );
+        for (p, q) in pa.iter().zip(&pb) {
+            assert!((p - q).abs() < 1e-5);
         }
     }
 }

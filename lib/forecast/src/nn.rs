@@ -1,9 +1,11 @@
 //! Differentiable building blocks. candle's fused `softmax_last_dim`, `layer_norm` and the
 //! `LayerNorm` module carry no gradient on CPU, so softmax and normalisation here are composed
-//! from elementary ops that do.
+//! from elementary ops that do. When nothing needs a gradient (a frozen model, see
+//! [`ParamStore::frozen`]), the same functions run as the fused kernels of [`crate::fused`].
 
 use candle_core::{Tensor, D};
 
+use crate::fused;
 use crate::params::ParamStore;
 use crate::ForecastError;
 
@@ -44,6 +46,9 @@ impl Linear {
     }
 }
 
+/// Added to the variance before the square root in layer normalisation.
+const LAYER_NORM_EPS: f32 = 1e-5;
+
 /// Layer normalisation over the last dimension, with learned gain and bias.
 pub struct LayerNorm {
     g: Tensor,
@@ -61,10 +66,13 @@ impl LayerNorm {
 
     /// Normalises `[..., d]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if fused::no_grad(&[x, &self.g, &self.b]) {
+            return fused::layer_norm(x, &self.g, &self.b, LAYER_NORM_EPS);
+        }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
-        let xn = xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?;
+        let xn = xc.broadcast_div(&(var + f64::from(LAYER_NORM_EPS))?.sqrt()?)?;
         Ok(xn.broadcast_mul(&self.g)?.broadcast_add(&self.b)?)
     }
 }
@@ -110,8 +118,11 @@ impl Mlp {
     }
 }
 
-/// Softmax over the last dimension that keeps its gradient.
+/// Softmax over the last dimension that keeps its gradient (fused when none is needed).
 pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    if fused::no_grad(&[x]) {
+        return fused::softmax(x);
+    }
     Ok(candle_nn::ops::softmax(x, D::Minus1)?)
 }
 
@@ -156,9 +167,19 @@ impl Attention {
     pub fn forward(&self, xq: &Tensor, xkv: &Tensor, bias: &Tensor) -> Result<Tensor> {
         let (n, lq, d) = xq.dims3()?;
         let dh = d / self.heads;
-        let q = split_heads(&self.q.forward(xq)?, self.heads)?;
-        let k = split_heads(&self.k.forward(xkv)?, self.heads)?;
-        let v = split_heads(&self.v.forward(xkv)?, self.heads)?;
+        let (q, k, v) = (
+            self.q.forward(xq)?,
+            self.k.forward(xkv)?,
+            self.v.forward(xkv)?,
+        );
+        if fused::no_grad(&[&q, &k, &v, bias]) && fused::has_attention_kernel(dh) {
+            return self
+                .o
+                .forward(&fused::attention(&q, &k, &v, bias, self.heads)?);
+        }
+        let q = split_heads(&q, self.heads)?;
+        let k = split_heads(&k, self.heads)?;
+        let v = split_heads(&v, self.heads)?;
         let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
         let scores = scores.broadcast_add(&bias.unsqueeze(1)?)?;
         let att = softmax(&scores)?;

@@ -16,6 +16,7 @@ pub struct ParamStore {
     vars: BTreeMap<String, Var>,
     rng: ChaCha8Rng,
     device: Device,
+    frozen: bool,
 }
 
 impl ParamStore {
@@ -25,6 +26,22 @@ impl ParamStore {
             vars: BTreeMap::new(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             device: device.clone(),
+            frozen: false,
+        }
+    }
+
+    /// The device its tensors live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// A store for inference: it holds, saves and loads its variables like any other, but hands
+    /// modules plain tensors sharing their storage, so a forward pass records no graph and the
+    /// modules take their fused paths. Nothing built on it can be trained.
+    pub fn frozen(seed: u64, device: &Device) -> Self {
+        Self {
+            frozen: true,
+            ..Self::new(seed, device)
         }
     }
 
@@ -35,7 +52,11 @@ impl ParamStore {
         shape: &[usize],
     ) -> Result<Tensor, ForecastError> {
         let var = Var::from_tensor(&Tensor::from_vec(data, shape, &self.device)?)?;
-        let t = var.as_tensor().clone();
+        let t = if self.frozen {
+            var.as_tensor().detach()
+        } else {
+            var.as_tensor().clone()
+        };
         self.vars.insert(name.to_string(), var);
         Ok(t)
     }

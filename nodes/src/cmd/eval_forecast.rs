@@ -48,7 +48,9 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         None
     } else {
         let dir = PathBuf::from(&args.model);
-        Some(load_model(&dir).with_context(|| format!("loading model {}", dir.display()))?)
+        let (model, saved) =
+            load_model(&dir).with_context(|| format!("loading model {}", dir.display()))?;
+        Some((model.frozen()?, saved))
     };
     let sample = match &loaded {
         Some((_, saved)) => SampleConfig {
@@ -63,6 +65,7 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         model: m,
         sample,
         batch_scenes: 32,
+        threads: std::thread::available_parallelism().map_or(1, usize::from),
     });
     let forecaster: &dyn Forecaster = match &model_fc {
         Some(m) => m,

@@ -7,20 +7,19 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::Vector3;
 use ppt_dataset::Track;
 use ppt_forecast::{
     live_scenes, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
-    ModelForecaster, SampleConfig,
+    ModelForecaster, SampleConfig, LIVE_SCENES_PER_BATCH,
 };
-use ppt_geometry::pose_from_xyz_yaw;
 use ppt_msgs::autoware_perception_msgs::{
     PredictedObject, PredictedObjectKinematics, PredictedObjects, PredictedPath, TrackedObjects,
 };
 use ppt_msgs::builtin_interfaces::Duration;
+use ppt_msgs::geometry_msgs;
 
 use super::Counters;
-use crate::convert::{self, pose_msg};
+use crate::convert;
 
 /// What forecasts.
 pub enum ForecastBackend {
@@ -40,7 +39,16 @@ pub struct ForecasterStage {
     max_modes: Option<usize>,
     /// Most poses per published path; `None`: the whole forecast.
     horizon_steps: Option<usize>,
+    /// Scenes per forward pass of a model.
+    scenes_per_batch: usize,
+    /// Forward passes of a model run at once.
+    threads: usize,
     counters: Counters,
+}
+
+/// Every core this process may use.
+pub fn all_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 impl ForecasterStage {
@@ -53,7 +61,7 @@ impl ForecasterStage {
     pub fn from_model_dir(dir: &Path) -> anyhow::Result<Self> {
         let (model, saved) = load_model(dir)?;
         Ok(Self::new(
-            ForecastBackend::Model(Box::new(model)),
+            ForecastBackend::Model(Box::new(model.frozen()?)),
             saved.sample,
         ))
     }
@@ -65,6 +73,8 @@ impl ForecasterStage {
             history: BTreeMap::new(),
             max_modes: None,
             horizon_steps: None,
+            scenes_per_batch: LIVE_SCENES_PER_BATCH,
+            threads: all_cores(),
             counters: Counters::default(),
         }
     }
@@ -78,6 +88,13 @@ impl ForecasterStage {
     /// scenes of nearby objects, all forecast in one batch.
     pub fn set_max_agents(&mut self, n: usize) {
         self.sample.max_agents = n.max(1);
+    }
+
+    /// Runs a model on `scenes_per_batch` scenes per forward pass and up to `threads` passes at
+    /// once (0: every core). The forecasts depend on the batches only, not on the threads.
+    pub fn set_parallelism(&mut self, scenes_per_batch: usize, threads: usize) {
+        self.scenes_per_batch = scenes_per_batch.max(1);
+        self.threads = if threads == 0 { all_cores() } else { threads };
     }
 
     /// Publishes at most `modes` paths per object (the most probable first) and at most
@@ -163,7 +180,8 @@ impl ForecasterStage {
             ForecastBackend::Model(model) => ModelForecaster {
                 model,
                 sample: self.sample,
-                batch_scenes: scenes.len().max(1),
+                batch_scenes: self.scenes_per_batch,
+                threads: self.threads,
             }
             .forecast(&scenes),
         };
@@ -200,6 +218,25 @@ impl ForecasterStage {
     }
 }
 
+/// The rotation about z by the angle whose cosine and sine are `(c, s)` (a unit vector), without
+/// trigonometry: `(w, z)` is `(1 + c, s)` normalised, the half-angle rotation. This runs for
+/// every pose of every path, 26k times a frame at 150 objects.
+fn half_angle_quaternion(c: f64, s: f64) -> geometry_msgs::Quaternion {
+    let (w, z) = (1.0 + c, s);
+    let norm = w.hypot(z);
+    let (w, z) = if norm > 1e-12 {
+        (w / norm, z / norm)
+    } else {
+        (0.0, 1.0) // a half turn
+    };
+    geometry_msgs::Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z,
+        w,
+    }
+}
+
 /// One object's forecast as a `PredictedObject`: the tracked state plus one path per mode, in
 /// `map`, each pose heading along its path; `(max_modes, horizon_steps)` limit what is kept.
 fn predicted_object(
@@ -218,6 +255,8 @@ fn predicted_object(
         modes.sort_by(|a, b| b.1.total_cmp(&a.1));
         modes.truncate(k);
     }
+    let (sin0, cos0) = f.origin.yaw.sin_cos();
+    let heading0 = half_angle_quaternion(cos0, sin0);
     let paths = modes
         .into_iter()
         .map(|(mode, p)| {
@@ -226,15 +265,21 @@ fn predicted_object(
                 .iter()
                 .take(horizon_steps.unwrap_or(usize::MAX))
                 .map(|local| {
-                    let [x, y] = f.origin.to_map(*local);
-                    let d = Vector3::new(x - prev[0], y - prev[1], 0.0);
-                    let yaw = if d.norm() > 1e-3 {
-                        d.y.atan2(d.x)
+                    let x = f.origin.x + cos0 * local[0] - sin0 * local[1];
+                    let y = f.origin.y + sin0 * local[0] + cos0 * local[1];
+                    let (dx, dy) = (x - prev[0], y - prev[1]);
+                    let norm = dx.hypot(dy);
+                    // Heading along the path; the agent's own where it does not move.
+                    let orientation = if norm > 1e-3 {
+                        half_angle_quaternion(dx / norm, dy / norm)
                     } else {
-                        f.origin.yaw
+                        heading0.clone()
                     };
                     prev = [x, y];
-                    pose_msg(&pose_from_xyz_yaw(x, y, z, yaw))
+                    geometry_msgs::Pose {
+                        position: geometry_msgs::Point { x, y, z },
+                        orientation,
+                    }
                 })
                 .collect();
             PredictedPath {
@@ -256,5 +301,26 @@ fn predicted_object(
             predicted_paths: paths,
         },
         shape: tracked.shape.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn half_angle_quaternion_is_the_rotation_about_z() {
+        for i in -16..=16 {
+            let yaw = std::f64::consts::PI * f64::from(i) / 16.0;
+            let q = half_angle_quaternion(yaw.cos(), yaw.sin());
+            let want = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+            // q and -q are the same rotation.
+            let same = |sign: f64| {
+                (q.w - sign * want.w).abs() < 1e-12 && (q.z - sign * want.k).abs() < 1e-12
+            };
+            assert!(same(1.0) || same(-1.0), "yaw {yaw}: {q:?} vs {want:?}");
+            assert_eq!((q.x, q.y), (0.0, 0.0));
+        }
     }
 }

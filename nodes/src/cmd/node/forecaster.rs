@@ -58,6 +58,16 @@ impl StageNode for ForecasterNode {
                 ParameterValue::Integer(64),
                 "most objects in one scene; frames with more are split into scenes of nearby objects",
             ),
+            ParamDecl::new(
+                "scenes_per_batch",
+                ParameterValue::Integer(ppt_forecast::LIVE_SCENES_PER_BATCH as i64),
+                "scenes per forward pass of the model",
+            ),
+            ParamDecl::new(
+                "threads",
+                ParameterValue::Integer(0),
+                "forward passes run at once, one thread each (0: every core); forecasts do not depend on it",
+            ),
         ]
     }
 
@@ -80,6 +90,7 @@ impl StageNode for ForecasterNode {
             (horizon_s > 0.0).then(|| ((horizon_s * stage.sample().hz).round() as usize).max(1));
         stage.set_output_limits((modes > 0).then_some(modes), horizon_steps)?;
         stage.set_max_agents(p.count("max_agents")?);
+        stage.set_parallelism(p.count("scenes_per_batch")?, p.count("threads")?);
         let q = qos::reliable(node.depth());
         let tracks = node
             .subscribe(p.string("input_topic")?, TrackedObjects::INFO, &q)
