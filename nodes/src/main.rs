@@ -59,15 +59,27 @@ enum Command {
     Experiment(cmd::experiment::ExperimentArgs),
 }
 
-/// Candle runs single-threaded unless `CANDLE_NUM_THREADS` says otherwise. Its worker pool
-/// spin-waits at every op, so when another process takes a core the descheduled worker stalls
-/// the whole computation (64-agent inference: 61 ms median with 2 threads on a busy 2-core
-/// machine, 7 ms with one). Work that can use several cores splits at a coarser grain instead
-/// (`ppt experiment` runs its seeds in parallel). Must run before the first tensor op, which
-/// reads the variable once.
+/// Candle runs single-threaded unless `CANDLE_NUM_THREADS` (its element-wise ops) and
+/// `RAYON_NUM_THREADS` (its matrix products, which candle 0.11 sizes from that variable only)
+/// say otherwise. Its worker pool spin-waits at every op, so when another process takes a core
+/// the descheduled worker stalls the whole computation (64-agent inference: 61 ms median with 2
+/// threads on a busy 2-core machine, 7 ms with one). Without `RAYON_NUM_THREADS` candle also
+/// counts the physical cores by reading `/proc/cpuinfo` on every matrix product, which was 80% of
+/// a one-agent forecast. Work that can use several cores splits at a coarser grain instead
+/// (`ppt experiment` runs its seeds in parallel, the forecaster its batches), on rayon's global
+/// pool, which is therefore given every core explicitly. Must run before the first tensor op and
+/// the first parallel iterator.
 fn default_single_threaded_candle() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+        let cores = std::thread::available_parallelism().map_or(1, usize::from);
+        // Only fails when the global pool already exists, which is then kept.
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(cores)
+            .build_global();
     }
 }
 

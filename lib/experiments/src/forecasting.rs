@@ -83,7 +83,7 @@ pub fn score(
         model,
         sample: setup.sample,
         batch_scenes: 32,
-        threads: 1,
+        pool: None,
     };
     Ok(evaluate(&f, scenes)?.overall)
 }

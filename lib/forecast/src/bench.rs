@@ -93,11 +93,19 @@ pub fn frame_latency(
     let refs: Vec<&Track> = table.tracks.iter().collect();
     let t0 = sample.past_steps as i64 * sample.step_ns();
     let scenes = live_scenes("bench", &refs, t0, sample);
+    let pool = (threads > 1)
+        .then(|| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads - 1)
+                .build()
+        })
+        .transpose()
+        .map_err(|e| ForecastError::Data(format!("starting {threads} forecasting threads: {e}")))?;
     let fc = ModelForecaster {
         model,
         sample: *sample,
         batch_scenes: scenes_per_batch,
-        threads,
+        pool: pool.as_ref(),
     };
     let mut ms = Vec::with_capacity(iters);
     for i in 0..iters + 2 {
@@ -135,7 +143,7 @@ pub fn inference_latency(
         model,
         sample: cfg,
         batch_scenes: 1,
-        threads: 1,
+        pool: None,
     };
     let one = [scene];
     let mut ms = Vec::with_capacity(iters);

@@ -68,9 +68,11 @@ pub struct ModelForecaster<'a> {
     pub sample: SampleConfig,
     /// Scenes per forward pass.
     pub batch_scenes: usize,
-    /// Forward passes run at once, each on its own thread (1: one after the other). The batches
-    /// are the same whatever the number, so the forecasts are too.
-    pub threads: usize,
+    /// Threads that run forward passes beside the caller's (`None`: one after the other on the
+    /// caller's thread). The batches are the same either way, so the forecasts are too. A pool rather
+    /// than threads spawned per call: fresh threads start with empty allocator heaps, and
+    /// faulting their pages in cost a third of a live frame.
+    pub pool: Option<&'a rayon::ThreadPool>,
 }
 
 impl ModelForecaster<'_> {
@@ -142,47 +144,46 @@ impl Forecaster for ModelForecaster<'_> {
             let refs: Vec<&Scene> = chunk.iter().filter_map(|&i| scenes.get(i)).collect();
             self.forecast_batch(&refs)
         };
-        let threads = self.threads.clamp(1, chunks.len().max(1));
-        let results: Vec<Result<Vec<Vec<AgentForecast>>, ForecastError>> = if threads == 1 {
-            chunks.iter().map(|c| run(c)).collect()
-        } else {
-            // Batch `i` goes to thread `i % threads`; batches are sorted by size, so each
-            // thread gets a similar share.
-            std::thread::scope(|scope| {
-                let workers: Vec<_> = (0..threads)
-                    .map(|t| {
+        let results: Vec<Result<Vec<Vec<AgentForecast>>, ForecastError>> = match self.pool {
+            Some(pool) if chunks.len() > 1 => {
+                // The calling thread takes every `lanes`-th batch itself and each pool thread one
+                // other share, so one frame wakes no more threads than it needs (waking an idle
+                // core costs milliseconds on a virtual machine).
+                let lanes = (pool.current_num_threads() + 1).min(chunks.len());
+                let mut shares: Vec<Vec<_>> = (0..lanes).map(|_| Vec::new()).collect();
+                pool.in_place_scope(|scope| {
+                    let (own, others) = shares.split_at_mut(1);
+                    for (lane, share) in others.iter_mut().enumerate() {
                         let (chunks, run) = (&chunks, &run);
-                        scope.spawn(move || {
-                            chunks
+                        scope.spawn(move |_| {
+                            *share = chunks
                                 .iter()
-                                .skip(t)
-                                .step_by(threads)
+                                .skip(lane + 1)
+                                .step_by(lanes)
                                 .map(|c| run(c))
-                                .collect::<Vec<_>>()
-                        })
-                    })
-                    .collect();
-                let mut per_worker: Vec<std::vec::IntoIter<_>> = workers
-                    .into_iter()
-                    .map(|w| match w.join() {
-                        Ok(r) => r.into_iter(),
-                        Err(_) => vec![Err(ForecastError::Data(
-                            "a forecasting thread panicked".into(),
-                        ))]
-                        .into_iter(),
-                    })
-                    .collect();
+                                .collect();
+                        });
+                    }
+                    if let Some(share) = own.first_mut() {
+                        *share = chunks.iter().step_by(lanes).map(|c| run(c)).collect();
+                    }
+                });
+                // Batch i is the (i / lanes)-th result of lane i % lanes.
+                let mut lanes_iter: Vec<_> = shares.into_iter().map(Vec::into_iter).collect();
                 (0..chunks.len())
                     .map(|i| {
-                        per_worker
-                            .get_mut(i % threads)
+                        lanes_iter
+                            .get_mut(i % lanes)
                             .and_then(Iterator::next)
                             .unwrap_or_else(|| {
-                                Err(ForecastError::Data("a forecasting thread stopped".into()))
+                                Err(ForecastError::Data(
+                                    "a forecasting batch did not run".into(),
+                                ))
                             })
                     })
                     .collect()
-            })
+            }
+            _ => chunks.iter().map(|c| run(c)).collect(),
         };
         let mut out: Vec<Vec<AgentForecast>> = vec![Vec::new(); scenes.len()];
         for (chunk, result) in chunks.iter().zip(results) {

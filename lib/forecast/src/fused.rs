@@ -146,19 +146,6 @@ fn attention_rows_any_width(
     }
 }
 
-/// Sum of a head's products as a pairwise tree (DH a power of two), which vectorises.
-#[inline(always)]
-fn tree_sum<const DH: usize>(mut x: [f32; DH]) -> f32 {
-    let mut width = DH;
-    while width > 1 {
-        width /= 2;
-        for c in 0..width {
-            x[c] += x[c + width];
-        }
-    }
-    x[0]
-}
-
 /// Attention of `q: [N, Lq, d]` over `k, v: [N, Lk, d]` with `bias: [N, bias_rows, Lk]`, for
 /// heads of width `DH` (`d = heads * DH`, checked by the caller).
 #[inline(always)]
@@ -177,8 +164,14 @@ fn attention_rows_fixed<const DH: usize>(
         ..
     } = dims;
     let scale = 1.0 / (DH as f32).sqrt();
+    let heads = d / DH;
     let mut out = vec![0f32; q.len()];
-    let mut scores = vec![0f32; len_k];
+    // Keys of one (batch, head) transposed into blocks of BLOCK keys: `keys_t[c * blocks + jb]`
+    // holds channel c of keys jb*BLOCK.., so a query's scores for a block are DH multiply-adds
+    // into one register-sized accumulator. Padding keys stay zero and get a -inf bias.
+    let blocks = len_k.div_ceil(BLOCK);
+    let mut keys_t = vec![[0f32; BLOCK]; DH * blocks];
+    let mut scores = vec![f32::NEG_INFINITY; blocks * BLOCK];
     let rows_q = q
         .chunks_exact(len_q * d)
         .zip(out.chunks_exact_mut(len_q * d));
@@ -187,21 +180,44 @@ fn attention_rows_fixed<const DH: usize>(
         .zip(rows_kv)
         .zip(bias.chunks_exact(bias_rows * len_k))
     {
-        // Each key and value row as its heads.
-        let keys: Vec<&[[f32; DH]]> = kb.chunks_exact(d).map(|r| r.as_chunks::<DH>().0).collect();
         let values: Vec<&[[f32; DH]]> = vb.chunks_exact(d).map(|r| r.as_chunks::<DH>().0).collect();
-        for (i, (qi, oi)) in qb.chunks_exact(d).zip(ob.chunks_exact_mut(d)).enumerate() {
-            let row = if bias_rows == 1 { 0 } else { i };
-            let bias_i = &bias_b[row * len_k..(row + 1) * len_k];
-            let heads = qi.as_chunks::<DH>().0.iter();
-            for (h, (qh, oh)) in heads.zip(oi.as_chunks_mut::<DH>().0).enumerate() {
-                for ((s, kj), b) in scores.iter_mut().zip(&keys).zip(bias_i) {
-                    let Some(kh) = kj.get(h) else { continue };
-                    let mut prod = [0f32; DH];
-                    for c in 0..DH {
-                        prod[c] = qh[c] * kh[c];
+        for h in 0..heads {
+            for (j, kj) in kb.chunks_exact(d).enumerate() {
+                let Some(kh) = kj.as_chunks::<DH>().0.get(h) else {
+                    continue;
+                };
+                for (c, x) in kh.iter().enumerate() {
+                    if let Some(slot) = keys_t
+                        .get_mut(c * blocks + j / BLOCK)
+                        .and_then(|b| b.get_mut(j % BLOCK))
+                    {
+                        *slot = *x;
                     }
-                    *s = tree_sum(prod) * scale + b;
+                }
+            }
+            for (i, (qi, oi)) in qb.chunks_exact(d).zip(ob.chunks_exact_mut(d)).enumerate() {
+                let (Some(qh), Some(oh)) = (
+                    qi.as_chunks::<DH>().0.get(h),
+                    oi.as_chunks_mut::<DH>().0.get_mut(h),
+                ) else {
+                    continue;
+                };
+                let row = if bias_rows == 1 { 0 } else { i };
+                let bias_i = &bias_b[row * len_k..(row + 1) * len_k];
+                for (jb, block) in scores.as_chunks_mut::<BLOCK>().0.iter_mut().enumerate() {
+                    let mut acc = [0f32; BLOCK];
+                    for (qc, kc) in qh.iter().zip(keys_t.iter().skip(jb).step_by(blocks)) {
+                        for (a, k) in acc.iter_mut().zip(kc) {
+                            *a += qc * k;
+                        }
+                    }
+                    *block = acc;
+                }
+                for (s, b) in scores.iter_mut().zip(bias_i) {
+                    *s = *s * scale + b;
+                }
+                for s in scores.iter_mut().skip(len_k) {
+                    *s = f32::NEG_INFINITY;
                 }
                 let top = max(&scores);
                 exp_shifted(&mut scores, top);
@@ -221,6 +237,9 @@ fn attention_rows_fixed<const DH: usize>(
     }
     out
 }
+
+/// Keys per score block of the attention loops: one AVX register of f32.
+const BLOCK: usize = 8;
 
 /// Multi-head scaled dot-product attention with an additive bias, heads merged in the output.
 struct AttentionOp {

@@ -236,7 +236,7 @@ pub fn train(
                 model,
                 sample: *sample,
                 batch_scenes: bs * 2,
-                threads: 1,
+                pool: None,
             },
             val,
         )?;

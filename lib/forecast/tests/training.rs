@@ -91,7 +91,7 @@ fn same_seed_same_weights_and_training_beats_untrained() {
         model: m,
         sample,
         batch_scenes: 8,
-        threads: 1,
+        pool: None,
     };
     let before = evaluate(&fc(&untrained), &va).unwrap().overall.min_ade;
     let after = evaluate(&fc(&a), &va).unwrap().overall.min_ade;
@@ -122,7 +122,7 @@ fn checkpoint_round_trip_and_mismatch_is_reported() {
         model: m,
         sample,
         batch_scenes: 8,
-        threads: 1,
+        pool: None,
     };
     let a = evaluate(&fc(&m), &va).unwrap();
     let b = evaluate(&fc(&back), &va).unwrap();

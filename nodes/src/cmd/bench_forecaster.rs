@@ -43,14 +43,15 @@ pub fn run(args: BenchForecasterArgs) -> anyhow::Result<()> {
         }
     };
     println!(
-        "model: d={} heads={} K={} past={} future={} ({} parameters), CANDLE_NUM_THREADS={}",
+        "model: d={} heads={} K={} past={} future={} ({} parameters), CANDLE_NUM_THREADS={}, RAYON_NUM_THREADS={}",
         model.config.d_model,
         model.config.heads,
         model.config.modes,
         model.config.past_steps,
         model.config.future_steps,
         model.params.num_parameters(),
-        std::env::var("CANDLE_NUM_THREADS").unwrap_or_else(|_| "all cores".into())
+        std::env::var("CANDLE_NUM_THREADS").unwrap_or_else(|_| "all cores".into()),
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "all cores".into())
     );
     // The nodes forecast with the frozen copy; the graph-recording model (what training and
     // validation run) is timed beside it as the same-run baseline.

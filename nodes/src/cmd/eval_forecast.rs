@@ -65,7 +65,7 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         model: m,
         sample,
         batch_scenes: 32,
-        threads: std::thread::available_parallelism().map_or(1, usize::from),
+        pool: None,
     });
     let forecaster: &dyn Forecaster = match &model_fc {
         Some(m) => m,

@@ -7,6 +7,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use anyhow::Context;
+
 use ppt_dataset::Track;
 use ppt_forecast::{
     live_scenes, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
@@ -41,8 +43,8 @@ pub struct ForecasterStage {
     horizon_steps: Option<usize>,
     /// Scenes per forward pass of a model.
     scenes_per_batch: usize,
-    /// Forward passes of a model run at once.
-    threads: usize,
+    /// Threads running forward passes of a model at once (`None`: the stage's own thread).
+    pool: Option<rayon::ThreadPool>,
     counters: Counters,
 }
 
@@ -60,10 +62,12 @@ impl ForecasterStage {
     /// A stage around the model saved in `dir` (windows as it was trained).
     pub fn from_model_dir(dir: &Path) -> anyhow::Result<Self> {
         let (model, saved) = load_model(dir)?;
-        Ok(Self::new(
+        let mut stage = Self::new(
             ForecastBackend::Model(Box::new(model.frozen()?)),
             saved.sample,
-        ))
+        );
+        stage.set_parallelism(LIVE_SCENES_PER_BATCH, 0)?;
+        Ok(stage)
     }
 
     fn new(backend: ForecastBackend, sample: SampleConfig) -> Self {
@@ -74,7 +78,7 @@ impl ForecasterStage {
             max_modes: None,
             horizon_steps: None,
             scenes_per_batch: LIVE_SCENES_PER_BATCH,
-            threads: all_cores(),
+            pool: None,
             counters: Counters::default(),
         }
     }
@@ -92,9 +96,26 @@ impl ForecasterStage {
 
     /// Runs a model on `scenes_per_batch` scenes per forward pass and up to `threads` passes at
     /// once (0: every core). The forecasts depend on the batches only, not on the threads.
-    pub fn set_parallelism(&mut self, scenes_per_batch: usize, threads: usize) {
+    pub fn set_parallelism(
+        &mut self,
+        scenes_per_batch: usize,
+        threads: usize,
+    ) -> anyhow::Result<()> {
         self.scenes_per_batch = scenes_per_batch.max(1);
-        self.threads = if threads == 0 { all_cores() } else { threads };
+        let threads = if threads == 0 { all_cores() } else { threads };
+        // The stage's own thread is one of the `threads`.
+        self.pool = if threads > 1 && matches!(self.backend, ForecastBackend::Model(_)) {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads - 1)
+                    .thread_name(|i| format!("forecast-{i}"))
+                    .build()
+                    .with_context(|| format!("starting {threads} forecasting threads"))?,
+            )
+        } else {
+            None
+        };
+        Ok(())
     }
 
     /// Publishes at most `modes` paths per object (the most probable first) and at most
@@ -181,7 +202,7 @@ impl ForecasterStage {
                 model,
                 sample: self.sample,
                 batch_scenes: self.scenes_per_batch,
-                threads: self.threads,
+                pool: self.pool.as_ref(),
             }
             .forecast(&scenes),
         };

@@ -524,13 +524,13 @@ fn end_to_end(
         model: &on_labels,
         sample: setup.sample,
         batch_scenes: 32,
-        threads: 1,
+        pool: None,
     };
     let pseudo_f = ModelForecaster {
         model: &on_pseudo,
         sample: setup.sample,
         batch_scenes: 32,
-        threads: 1,
+        pool: None,
     };
     let rows: [(&str, &dyn ppt_forecast::Forecaster, &TrajectoryTable); 4] = [
         ("trained on labels, tracked pasts", &labels_f, tracked),

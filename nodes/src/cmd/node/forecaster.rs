@@ -90,7 +90,7 @@ impl StageNode for ForecasterNode {
             (horizon_s > 0.0).then(|| ((horizon_s * stage.sample().hz).round() as usize).max(1));
         stage.set_output_limits((modes > 0).then_some(modes), horizon_steps)?;
         stage.set_max_agents(p.count("max_agents")?);
-        stage.set_parallelism(p.count("scenes_per_batch")?, p.count("threads")?);
+        stage.set_parallelism(p.count("scenes_per_batch")?, p.count("threads")?)?;
         let q = qos::reliable(node.depth());
         let tracks = node
             .subscribe(p.string("input_topic")?, TrackedObjects::INFO, &q)
