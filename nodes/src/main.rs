@@ -83,8 +83,27 @@ fn default_single_threaded_candle() {
     }
 }
 
+/// Turns transparent huge pages off for this process. mimalloc asks for them on its arenas, and
+/// with the kernel's usual `madvise` setting every first touch of a 2 MiB region then zeroes the
+/// whole huge page inside the page fault: with the nodes idle between 10 Hz frames, that was
+/// most of the tracker's and the forecaster's tail latency (`ppt bench pipeline`, 100 agents,
+/// learned model: tracker step p99 6.1 ms -> 1.0 ms, end-to-end p99 57 ms -> 28 ms, same
+/// machine, back to back). The setting covers memory mapped before it too, as the kernel checks
+/// it at fault time; it fails only on kernels without it, where nothing changes.
+fn no_transparent_huge_pages() {
+    // SAFETY: PR_SET_THP_DISABLE takes integer arguments only and touches no memory of ours.
+    let rc = unsafe { libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0) };
+    if rc != 0 {
+        tracing::debug!(
+            "transparent huge pages stay as they are: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    no_transparent_huge_pages();
     default_single_threaded_candle();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(&cli.log))

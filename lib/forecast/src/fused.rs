@@ -80,6 +80,91 @@ pub(crate) fn layer_norm(x: &Tensor, g: &Tensor, b: &Tensor, eps: f32) -> Result
         .apply_op3_no_bwd(g, b, &LayerNormOp { eps })?)
 }
 
+/// `x @ w + b` over the last dimension of `x` (`w` stored `[in, out]`), optionally followed by a
+/// ReLU: one matrix product into an output that starts as the bias rows, where the composed
+/// version zero-fills the product, then adds the bias and applies the ReLU in two more passes.
+struct LinearOp {
+    relu: bool,
+}
+
+impl CustomOp3 for LinearOp {
+    fn name(&self) -> &'static str {
+        "ppt-linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sb: &CpuStorage,
+        lb: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous_f32(sx, lx)?;
+        let w = contiguous_f32(sw, lw)?;
+        let b = contiguous_f32(sb, lb)?;
+        let (inp, out_dim) = lw.shape().dims2()?;
+        let in_dims = lx.shape().dims();
+        if in_dims.last() != Some(&inp) || b.len() != out_dim || w.len() != inp * out_dim {
+            candle_core::bail!(
+                "linear: input {:?}, weight {:?}, bias {}",
+                lx.shape(),
+                lw.shape(),
+                b.len()
+            );
+        }
+        let rows = x.len() / inp.max(1);
+        let mut out = Vec::with_capacity(rows * out_dim);
+        for _ in 0..rows {
+            out.extend_from_slice(b);
+        }
+        if rows > 0 && inp > 0 && out_dim > 0 {
+            // SAFETY: `out` is `rows x out_dim`, `x` is `rows x inp` and `w` is `inp x out_dim`,
+            // all row-major and contiguous, as the strides passed say; the three do not overlap.
+            unsafe {
+                gemm::gemm(
+                    rows,
+                    out_dim,
+                    inp,
+                    out.as_mut_ptr(),
+                    1,
+                    out_dim as isize,
+                    true,
+                    x.as_ptr(),
+                    1,
+                    inp as isize,
+                    w.as_ptr(),
+                    1,
+                    out_dim as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        }
+        if self.relu {
+            for v in &mut out {
+                *v = v.max(0.0);
+            }
+        }
+        let mut dims = in_dims.to_vec();
+        if let Some(last) = dims.last_mut() {
+            *last = out_dim;
+        }
+        Ok((CpuStorage::F32(out), Shape::from(dims)))
+    }
+}
+
+/// `x @ w + b` on the last dimension of `x` (then a ReLU when `relu`), `w` stored `[in, out]`.
+pub(crate) fn linear(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
+    Ok(x.contiguous()?
+        .apply_op3_no_bwd(&w.contiguous()?, b, &LinearOp { relu })?)
+}
+
 /// Sizes of one attention call.
 #[derive(Clone, Copy)]
 struct AttentionDims {

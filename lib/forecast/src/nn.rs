@@ -31,6 +31,20 @@ impl Linear {
 
     /// Applies the map to `[..., in]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_then(x, false)
+    }
+
+    /// The map followed by a ReLU when `relu`, in one fused pass when nothing needs a gradient.
+    fn forward_then(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        if fused::no_grad(&[x, &self.w, &self.b]) && x.dtype() == candle_core::DType::F32 {
+            return fused::linear(x, &self.w, &self.b, relu);
+        }
+        let y = self.affine(x)?;
+        Ok(if relu { y.relu()? } else { y })
+    }
+
+    /// The composed (differentiable) map.
+    fn affine(&self, x: &Tensor) -> Result<Tensor> {
         let dims = x.dims().to_vec();
         let inp = dims.last().copied().unwrap_or(1);
         let rows = x.elem_count() / inp.max(1);
@@ -106,7 +120,7 @@ impl Mlp {
     /// The hidden activations `[..., hidden]`, for callers that fold the output layer into a
     /// later product ([`PairTerms`]).
     pub fn hidden(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.a.forward(x)?.relu()?)
+        self.a.forward_then(x, true)
     }
 
     /// Weight `[hidden, width]` and bias `[width]` of output columns `start..start + width`.

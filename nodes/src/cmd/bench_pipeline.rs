@@ -55,6 +55,9 @@ pub struct BenchPipelineArgs {
     /// Forecaster model folder (default: constant velocity).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Extra forecaster node parameter `name:=value` (repeatable), e.g. `threads:=1`.
+    #[arg(long = "forecaster-param", value_name = "NAME:=VALUE")]
+    forecaster_params: Vec<String>,
     /// Keep-last depth of every reliable topic.
     #[arg(long, default_value_t = 100)]
     qos_depth: usize,
@@ -201,6 +204,7 @@ impl BenchPipelineArgs {
         if let Some(m) = &self.model {
             forecaster.push(format!("model:={}", m.display()));
         }
+        forecaster.extend(self.forecaster_params.iter().cloned());
         let csv = dir.join("probe.csv");
         let dataset = dir.join("dataset");
         let specs: Vec<(&'static str, Vec<String>)> = vec![
