@@ -1,5 +1,7 @@
 //! The forecasting interface shared by the learned model and the baseline.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use candle_core::Device;
 use ppt_geometry::ObjectClass;
 
@@ -133,6 +135,9 @@ impl ModelForecaster<'_> {
     }
 }
 
+/// The forecasts of one batch of scenes, per scene.
+type BatchResult = Result<Vec<Vec<AgentForecast>>, ForecastError>;
+
 impl Forecaster for ModelForecaster<'_> {
     /// Scenes are batched in order of size (a batch is padded to its largest scene), and the
     /// forecasts returned in the order of `scenes`.
@@ -144,42 +149,52 @@ impl Forecaster for ModelForecaster<'_> {
             let refs: Vec<&Scene> = chunk.iter().filter_map(|&i| scenes.get(i)).collect();
             self.forecast_batch(&refs)
         };
-        let results: Vec<Result<Vec<Vec<AgentForecast>>, ForecastError>> = match self.pool {
+        let results: Vec<BatchResult> = match self.pool {
             Some(pool) if chunks.len() > 1 => {
-                // The calling thread takes every `lanes`-th batch itself and each pool thread one
-                // other share, so one frame wakes no more threads than it needs (waking an idle
-                // core costs milliseconds on a virtual machine).
+                // The calling thread and as many pool threads as there are other batches each
+                // take the largest batch not yet started until none is left, so a lane slowed
+                // down by another process does less of the frame, and one frame wakes no more
+                // threads than it needs (waking an idle core costs milliseconds on a virtual
+                // machine). Which lane runs a batch does not change its result.
                 let lanes = (pool.current_num_threads() + 1).min(chunks.len());
-                let mut shares: Vec<Vec<_>> = (0..lanes).map(|_| Vec::new()).collect();
+                let started = AtomicUsize::new(0);
+                let take = |share: &mut Vec<(usize, BatchResult)>| loop {
+                    let n = started.fetch_add(1, Ordering::Relaxed);
+                    // Batches are sorted by size: the largest goes first.
+                    let Some(i) = chunks.len().checked_sub(n + 1) else {
+                        break;
+                    };
+                    if let Some(chunk) = chunks.get(i) {
+                        share.push((i, run(chunk)));
+                    }
+                };
+                let mut shares: Vec<Vec<(usize, BatchResult)>> =
+                    (0..lanes).map(|_| Vec::new()).collect();
                 pool.in_place_scope(|scope| {
                     let (own, others) = shares.split_at_mut(1);
-                    for (lane, share) in others.iter_mut().enumerate() {
-                        let (chunks, run) = (&chunks, &run);
-                        scope.spawn(move |_| {
-                            *share = chunks
-                                .iter()
-                                .skip(lane + 1)
-                                .step_by(lanes)
-                                .map(|c| run(c))
-                                .collect();
-                        });
+                    for share in others {
+                        let take = &take;
+                        scope.spawn(move |_| take(share));
                     }
                     if let Some(share) = own.first_mut() {
-                        *share = chunks.iter().step_by(lanes).map(|c| run(c)).collect();
+                        take(share);
                     }
                 });
-                // Batch i is the (i / lanes)-th result of lane i % lanes.
-                let mut lanes_iter: Vec<_> = shares.into_iter().map(Vec::into_iter).collect();
-                (0..chunks.len())
-                    .map(|i| {
-                        lanes_iter
-                            .get_mut(i % lanes)
-                            .and_then(Iterator::next)
-                            .unwrap_or_else(|| {
-                                Err(ForecastError::Data(
-                                    "a forecasting batch did not run".into(),
-                                ))
-                            })
+                let mut results: Vec<Option<BatchResult>> =
+                    (0..chunks.len()).map(|_| None).collect();
+                for (i, result) in shares.into_iter().flatten() {
+                    if let Some(slot) = results.get_mut(i) {
+                        *slot = Some(result);
+                    }
+                }
+                results
+                    .into_iter()
+                    .map(|r| {
+                        r.unwrap_or_else(|| {
+                            Err(ForecastError::Data(
+                                "a forecasting batch did not run".into(),
+                            ))
+                        })
                     })
                     .collect()
             }

@@ -3,7 +3,8 @@
 use ppt_forecast::bench::synthetic_table;
 use ppt_forecast::{
     build_scenes, evaluate, load_model, save_model, train, ConstantVelocity, Device, ForecastError,
-    ForecastModel, ModelConfig, ModelForecaster, SampleConfig, SavedConfig, TrainConfig,
+    ForecastModel, Forecaster, ModelConfig, ModelForecaster, SampleConfig, SavedConfig,
+    TrainConfig,
 };
 
 fn setup() -> (
@@ -144,4 +145,39 @@ fn checkpoint_round_trip_and_mismatch_is_reported() {
     };
     assert!(matches!(err, ForecastError::WeightMismatch { .. }), "{err}");
     assert!(err.to_string().contains("shape"), "{err}");
+}
+
+/// The batches of a frame spread over a thread pool give exactly the forecasts of running them
+/// one after the other, in the order of the scenes, whatever the number of threads.
+#[test]
+fn forecasts_do_not_depend_on_the_thread_pool() {
+    let (sample, _, va) = setup();
+    let m = ForecastModel::new(small(&sample), 5, &Device::Cpu)
+        .unwrap()
+        .frozen()
+        .unwrap();
+    let scenes: Vec<_> = va.into_iter().take(7).collect();
+    assert!(scenes.len() >= 5, "too few scenes: {}", scenes.len());
+    let run = |pool: Option<&rayon::ThreadPool>| {
+        ModelForecaster {
+            model: &m,
+            sample,
+            batch_scenes: 1,
+            pool,
+        }
+        .forecast(&scenes)
+        .unwrap()
+    };
+    let alone = run(None);
+    assert_eq!(alone.len(), scenes.len());
+    for (scene, forecasts) in scenes.iter().zip(&alone) {
+        assert_eq!(forecasts.len(), scene.agents.len());
+    }
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        assert_eq!(run(Some(&pool)), alone, "{threads} pool threads");
+    }
 }
