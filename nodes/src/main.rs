@@ -103,12 +103,12 @@ fn no_transparent_huge_pages() {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    no_transparent_huge_pages();
     default_single_threaded_candle();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(&cli.log))
         .with_writer(std::io::stderr)
         .init();
+    no_transparent_huge_pages();
     let result = match cli.command {
         Command::Bag(c) => c.run(),
         Command::Import(c) => c.run(),
