@@ -137,6 +137,13 @@ pub struct ClassConfig {
     /// objects are no less real. Needs the sensor position; 0 (the default) turns it off.
     #[serde(default)]
     pub range_score_gain: f64,
+    /// Second association stage: tracks and detections the first stage left unmatched are paired
+    /// by horizontal centre distance up to this many metres (greedy, closest first). Overlap
+    /// gates fail on far objects whose position noise is comparable to their size (long-range
+    /// lidar): without this stage each such miss births a duplicate track beside the coasting
+    /// one. 0 (the default) turns it off.
+    #[serde(default)]
+    pub second_stage_distance_m: f64,
     /// Prediction model.
     pub motion: MotionModel,
     /// Track score.

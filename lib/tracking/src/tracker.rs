@@ -235,6 +235,48 @@ impl Tracker {
         }
     }
 
+    /// The second association stage ([`crate::ClassConfig::second_stage_distance_m`]): the
+    /// tracks in `track_idx` and the `boxes` that `first` left unmatched, paired greedily by
+    /// horizontal centre distance. Returns (track index, box index) pairs like [`associate`].
+    fn second_stage(
+        &self,
+        cfg: &crate::ClassConfig,
+        track_idx: &[usize],
+        boxes: &[ppt_geometry::Box3],
+        first: &[(usize, usize)],
+    ) -> Vec<(usize, usize)> {
+        let matched_tracks: BTreeSet<usize> = first.iter().map(|&(t, _)| t).collect();
+        let matched_boxes: BTreeSet<usize> = first.iter().map(|&(_, d)| d).collect();
+        let tracks_left: Vec<usize> = track_idx
+            .iter()
+            .copied()
+            .filter(|t| !matched_tracks.contains(t))
+            .collect();
+        let boxes_left: Vec<usize> = (0..boxes.len())
+            .filter(|d| !matched_boxes.contains(d))
+            .collect();
+        let left: Vec<ppt_geometry::Box3> = boxes_left
+            .iter()
+            .filter_map(|&d| boxes.get(d).copied())
+            .collect();
+        let by_distance = crate::ClassConfig {
+            matcher: crate::config::Matcher::Greedy,
+            metric: crate::config::Metric::DistBev,
+            threshold: cfg.second_stage_distance_m,
+            ..cfg.clone()
+        };
+        associate(
+            &self.tracks,
+            &tracks_left,
+            &left,
+            &by_distance,
+            &self.cfg.kalman,
+        )
+        .into_iter()
+        .filter_map(|(t, d)| boxes_left.get(d).map(|&d| (t, d)))
+        .collect()
+    }
+
     /// Associates, updates and creates the tracks of one class.
     fn step_class(
         &mut self,
@@ -253,7 +295,10 @@ impl Tracker {
         let track_idx: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks.get(i).is_some_and(|t| t.class == class))
             .collect();
-        let pairs = associate(&self.tracks, &track_idx, &boxes, &cfg, &self.cfg.kalman);
+        let mut pairs = associate(&self.tracks, &track_idx, &boxes, &cfg, &self.cfg.kalman);
+        if cfg.second_stage_distance_m > 0.0 {
+            pairs.extend(self.second_stage(&cfg, &track_idx, &boxes, &pairs));
+        }
         let mut det_used = vec![false; dets.len()];
         for (ti, di) in pairs {
             let (Some(track), Some(det)) = (self.tracks.get_mut(ti), dets.get(di)) else {
@@ -361,6 +406,30 @@ mod tests {
         assert_eq!(t.num_tracks(), 1);
         let out = t.step(10 * DT, &[car(10.0, 0.0), car(3.0, 20.0)]);
         assert!(out.tracks.iter().all(|o| o.id != 1));
+    }
+
+    /// A car whose next detection is 2.9 m to the side fails the GIoU >= -0.2 gate (GIoU -0.23)
+    /// but is within the 3 m second stage: it keeps its track. Without the second stage the
+    /// detection births a second track beside the coasting first one.
+    #[test]
+    fn second_stage_pairs_what_the_overlap_gate_misses() {
+        let (first, second) = (car(10.0, 0.0), car(10.0, 2.9));
+        assert!(crate::iou::giou_3d(&first.bbox, &second.bbox) < -0.2);
+        let mut with = ab();
+        with.step(0, std::slice::from_ref(&first));
+        let out = with.step(DT, std::slice::from_ref(&second));
+        let ids: Vec<(u64, u32)> = out.tracks.iter().map(|o| (o.id, o.hits)).collect();
+        assert_eq!(ids, [(1, 2)]);
+
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        for c in cfg.classes.values_mut() {
+            c.second_stage_distance_m = 0.0;
+        }
+        let mut without = Tracker::new(cfg).unwrap();
+        without.step(0, std::slice::from_ref(&first));
+        let out = without.step(DT, std::slice::from_ref(&second));
+        let ids: Vec<(u64, u32)> = out.tracks.iter().map(|o| (o.id, o.hits)).collect();
+        assert_eq!(ids, [(1, 1), (2, 1)]);
     }
 
     #[test]
