@@ -57,10 +57,12 @@ impl Forecaster for ConstantVelocity {
     }
 }
 
-/// Scenes per forward pass for live frames: a frame of 100-160 tracks makes four scenes (see
-/// [`crate::live_scenes`]), so two batches that two threads can run at once, and a batch still
-/// amortises the per-op overhead.
-pub const LIVE_SCENES_PER_BATCH: usize = 2;
+/// Scenes per forward pass for live frames: one, so that even a frame of two scenes (65-128
+/// tracks, see [`crate::live_scenes`]) gives every core of a two-core machine a batch, and the
+/// lanes balance scene by scene. A scene of tens of agents already amortises the per-op
+/// overhead: with two per batch, 117 tracks a frame ran in one batch on one core and the
+/// end-to-end p99 of `ppt bench pipeline` at 100 agents was 27.4 ms, against 23.5-24.7 ms.
+pub const LIVE_SCENES_PER_BATCH: usize = 1;
 
 /// The learned model as a [`Forecaster`], running scenes in batches.
 pub struct ModelForecaster<'a> {

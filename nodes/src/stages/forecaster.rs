@@ -219,13 +219,31 @@ impl ForecasterStage {
             nanosec: u32::try_from(self.sample.step_ns()).unwrap_or(u32::MAX),
         };
         let limits = (self.max_modes, self.horizon_steps);
-        let objects: Vec<PredictedObject> = forecasts
-            .iter()
-            .filter_map(|f| {
-                ids.get(&f.track_id)
-                    .map(|(o, z)| predicted_object(o, f, *z, &step, limits))
-            })
-            .collect();
+        let build = |part: &[AgentForecast]| -> Vec<PredictedObject> {
+            part.iter()
+                .filter_map(|f| {
+                    ids.get(&f.track_id)
+                        .map(|(o, z)| predicted_object(o, f, *z, &step, limits))
+                })
+                .collect()
+        };
+        // Tens of thousands of poses a frame: with a pool, its first thread builds the second
+        // half of the messages while this thread builds the first.
+        let objects: Vec<PredictedObject> = match &self.pool {
+            Some(pool) if forecasts.len() >= 32 => {
+                let (head, tail) = forecasts.split_at(forecasts.len() / 2);
+                let mut second = Vec::new();
+                let mut objects = Vec::new();
+                pool.in_place_scope(|scope| {
+                    let (build, second) = (&build, &mut second);
+                    scope.spawn(move |_| *second = build(tail));
+                    objects = build(head);
+                });
+                objects.append(&mut second);
+                objects
+            }
+            _ => build(&forecasts),
+        };
         self.counters.add("objects_forecast", objects.len() as u64);
         self.counters.add(
             "objects_skipped_short_past",
@@ -328,7 +346,76 @@ fn predicted_object(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{UnitQuaternion, Vector3};
+    use crate::convert::{tracked_objects_msg, TrackedState};
+    use nalgebra::{Point3, UnitQuaternion, Vector3};
+    use ppt_forecast::{save_model, Device, ModelConfig, SavedConfig, TrainConfig};
+    use ppt_geometry::{Box3, ObjectClass};
+
+    /// A model-backed stage publishes the same objects, in the same order and with the same
+    /// paths, whether it runs on its own thread or spreads batches and messages over a pool.
+    #[test]
+    fn model_forecasts_do_not_depend_on_the_threads() {
+        let sample = SampleConfig {
+            past_steps: 4,
+            future_steps: 6,
+            ..Default::default()
+        };
+        let config = ModelConfig {
+            d_model: 32,
+            ..ModelConfig::for_samples(&sample)
+        };
+        let model = ForecastModel::new(config, 7, &Device::Cpu).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let saved = SavedConfig {
+            model: config,
+            sample,
+            train: TrainConfig::default(),
+            data: vec![],
+            init: None,
+            labeled_fraction: 1.0,
+            best_epoch: 0,
+        };
+        save_model(dir.path(), &model, &saved).unwrap();
+        // 150 cars on a 10 x 15 grid, 8 m apart, driving along x: several scenes a frame.
+        let frame = |k: i64| {
+            let stamp = k * sample.step_ns();
+            let states: Vec<TrackedState> = (0..150u64)
+                .map(|id| TrackedState {
+                    id,
+                    class: ObjectClass::Car,
+                    bbox: Box3::new(
+                        Point3::new(
+                            (id % 10) as f64 * 8.0 + k as f64,
+                            (id / 10) as f64 * 8.0,
+                            0.8,
+                        ),
+                        Vector3::new(4.0, 1.8, 1.5),
+                        0.0,
+                    ),
+                    velocity: Vector3::new(10.0, 0.0, 0.0),
+                    score: 0.9,
+                    pose_covariance: [0.0; 36],
+                    twist_covariance: [0.0; 36],
+                })
+                .collect();
+            tracked_objects_msg(stamp, "map", &states)
+        };
+        let run = |threads: usize| {
+            let mut stage = ForecasterStage::from_model_dir(dir.path()).unwrap();
+            stage.set_parallelism(1, threads).unwrap();
+            (0..6)
+                .flat_map(|k| stage.handle_tracks(&frame(k)))
+                .collect::<Vec<_>>()
+        };
+        let alone = run(1);
+        let last = alone.last().unwrap();
+        assert_eq!(last.objects.len(), 150);
+        assert!(last
+            .objects
+            .iter()
+            .all(|o| o.kinematics.predicted_paths.len() == 6));
+        assert_eq!(run(3), alone);
+    }
 
     #[test]
     fn half_angle_quaternion_is_the_rotation_about_z() {
