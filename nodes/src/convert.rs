@@ -336,6 +336,20 @@ pub fn tracked_state_of(msg: &TrackedObject) -> Result<TrackedState, ConvertErro
     })
 }
 
+/// A car driving along x at 10 m/s with its box centred at `center`, for stage tests.
+#[cfg(test)]
+pub fn test_car(id: u64, center: Point3<f64>) -> TrackedState {
+    TrackedState {
+        id,
+        class: ObjectClass::Car,
+        bbox: Box3::new(center, Vector3::new(4.0, 1.8, 1.5), 0.0),
+        velocity: Vector3::new(10.0, 0.0, 0.0),
+        score: 0.9,
+        pose_covariance: [0.0; 36],
+        twist_covariance: [0.0; 36],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

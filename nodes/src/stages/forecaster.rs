@@ -346,10 +346,9 @@ fn predicted_object(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::convert::{tracked_objects_msg, TrackedState};
+    use crate::convert::{test_car, tracked_objects_msg, TrackedState};
     use nalgebra::{Point3, UnitQuaternion, Vector3};
     use ppt_forecast::{save_model, Device, ModelConfig, SavedConfig, TrainConfig};
-    use ppt_geometry::{Box3, ObjectClass};
 
     /// A model-backed stage publishes the same objects, in the same order and with the same
     /// paths, whether it runs on its own thread or spreads batches and messages over a pool.
@@ -380,22 +379,9 @@ mod tests {
         let frame = |k: i64| {
             let stamp = k * sample.step_ns();
             let states: Vec<TrackedState> = (0..150u64)
-                .map(|id| TrackedState {
-                    id,
-                    class: ObjectClass::Car,
-                    bbox: Box3::new(
-                        Point3::new(
-                            (id % 10) as f64 * 8.0 + k as f64,
-                            (id / 10) as f64 * 8.0,
-                            0.8,
-                        ),
-                        Vector3::new(4.0, 1.8, 1.5),
-                        0.0,
-                    ),
-                    velocity: Vector3::new(10.0, 0.0, 0.0),
-                    score: 0.9,
-                    pose_covariance: [0.0; 36],
-                    twist_covariance: [0.0; 36],
+                .map(|id| {
+                    let (x, y) = ((id % 10) as f64 * 8.0, (id / 10) as f64 * 8.0);
+                    test_car(id, Point3::new(x + k as f64, y, 0.8))
                 })
                 .collect();
             tracked_objects_msg(stamp, "map", &states)

@@ -178,26 +178,13 @@ fn sync_dir_contents(dir: &Path) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::convert::{tracked_objects_msg, TrackedState};
-    use nalgebra::{Point3, Vector3};
-    use ppt_geometry::{Box3, ObjectClass};
+    use crate::convert::{test_car, tracked_objects_msg, TrackedState};
+    use nalgebra::Point3;
 
     fn frame(stamp: StampNs, ids: &[u64]) -> TrackedObjects {
         let states: Vec<TrackedState> = ids
             .iter()
-            .map(|&id| TrackedState {
-                id,
-                class: ObjectClass::Car,
-                bbox: Box3::new(
-                    Point3::new(stamp as f64 * 1e-9, id as f64, 0.8),
-                    Vector3::new(4.0, 1.8, 1.5),
-                    0.0,
-                ),
-                velocity: Vector3::new(10.0, 0.0, 0.0),
-                score: 0.9,
-                pose_covariance: [0.0; 36],
-                twist_covariance: [0.0; 36],
-            })
+            .map(|&id| test_car(id, Point3::new(stamp as f64 * 1e-9, id as f64, 0.8)))
             .collect();
         tracked_objects_msg(stamp, "map", &states)
     }
