@@ -93,14 +93,7 @@ pub fn frame_latency(
     let refs: Vec<&Track> = table.tracks.iter().collect();
     let t0 = sample.past_steps as i64 * sample.step_ns();
     let scenes = live_scenes("bench", &refs, t0, sample);
-    let pool = (threads > 1)
-        .then(|| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads - 1)
-                .build()
-        })
-        .transpose()
-        .map_err(|e| ForecastError::Data(format!("starting {threads} forecasting threads: {e}")))?;
+    let pool = crate::forecast::forecast_pool(threads)?;
     let fc = ModelForecaster {
         model,
         sample: *sample,

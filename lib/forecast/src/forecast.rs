@@ -137,6 +137,20 @@ impl ModelForecaster<'_> {
     }
 }
 
+/// The pool for [`ModelForecaster::pool`] that makes `threads` lanes with the caller's thread
+/// (`None` for one lane), its threads named `forecast-<i>`.
+pub fn forecast_pool(threads: usize) -> Result<Option<rayon::ThreadPool>, ForecastError> {
+    if threads <= 1 {
+        return Ok(None);
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads - 1)
+        .thread_name(|i| format!("forecast-{i}"))
+        .build()
+        .map(Some)
+        .map_err(|e| ForecastError::Data(format!("starting {threads} forecasting threads: {e}")))
+}
+
 /// The forecasts of one batch of scenes, per scene.
 type BatchResult = Result<Vec<Vec<AgentForecast>>, ForecastError>;
 

@@ -26,13 +26,14 @@ pub use candle_core::Device;
 pub use checkpoint::{load_model, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE};
 pub use error::ForecastError;
 pub use forecast::{
-    AgentForecast, ConstantVelocity, Forecaster, ModelForecaster, LIVE_SCENES_PER_BATCH,
+    forecast_pool, AgentForecast, ConstantVelocity, Forecaster, ModelForecaster,
+    LIVE_SCENES_PER_BATCH,
 };
 pub use live::live_scenes;
 pub use metrics::{evaluate, MetricsReport, MetricsRow};
 pub use model::{ForecastModel, ModelConfig};
 pub use plot::plot_curves;
 pub use predictions::write_predictions;
-pub use scene::{build_scenes, Pose2, SampleConfig, Scene, SceneAgent};
+pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent};
 pub use split::{pick_val_logs, select_tracks, split_by_logs};
 pub use train::{train, EpochStats, TrainConfig, TrainReport};

@@ -118,7 +118,7 @@ impl ForecastModel {
     /// The same network with the same weights, for inference only: its forward pass records no
     /// graph and runs the fused kernels (same outputs, several times faster on CPU).
     pub fn frozen(&self) -> Result<Self> {
-        let model = Self::build(self.config, ParamStore::frozen(0, self.params.device()))?;
+        let model = Self::build(self.config, ParamStore::frozen(self.params.device()))?;
         model
             .params
             .restore(&self.params.snapshot()?, Path::new("(in memory)"))?;

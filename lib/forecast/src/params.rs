@@ -38,10 +38,10 @@ impl ParamStore {
     /// A store for inference: it holds, saves and loads its variables like any other, but hands
     /// modules plain tensors sharing their storage, so a forward pass records no graph and the
     /// modules take their fused paths. Nothing built on it can be trained.
-    pub fn frozen(seed: u64, device: &Device) -> Self {
+    pub fn frozen(device: &Device) -> Self {
         Self {
             frozen: true,
-            ..Self::new(seed, device)
+            ..Self::new(0, device)
         }
     }
 

@@ -79,7 +79,39 @@ impl Pose2 {
 
     /// Expresses a point of this pose's frame in the map.
     pub fn to_map(&self, p: [f64; 2]) -> [f64; 2] {
-        let (s, c) = self.yaw.sin_cos();
+        self.map_frame().to_map(p)
+    }
+
+    /// [`Pose2::to_map`] with the heading's cosine and sine computed once, for callers that
+    /// move many points (every pose of every forecast path).
+    pub fn map_frame(&self) -> MapFrame {
+        let (sin, cos) = self.yaw.sin_cos();
+        MapFrame {
+            x: self.x,
+            y: self.y,
+            cos,
+            sin,
+        }
+    }
+}
+
+/// A pose's frame as a map transform: its origin and the cosine and sine of its heading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapFrame {
+    /// Origin in the map.
+    pub x: f64,
+    /// Origin in the map.
+    pub y: f64,
+    /// Cosine of the heading.
+    pub cos: f64,
+    /// Sine of the heading.
+    pub sin: f64,
+}
+
+impl MapFrame {
+    /// Expresses a point of this frame in the map.
+    pub fn to_map(&self, p: [f64; 2]) -> [f64; 2] {
+        let (c, s) = (self.cos, self.sin);
         [self.x + c * p[0] - s * p[1], self.y + s * p[0] + c * p[1]]
     }
 }

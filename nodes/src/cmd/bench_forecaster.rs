@@ -72,7 +72,7 @@ pub fn run(args: BenchForecasterArgs) -> anyhow::Result<()> {
         );
     }
     // A live frame as the node runs it, beside the way it ran before the frozen model and
-    // batches of two scenes (the graph-recording model, every scene in one batch).
+    // one-scene batches on a pool (the graph-recording model, every scene in one batch).
     let cores = crate::stages::forecaster::all_cores();
     println!(
         "{:<28} {:>16} {:>16} {:>16}",

@@ -7,12 +7,10 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::Context;
-
 use ppt_dataset::Track;
 use ppt_forecast::{
-    live_scenes, load_model, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
-    ModelForecaster, SampleConfig, LIVE_SCENES_PER_BATCH,
+    forecast_pool, live_scenes, load_model, AgentForecast, ConstantVelocity, ForecastModel,
+    Forecaster, ModelForecaster, SampleConfig, LIVE_SCENES_PER_BATCH,
 };
 use ppt_msgs::autoware_perception_msgs::{
     PredictedObject, PredictedObjectKinematics, PredictedObjects, PredictedPath, TrackedObjects,
@@ -94,8 +92,9 @@ impl ForecasterStage {
         self.sample.max_agents = n.max(1);
     }
 
-    /// Runs a model on `scenes_per_batch` scenes per forward pass and up to `threads` passes at
-    /// once (0: every core). The forecasts depend on the batches only, not on the threads.
+    /// Runs a model on `scenes_per_batch` scenes per forward pass, on `threads` threads counting
+    /// the stage's own (0: every core), which also build the output messages. The forecasts
+    /// depend on the batches only, not on the threads.
     pub fn set_parallelism(
         &mut self,
         scenes_per_batch: usize,
@@ -104,16 +103,9 @@ impl ForecasterStage {
         self.scenes_per_batch = scenes_per_batch.max(1);
         let threads = if threads == 0 { all_cores() } else { threads };
         // The stage's own thread is one of the `threads`.
-        self.pool = if threads > 1 && matches!(self.backend, ForecastBackend::Model(_)) {
-            Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads - 1)
-                    .thread_name(|i| format!("forecast-{i}"))
-                    .build()
-                    .with_context(|| format!("starting {threads} forecasting threads"))?,
-            )
-        } else {
-            None
+        self.pool = match self.backend {
+            ForecastBackend::Model(_) => forecast_pool(threads)?,
+            ForecastBackend::ConstantVelocity => None,
         };
         Ok(())
     }
@@ -294,8 +286,8 @@ fn predicted_object(
         modes.sort_by(|a, b| b.1.total_cmp(&a.1));
         modes.truncate(k);
     }
-    let (sin0, cos0) = f.origin.yaw.sin_cos();
-    let heading0 = half_angle_quaternion(cos0, sin0);
+    let frame = f.origin.map_frame();
+    let heading0 = half_angle_quaternion(frame.cos, frame.sin);
     let paths = modes
         .into_iter()
         .map(|(mode, p)| {
@@ -304,8 +296,7 @@ fn predicted_object(
                 .iter()
                 .take(horizon_steps.unwrap_or(usize::MAX))
                 .map(|local| {
-                    let x = f.origin.x + cos0 * local[0] - sin0 * local[1];
-                    let y = f.origin.y + sin0 * local[0] + cos0 * local[1];
+                    let [x, y] = frame.to_map(*local);
                     let (dx, dy) = (x - prev[0], y - prev[1]);
                     let norm = dx.hypot(dy);
                     // Heading along the path; the agent's own where it does not move.

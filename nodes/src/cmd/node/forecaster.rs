@@ -66,7 +66,7 @@ impl StageNode for ForecasterNode {
             ParamDecl::new(
                 "threads",
                 ParameterValue::Integer(0),
-                "forward passes run at once, one thread each (0: every core); forecasts do not depend on it",
+                "threads forecasting a frame, this node's own included (0: every core); forecasts do not depend on it",
             ),
         ]
     }
