@@ -533,10 +533,13 @@ echo play=$P alive=$ALIVE tracker=$TRC forecaster=$FA,$FC recorder=$RA,$RC
     );
 }
 
+/// Interop with an independent DDS implementation, both ways: Eclipse Cyclone DDS publishes
+/// `/tf` and `/detections` with the ROS 2 type names and subscribes to the nodes' `/tracks` and
+/// `/predictions` (`tests/interop/cyclone_pipeline.py` checks the boxes and the forecasts).
 #[test]
-fn dds_cyclone_publisher_gets_tracks_back() {
+fn dds_cyclone_publisher_gets_tracks_and_predictions_back() {
     let _serial = SERIAL.lock();
-    if !netns_or_skip("dds_cyclone_publisher_gets_tracks_back") {
+    if !netns_or_skip("dds_cyclone_publisher_gets_tracks_and_predictions_back") {
         return;
     }
     let python = std::env::var("PPT_PYTHON")
@@ -553,7 +556,7 @@ fn dds_cyclone_publisher_gets_tracks_back() {
             python.display()
         );
         println!(
-            "SKIP dds_cyclone_publisher_gets_tracks_back: no cyclonedds in {}",
+            "SKIP dds_cyclone_publisher_gets_tracks_and_predictions_back: no cyclonedds in {}",
             python.display()
         );
         return;
@@ -566,32 +569,36 @@ $PPT node tracker >$T/tracker.log 2>&1 &
 TR=$!
 $PPT node detections --ros-args -p max_age_s:=0.0 -p max_future_s:=1.0e9 >$T/det.log 2>&1 &
 D=$!
+$PPT node forecaster >$T/forecaster.log 2>&1 &
+F=$!
 {} {} 20 >$T/cyclone.log 2>&1
 C=$?
-kill -TERM $TR $D
+kill -TERM $TR $D $F
 wait $TR; TRC=$?
 wait $D; DC=$?
-echo cyclone=$C tracker=$TRC detections=$DC
+wait $F; FC=$?
+echo cyclone=$C tracker=$TRC detections=$DC forecaster=$FC
 ",
         python.display(),
         root().join("tests/interop/cyclone_pipeline.py").display()
     );
     let out = in_netns(&script, t, 120);
     let logs = format!(
-        "stdout: {}\ncyclone:\n{}\ntracker:\n{}\ndetections:\n{}",
+        "stdout: {}\ncyclone:\n{}\ntracker:\n{}\ndetections:\n{}\nforecaster:\n{}",
         String::from_utf8_lossy(&out.stdout),
         log(t, "cyclone.log"),
         log(t, "tracker.log"),
         log(t, "det.log"),
+        log(t, "forecaster.log"),
     );
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("cyclone=0 tracker=0 detections=0"),
+        String::from_utf8_lossy(&out.stdout)
+            .contains("cyclone=0 tracker=0 detections=0 forecaster=0"),
         "{logs}"
     );
-    assert!(
-        log(t, "cyclone.log").contains("received 20 tracks frames"),
-        "{logs}"
-    );
+    let cyclone = log(t, "cyclone.log");
+    assert!(cyclone.contains("received 20 tracks frames"), "{logs}");
+    assert!(cyclone.contains("received 20 predictions frames"), "{logs}");
 }
 
 #[test]

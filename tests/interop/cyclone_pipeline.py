@@ -1,11 +1,15 @@
 """Cyclone DDS interop: publishes /tf (tf2_msgs/TFMessage) and /detections
 (vision_msgs/Detection3DArray) from Eclipse Cyclone DDS with IDL types defined here, and
-subscribes to /tracks (autoware_perception_msgs/TrackedObjects) from the ppt nodes.
+subscribes to /tracks (autoware_perception_msgs/TrackedObjects) and /predictions
+(autoware_perception_msgs/PredictedObjects) from the ppt nodes.
 
     python cyclone_pipeline.py FRAMES
 
-Prints `received N tracks frames, M objects` and exits 0 when every frame came back with a
-tracked car where the detection put it (x = ego x + 10 m). Run inside scripts/netns only.
+Prints `received N tracks frames, M objects` and `received N predictions frames, P paths` and
+exits 0 when every frame came back with a tracked car where the detection put it (x = ego x +
+10 m) and with a forecast of it that, once the track has a few frames, ends 15 m further along
+x (the car moves with the ego at 5 m/s; constant velocity over 3 s). Run inside scripts/netns
+only.
 """
 
 import sys
@@ -200,6 +204,42 @@ class TrackedObjects(IdlStruct, typename=ros("autoware_perception_msgs/TrackedOb
     objects: sequence[TrackedObject] = field(default_factory=list)
 
 
+@dataclass
+class Duration(IdlStruct, typename=ros("builtin_interfaces/Duration")):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@dataclass
+class PredictedPath(IdlStruct, typename=ros("autoware_perception_msgs/PredictedPath")):
+    path: sequence[Pose] = field(default_factory=list)
+    time_step: Duration = field(default_factory=Duration)
+    confidence: float32 = 0.0
+
+
+@dataclass
+class PredictedObjectKinematics(IdlStruct, typename=ros("autoware_perception_msgs/PredictedObjectKinematics")):
+    initial_pose_with_covariance: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+    initial_twist_with_covariance: TwistWithCovariance = field(default_factory=TwistWithCovariance)
+    initial_acceleration_with_covariance: AccelWithCovariance = field(default_factory=AccelWithCovariance)
+    predicted_paths: sequence[PredictedPath] = field(default_factory=list)
+
+
+@dataclass
+class PredictedObject(IdlStruct, typename=ros("autoware_perception_msgs/PredictedObject")):
+    object_id: UUID = field(default_factory=UUID)
+    existence_probability: float32 = 0.0
+    classification: sequence[ObjectClassification] = field(default_factory=list)
+    kinematics: PredictedObjectKinematics = field(default_factory=PredictedObjectKinematics)
+    shape: Shape = field(default_factory=Shape)
+
+
+@dataclass
+class PredictedObjects(IdlStruct, typename=ros("autoware_perception_msgs/PredictedObjects")):
+    header: Header = field(default_factory=Header)
+    objects: sequence[PredictedObject] = field(default_factory=list)
+
+
 T0 = 1_767_225_600
 DT_NS = 100_000_000
 
@@ -214,12 +254,14 @@ def main():
     tf_writer = DataWriter(dp, Topic(dp, "rt/tf", TFMessage, qos=qos), qos=qos)
     det_writer = DataWriter(dp, Topic(dp, "rt/detections", Detection3DArray, qos=qos), qos=qos)
     reader = DataReader(dp, Topic(dp, "rt/tracks", TrackedObjects, qos=qos), qos=qos)
+    pred_reader = DataReader(dp, Topic(dp, "rt/predictions", PredictedObjects, qos=qos), qos=qos)
 
     deadline = time.time() + 30
     while time.time() < deadline:
         if (det_writer.get_publication_matched_status().current_count > 0
                 and tf_writer.get_publication_matched_status().current_count > 0
-                and reader.get_subscription_matched_status().current_count > 0):
+                and reader.get_subscription_matched_status().current_count > 0
+                and pred_reader.get_subscription_matched_status().current_count > 0):
             break
         time.sleep(0.05)
     else:
@@ -228,6 +270,13 @@ def main():
     time.sleep(1.0)
 
     got = {}
+    preds = {}
+
+    def take_all():
+        for s in reader.take(N=100):
+            got[(s.header.stamp.sec, s.header.stamp.nanosec)] = s
+        for s in pred_reader.take(N=100):
+            preds[(s.header.stamp.sec, s.header.stamp.nanosec)] = s
     for i in range(frames):
         ns = i * DT_NS
         stamp = Time(sec=T0 + ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
@@ -248,12 +297,10 @@ def main():
             bbox=BoundingBox3D(center=center, size=Vector3(x=4.0, y=1.8, z=1.5)),
         )]))
         time.sleep(0.05)
-        for s in reader.take(N=100):
-            got[(s.header.stamp.sec, s.header.stamp.nanosec)] = s
+        take_all()
     end = time.time() + 5
-    while len(got) < frames and time.time() < end:
-        for s in reader.take(N=100):
-            got[(s.header.stamp.sec, s.header.stamp.nanosec)] = s
+    while (len(got) < frames or len(preds) < frames) and time.time() < end:
+        take_all()
         time.sleep(0.05)
 
     objects = sum(len(s.objects) for s in got.values())
@@ -264,6 +311,23 @@ def main():
         xs = [o.kinematics.pose_with_covariance.pose.position.x for o in s.objects]
         if not any(abs(x - (0.5 * i + 10.0)) < 0.5 for x in xs):
             print(f"frame {i}: no track near x={0.5 * i + 10.0}: {xs}", flush=True)
+            ok = False
+    paths = sum(len(o.kinematics.predicted_paths) for s in preds.values() for o in s.objects)
+    print(f"received {len(preds)} predictions frames, {paths} paths", flush=True)
+    ok = ok and len(preds) == frames
+    for (sec, nsec), s in preds.items():
+        i = ((sec - T0) * 1_000_000_000 + nsec) // DT_NS
+        if i < 5:
+            continue  # the track's velocity is still settling
+        x = 0.5 * i + 10.0
+        ahead = [
+            p.path[-1].position.x - x
+            for o in s.objects
+            for p in o.kinematics.predicted_paths
+            if p.path and abs(o.kinematics.initial_pose_with_covariance.pose.position.x - x) < 0.5
+        ]
+        if not any(abs(d - 15.0) < 1.0 for d in ahead):
+            print(f"frame {i}: no forecast 15 m ahead of x={x}: {ahead}", flush=True)
             ok = False
     return 0 if ok else 1
 
