@@ -62,7 +62,17 @@ pub enum CdrError {
 
 /// Encodes `value` as little-endian CDR with the `00 01 00 00` header and no trailing padding.
 pub fn to_bytes<T: Serialize>(value: &T) -> Result<Vec<u8>, CdrError> {
-    let mut out = Vec::with_capacity(64);
+    to_bytes_with_capacity(value, 64)
+}
+
+/// [`to_bytes`] into a buffer allocated with room for `capacity` bytes: a publisher that passes
+/// the size of its last message encodes a megabyte-sized one without growing the buffer a
+/// dozen times (and copying it each time).
+pub fn to_bytes_with_capacity<T: Serialize>(
+    value: &T,
+    capacity: usize,
+) -> Result<Vec<u8>, CdrError> {
+    let mut out = Vec::with_capacity(capacity.max(HEADER_LEN));
     out.extend_from_slice(&CDR_LE_HEADER);
     // The serializer counts alignment from its own first byte, i.e. from the end of the header.
     cdr_encoding::to_writer::<T, LittleEndian, _>(&mut out, value).map_err(|source| {

@@ -66,6 +66,8 @@ pub struct RawPublisher {
     topic: String,
     writer: DataWriter<RawCdr, RawAdapter>,
     matched: Cell<i32>,
+    /// Bytes of the last message [`RosNode::publish`] encoded: the next one's buffer size.
+    last_len: Cell<usize>,
 }
 
 impl RawPublisher {
@@ -326,6 +328,7 @@ impl RosNode {
             topic: resolved,
             writer,
             matched: Cell::new(0),
+            last_len: Cell::new(0),
         })
     }
 
@@ -356,10 +359,14 @@ impl RosNode {
         p: &TypedPublisher<M>,
         msg: &M,
     ) -> Result<(), RosError> {
-        let bytes = cdr::to_bytes(msg).map_err(|source| RosError::Encode {
-            topic: p.raw.topic.clone(),
-            source,
-        })?;
+        // A little more than last time, since message sizes follow the number of objects.
+        let capacity = p.raw.last_len.get() + p.raw.last_len.get() / 8;
+        let bytes =
+            cdr::to_bytes_with_capacity(msg, capacity).map_err(|source| RosError::Encode {
+                topic: p.raw.topic.clone(),
+                source,
+            })?;
+        p.raw.last_len.set(bytes.len());
         self.publish_raw(&p.raw, RawCdr(bytes))
     }
 

@@ -20,6 +20,7 @@ pub(super) struct ForecasterNode {
     tracks: SubId,
     output: TypedPublisher<PredictedObjects>,
     forecast_times: CallTimes,
+    publish_times: CallTimes,
 }
 
 impl StageNode for ForecasterNode {
@@ -114,6 +115,7 @@ impl StageNode for ForecasterNode {
             tracks,
             output,
             forecast_times: CallTimes::new("forecast"),
+            publish_times: CallTimes::new("publish"),
         })
     }
 
@@ -126,16 +128,21 @@ impl StageNode for ForecasterNode {
         };
         let stage = &mut self.stage;
         for p in self.forecast_times.time_each(|| stage.handle_tracks(&msg)) {
-            node.publish(&self.output, &p).map_err(node_err)?;
+            let output = &self.output;
+            self.publish_times
+                .time_each(|| vec![node.publish(output, &p)])
+                .into_iter()
+                .try_for_each(|r| r.map_err(node_err))?;
         }
         Ok(())
     }
 
     fn counters(&self) -> String {
         format!(
-            "forecaster: {} {}",
+            "forecaster: {} {} {}",
             self.stage.counters(),
-            self.forecast_times
+            self.forecast_times,
+            self.publish_times
         )
     }
 
