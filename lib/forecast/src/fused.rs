@@ -404,14 +404,19 @@ fn exp_shifted(x: &mut [f32], max: f32) {
     const ROUND: f32 = 12_582_912.0;
     for v in x.iter_mut() {
         let a = (*v - max).max(-87.0);
-        let n = (a * LOG2E + ROUND) - ROUND;
+        let shifted = a * LOG2E + ROUND;
+        let n = shifted - ROUND;
         let r = (a - n * LN2_HI) - n * LN2_LO;
         // exp(r) for |r| <= ln2 / 2: Taylor to r^6, relative error below 2e-7.
         let p = 1.0
             + r * (1.0
                 + r * (0.5
                     + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-        let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+        // 2^n from the integer n that the rounding left in the low mantissa bits of `shifted`
+        // (|n| <= 126 here): integer arithmetic that vectorises, where `n as i32` (a
+        // saturating conversion) kept the loop scalar.
+        let n_int = shifted.to_bits().wrapping_sub(ROUND.to_bits());
+        let scale = f32::from_bits(n_int.wrapping_add(127) << 23);
         *v = if a <= -87.0 { 0.0 } else { p * scale };
     }
 }
