@@ -31,7 +31,7 @@ pub use forecast::{
 };
 pub use live::live_scenes;
 pub use metrics::{evaluate, MetricsReport, MetricsRow};
-pub use model::{ForecastModel, ModelConfig};
+pub use model::{ForecastModel, ModelConfig, DEFAULT_D_MODEL};
 pub use plot::plot_curves;
 pub use predictions::write_predictions;
 pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent};

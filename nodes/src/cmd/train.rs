@@ -58,8 +58,9 @@ pub struct TrainArgs {
     /// Steps between consecutive training scenes.
     #[arg(long, default_value_t = 1)]
     stride: usize,
-    /// Embedding width of a new model.
-    #[arg(long, default_value_t = 64)]
+    /// Embedding width of a new model (the default is sized for the live forecaster's latency
+    /// budget; 64 forecasts about 3% better at twice the cost).
+    #[arg(long, default_value_t = ppt_forecast::DEFAULT_D_MODEL)]
     d_model: usize,
 }
 
