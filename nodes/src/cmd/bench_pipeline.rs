@@ -61,6 +61,10 @@ pub struct BenchPipelineArgs {
     /// Keep-last depth of every reliable topic.
     #[arg(long, default_value_t = 100)]
     qos_depth: usize,
+    /// Runs of each object count, interleaved (all counts once, then again): the host's noise
+    /// moves a single run's p99 by a fifth, so a target is judged over several.
+    #[arg(long, default_value_t = 1)]
+    repeat: usize,
     /// Working folder for bags, logs and probe files (default: a fresh temporary folder,
     /// removed afterwards).
     #[arg(long)]
@@ -127,15 +131,25 @@ impl BenchPipelineArgs {
         std::fs::write(&profile, bench_profile())
             .with_context(|| format!("writing {}", profile.display()))?;
         let ppt = std::env::current_exe().context("finding the ppt binary")?;
+        anyhow::ensure!(self.repeat >= 1, "--repeat must be at least 1");
         let mut results = Vec::new();
-        for &n in &self.agents {
-            let dir = work.join(format!("agents_{n}"));
+        for (round, &n) in (0..self.repeat).flat_map(|r| self.agents.iter().map(move |n| (r, n))) {
+            let dir = if self.repeat == 1 {
+                work.join(format!("agents_{n}"))
+            } else {
+                work.join(format!("agents_{n}_run{}", round + 1))
+            };
             if dir.exists() {
                 std::fs::remove_dir_all(&dir)
                     .with_context(|| format!("clearing {}", dir.display()))?;
             }
             std::fs::create_dir_all(&dir)?;
-            eprintln!("bench pipeline: {n} agents ({})", dir.display());
+            eprintln!(
+                "bench pipeline: {n} agents, run {} of {} ({})",
+                round + 1,
+                self.repeat,
+                dir.display()
+            );
             results.push(
                 self.run_one(&ppt, &profile, &dir, n)
                     .with_context(|| format!("run with {n} agents (logs in {})", dir.display()))?,
@@ -433,6 +447,23 @@ impl BenchPipelineArgs {
              run ({} cores)",
             std::thread::available_parallelism().map_or(0, |n| n.get())
         );
+        if self.repeat > 1 {
+            for &n in &self.agents {
+                let mut p99: Vec<f64> = results
+                    .iter()
+                    .filter(|r| r.agents == n)
+                    .filter_map(|r| r.e2e_ms.map(|e| e[1]))
+                    .collect();
+                p99.sort_by(f64::total_cmp);
+                if let (Some(lo), Some(hi)) = (p99.first(), p99.last()) {
+                    println!(
+                        "  {n} agents: e2e p99 over {} runs: min {lo:.2}, median {:.2}, max {hi:.2} ms",
+                        p99.len(),
+                        quantile(&p99, 0.5)
+                    );
+                }
+            }
+        }
         for r in results {
             let lost: Vec<String> = r
                 .drops
