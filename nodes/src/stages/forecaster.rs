@@ -13,7 +13,8 @@ use ppt_forecast::{
     Forecaster, ModelForecaster, SampleConfig, LIVE_SCENES_PER_BATCH,
 };
 use ppt_msgs::autoware_perception_msgs::{
-    PredictedObject, PredictedObjectKinematics, PredictedObjects, PredictedPath, TrackedObjects,
+    PredictedObject, PredictedObjectKinematics, PredictedObjects, PredictedPath, TrackedObject,
+    TrackedObjects,
 };
 use ppt_msgs::builtin_interfaces::Duration;
 use ppt_msgs::geometry_msgs;
@@ -142,9 +143,12 @@ impl ForecasterStage {
         &self.counters
     }
 
-    /// Forecasts every object of one frame of tracks.
-    pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> Vec<PredictedObjects> {
-        self.counters.inc("frames_in");
+    /// Appends each valid object of `msg` to its track's history, drops what fell out of the
+    /// past window, and returns the objects of this frame by track id (with their height).
+    fn update_history<'m>(
+        &mut self,
+        msg: &'m TrackedObjects,
+    ) -> BTreeMap<i64, (&'m TrackedObject, f64)> {
         let stamp = convert::stamp_of(&msg.header.stamp);
         let window_ns = self.sample.step_ns() * (self.sample.past_steps as i64 + 1);
         let mut ids = BTreeMap::new();
@@ -179,6 +183,23 @@ impl ForecasterStage {
                 .is_some_and(|s| s.stamp_ns > stamp - window_ns)
         });
 
+        ids
+    }
+
+    /// Adds one frame of tracks to the histories without forecasting it: for a frame that a
+    /// newer one has already superseded (a burst faster than the forecaster), so the next
+    /// forecast still sees every observed step of each past.
+    pub fn observe_tracks(&mut self, msg: &TrackedObjects) {
+        self.counters.inc("frames_in");
+        self.counters.inc("frames_superseded");
+        self.update_history(msg);
+    }
+
+    /// Forecasts every object of one frame of tracks.
+    pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> Vec<PredictedObjects> {
+        self.counters.inc("frames_in");
+        let stamp = convert::stamp_of(&msg.header.stamp);
+        let ids = self.update_history(msg);
         let present: Vec<&Track> = self
             .history
             .values()
@@ -392,6 +413,39 @@ mod tests {
             .iter()
             .all(|o| o.kinematics.predicted_paths.len() == 6));
         assert_eq!(run(3), alone);
+    }
+
+    /// Frames a burst superseded still extend the pasts: forecasting only the newest frame
+    /// gives exactly the forecast of forecasting every frame.
+    #[test]
+    fn superseded_frames_still_feed_the_histories() {
+        let sample = ForecasterStage::constant_velocity().sample;
+        // Accelerating cars, so a missing step would change the velocity estimate.
+        let frame = |k: i64| {
+            let states: Vec<TrackedState> = (0..5u64)
+                .map(|id| {
+                    let x = 0.3 * (k * k) as f64 + id as f64 * 10.0;
+                    test_car(id, Point3::new(x, id as f64 * 4.0, 0.8))
+                })
+                .collect();
+            tracked_objects_msg(k * sample.step_ns(), "map", &states)
+        };
+        let mut every = ForecasterStage::constant_velocity();
+        let all: Vec<_> = (0..6)
+            .flat_map(|k| every.handle_tracks(&frame(k)))
+            .collect();
+        let mut newest = ForecasterStage::constant_velocity();
+        (0..5).for_each(|k| newest.observe_tracks(&frame(k)));
+        let last = newest.handle_tracks(&frame(5));
+        assert_eq!(last.len(), 1);
+        assert_eq!(last.last(), all.last());
+        assert_eq!(last[0].objects.len(), 5);
+        assert_eq!(newest.counters().get("frames_superseded"), 5);
+        assert_eq!(newest.counters().get("frames_out"), 1);
+        // Without the superseded frames the pasts are shorter and the forecasts differ.
+        let mut cold = ForecasterStage::constant_velocity();
+        let alone = cold.handle_tracks(&frame(5));
+        assert_ne!(alone.last(), all.last());
     }
 
     #[test]

@@ -137,6 +137,26 @@ impl StageNode for ForecasterNode {
         Ok(())
     }
 
+    /// Frames of tracks that a newer one in the same batch supersedes (a burst faster than
+    /// forecasting) only update the histories, counted as dropped `superseded`: a forecast of
+    /// an old frame would be late, and forecasting every frame of a 10x burst would make each
+    /// later one later still.
+    fn on_messages(&mut self, node: &mut RosNode, ms: &[Incoming]) -> Result<()> {
+        let newest = ms.iter().rposition(|m| m.sub == self.tracks);
+        for (i, m) in ms.iter().enumerate() {
+            match newest {
+                Some(last) if m.sub == self.tracks && i < last => {
+                    if let Some(msg) = node.decode::<TrackedObjects>(m) {
+                        self.stage.observe_tracks(&msg);
+                        node.diagnostics_mut().dropped("superseded", 1);
+                    }
+                }
+                _ => self.on_message(node, m)?,
+            }
+        }
+        Ok(())
+    }
+
     fn counters(&self) -> String {
         format!(
             "forecaster: {} {} {}",

@@ -46,6 +46,11 @@ trait StageNode: Sized {
     fn setup(node: &mut RosNode) -> Result<Self>;
     /// Handles one received payload.
     fn on_message(&mut self, node: &mut RosNode, m: &Incoming) -> Result<()>;
+    /// Handles what arrived since the last look, in arrival order: one by one unless the stage
+    /// can do better with the whole batch (the forecaster only forecasts the newest frame).
+    fn on_messages(&mut self, node: &mut RosNode, ms: &[Incoming]) -> Result<()> {
+        ms.iter().try_for_each(|m| self.on_message(node, m))
+    }
     /// Stage counters appended to the diagnostics line.
     fn counters(&self) -> String;
     /// Whether the node is done (e.g. the recorder went idle).
@@ -100,9 +105,8 @@ impl NodeArgs {
             env.range
         ));
         while !stop.load(Ordering::SeqCst) && !stage.done() {
-            for m in node.wait(Duration::from_millis(100)) {
-                stage.on_message(&mut node, &m)?;
-            }
+            let received = node.wait(Duration::from_millis(100));
+            stage.on_messages(&mut node, &received)?;
             node.tick(&stage.counters());
         }
         node.log_diagnostics(&stage.counters());
