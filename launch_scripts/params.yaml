@@ -34,7 +34,8 @@ forecaster:
     model: ""                 # ppt train output folder; empty: constant velocity
     modes: 0                  # K paths per object, most probable first (0: all the model gives)
     horizon_s: 0.0            # 0: the model's horizon (3 s for constant velocity)
-    max_agents: 64            # objects forecast per frame
+    max_agents: 64            # most objects in one scene; frames with more are split
+    every_frame: false        # true: forecast every frame even when newer ones wait (bursts)
 
 recorder:
   ros__parameters:

@@ -80,13 +80,15 @@ fn predictions(bag: &Path) -> BTreeMap<i64, PredictedObjects> {
         .collect()
 }
 
-/// The four stages plus an echo of `/tracks` and `/predictions`, recorder shards of 2 s.
+/// The four stages plus an echo of `/tracks` and `/predictions`, recorder shards of 2 s. The
+/// forecaster forecasts every frame (`every_frame`), as `ppt run` does, even when a loaded
+/// machine delays it past the next frame.
 const PIPELINE: &str = r#"
 $PPT node echo --ros-args -p output:=$T/live -p idle_timeout_s:=4.0 -p diagnostics_period_s:=1.0 -p 'topics:=[/tracks, /predictions]' -p 'types:=[autoware_perception_msgs/msg/TrackedObjects, autoware_perception_msgs/msg/PredictedObjects]' >$T/echo.log 2>&1 &
 E=$!
 $PPT node recorder --ros-args -p output:=$T/live_dataset -p shard_seconds:=2.0 -p log:=sim -p diagnostics_period_s:=1.0 >$T/recorder.log 2>&1 &
 R=$!
-$PPT node forecaster --ros-args -p diagnostics_period_s:=1.0 >$T/forecaster.log 2>&1 &
+$PPT node forecaster --ros-args -p diagnostics_period_s:=1.0 -p every_frame:=true >$T/forecaster.log 2>&1 &
 F=$!
 $PPT node tracker --ros-args -p diagnostics_period_s:=1.0 >$T/tracker.log 2>&1 &
 TR=$!

@@ -21,6 +21,8 @@ pub(super) struct ForecasterNode {
     output: TypedPublisher<PredictedObjects>,
     forecast_times: CallTimes,
     publish_times: CallTimes,
+    /// Forecast superseded frames too (the `every_frame` parameter).
+    every_frame: bool,
 }
 
 impl StageNode for ForecasterNode {
@@ -63,6 +65,11 @@ impl StageNode for ForecasterNode {
                 "scenes_per_batch",
                 ParameterValue::Integer(ppt_forecast::LIVE_SCENES_PER_BATCH as i64),
                 "scenes per forward pass of the model",
+            ),
+            ParamDecl::new(
+                "every_frame",
+                ParameterValue::Boolean(false),
+                "forecast every /tracks frame even when newer ones are waiting (replays that must match `ppt run`); by default a burst's superseded frames only extend the pasts",
             ),
             ParamDecl::new(
                 "threads",
@@ -116,6 +123,7 @@ impl StageNode for ForecasterNode {
             output,
             forecast_times: CallTimes::new("forecast"),
             publish_times: CallTimes::new("publish"),
+            every_frame: p.bool("every_frame")?,
         })
     }
 
@@ -140,9 +148,13 @@ impl StageNode for ForecasterNode {
     /// Frames of tracks that a newer one in the same batch supersedes (a burst faster than
     /// forecasting) only update the histories, counted as dropped `superseded`: a forecast of
     /// an old frame would be late, and forecasting every frame of a 10x burst would make each
-    /// later one later still.
+    /// later one later still. With `every_frame` every frame is forecast.
     fn on_messages(&mut self, node: &mut RosNode, ms: &[Incoming]) -> Result<()> {
-        let newest = ms.iter().rposition(|m| m.sub == self.tracks);
+        let newest = if self.every_frame {
+            None
+        } else {
+            ms.iter().rposition(|m| m.sub == self.tracks)
+        };
         for (i, m) in ms.iter().enumerate() {
             match newest {
                 Some(last) if m.sub == self.tracks && i < last => {
