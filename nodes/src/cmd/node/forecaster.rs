@@ -150,20 +150,17 @@ impl StageNode for ForecasterNode {
     /// an old frame would be late, and forecasting every frame of a 10x burst would make each
     /// later one later still. With `every_frame` every frame is forecast.
     fn on_messages(&mut self, node: &mut RosNode, ms: &[Incoming]) -> Result<()> {
-        let newest = if self.every_frame {
-            None
+        let superseded = if self.every_frame {
+            vec![false; ms.len()]
         } else {
-            ms.iter().rposition(|m| m.sub == self.tracks)
+            superseded(ms.iter().map(|m| m.sub), self.tracks)
         };
-        for (i, m) in ms.iter().enumerate() {
-            match newest {
-                Some(last) if m.sub == self.tracks && i < last => {
-                    if let Some(msg) = node.decode::<TrackedObjects>(m) {
-                        self.stage.observe_tracks(&msg);
-                        node.diagnostics_mut().dropped("superseded", 1);
-                    }
-                }
-                _ => self.on_message(node, m)?,
+        for (m, old) in ms.iter().zip(superseded) {
+            if !old {
+                self.on_message(node, m)?;
+            } else if let Some(msg) = node.decode::<TrackedObjects>(m) {
+                self.stage.observe_tracks(&msg);
+                node.diagnostics_mut().dropped("superseded", 1);
             }
         }
         Ok(())
@@ -183,5 +180,34 @@ impl StageNode for ForecasterNode {
             node.warn("not every subscriber acknowledged the last predictions");
         }
         Ok(())
+    }
+}
+
+/// For each message of a batch (by subscription), whether it is a frame on `tracks` that a
+/// later one in the batch supersedes.
+fn superseded(subs: impl Iterator<Item = SubId> + Clone, tracks: SubId) -> Vec<bool> {
+    let newest = subs
+        .clone()
+        .enumerate()
+        .filter(|(_, s)| *s == tracks)
+        .last();
+    subs.enumerate()
+        .map(|(i, s)| s == tracks && newest.is_some_and(|(last, _)| i < last))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_older_frames_of_the_tracks_topic_are_superseded() {
+        let (t, other) = (SubId(0), SubId(1));
+        let flags = |subs: &[SubId]| superseded(subs.iter().copied(), t);
+        assert_eq!(flags(&[t]), [false]);
+        assert_eq!(flags(&[t, other, t, t]), [true, false, true, false]);
+        assert_eq!(flags(&[other, other]), [false, false]);
+        assert_eq!(flags(&[t, other]), [false, false]);
+        assert!(flags(&[]).is_empty());
     }
 }
