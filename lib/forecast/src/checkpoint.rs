@@ -34,6 +34,21 @@ pub struct SavedConfig {
     pub best_epoch: usize,
 }
 
+impl SavedConfig {
+    /// The record of a model saved as initialised, without training or data.
+    pub fn untrained(model: ModelConfig, sample: SampleConfig) -> Self {
+        Self {
+            model,
+            sample,
+            train: TrainConfig::default(),
+            data: Vec::new(),
+            init: None,
+            labeled_fraction: 1.0,
+            best_epoch: 0,
+        }
+    }
+}
+
 /// Writes weights and config into `dir` (created if missing).
 pub fn save_model(
     dir: &Path,

@@ -106,15 +106,7 @@ fn checkpoint_round_trip_and_mismatch_is_reported() {
     let (sample, _, va) = setup();
     let m = ForecastModel::new(small(&sample), 3, &Device::Cpu).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let saved = SavedConfig {
-        model: m.config,
-        sample,
-        train: TrainConfig::default(),
-        data: vec![],
-        init: None,
-        labeled_fraction: 1.0,
-        best_epoch: 0,
-    };
+    let saved = SavedConfig::untrained(m.config, sample);
     save_model(dir.path(), &m, &saved).unwrap();
     let (back, cfg) = load_model(dir.path()).unwrap();
     assert_eq!(cfg, saved);

@@ -360,7 +360,7 @@ mod tests {
     use super::*;
     use crate::convert::{test_car, tracked_objects_msg, TrackedState};
     use nalgebra::{Point3, UnitQuaternion, Vector3};
-    use ppt_forecast::{save_model, Device, ModelConfig, SavedConfig, TrainConfig};
+    use ppt_forecast::{save_model, Device, ModelConfig, SavedConfig};
 
     /// A model-backed stage publishes the same objects, in the same order and with the same
     /// paths, whether it runs on its own thread or spreads batches and messages over a pool.
@@ -377,15 +377,7 @@ mod tests {
         };
         let model = ForecastModel::new(config, 7, &Device::Cpu).unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let saved = SavedConfig {
-            model: config,
-            sample,
-            train: TrainConfig::default(),
-            data: vec![],
-            init: None,
-            labeled_fraction: 1.0,
-            best_epoch: 0,
-        };
+        let saved = SavedConfig::untrained(config, sample);
         save_model(dir.path(), &model, &saved).unwrap();
         // 150 cars on a 10 x 15 grid, 8 m apart, driving along x: several scenes a frame.
         let frame = |k: i64| {

@@ -138,9 +138,8 @@ impl StageNode for ForecasterNode {
         for p in self.forecast_times.time_each(|| stage.handle_tracks(&msg)) {
             let output = &self.output;
             self.publish_times
-                .time_each(|| vec![node.publish(output, &p)])
-                .into_iter()
-                .try_for_each(|r| r.map_err(node_err))?;
+                .time(|| node.publish(output, &p))
+                .map_err(node_err)?;
         }
         Ok(())
     }

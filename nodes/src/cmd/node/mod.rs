@@ -234,6 +234,14 @@ impl CallTimes {
         out
     }
 
+    /// Times one call of `f`, which completes one frame.
+    fn time<T>(&mut self, f: impl FnOnce() -> T) -> T {
+        let start = std::time::Instant::now();
+        let out = f();
+        self.record(u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX));
+        out
+    }
+
     fn record(&mut self, us: u64) {
         let i = usize::try_from(us / Self::BUCKET_US)
             .unwrap_or(usize::MAX)
