@@ -9,6 +9,8 @@ use ppt_geometry::ObjectClass;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::track::TrackOutput;
+
 /// Why a configuration could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -27,6 +29,14 @@ pub enum ConfigError {
         origin: String,
         /// Underlying error.
         source: Box<toml::de::Error>,
+    },
+    /// A name (a file's `base`, or [`TrackerConfig::builtin`]'s) names no shipped configuration.
+    #[error("{origin}: unknown tracker config {name:?} (shipped: {})", BUILTIN_NAMES.join(", "))]
+    UnknownBuiltin {
+        /// File name, `<string>` or `builtin`.
+        origin: String,
+        /// The name given.
+        name: String,
     },
     /// A value is out of its valid range.
     #[error("invalid tracker config ({class}): {what}")]
@@ -144,6 +154,14 @@ pub struct ClassConfig {
     /// one. 0 (the default) turns it off.
     #[serde(default)]
     pub second_stage_distance_m: f64,
+    /// A track is output only once one of its matched detections scored at least this (after
+    /// the range gain). Tracks built only from low-scoring detections still associate, so they
+    /// keep those detections from birthing other tracks, but they are never reported: on KITTI
+    /// they are nearly all false positives, and they are what fills the bottom of the score
+    /// ranking that sAMOTA integrates over. Default: no limit.
+    #[serde(default = "neg_inf")]
+    pub confirm_min_score: f64,
+
     /// Prediction model.
     pub motion: MotionModel,
     /// Track score.
@@ -161,14 +179,80 @@ pub struct ClassConfig {
     /// boxes count for less than measured ones. 0 (the default) turns it off.
     #[serde(default)]
     pub miss_score_penalty: f64,
+    /// Score prior on the track's speed; none by default.
+    #[serde(default)]
+    pub speed_prior: Option<SpeedPrior>,
+}
+
+/// Hits a track needs before its estimated speed counts for [`SpeedPrior`]: with three matched
+/// positions the constant-velocity filter's velocity is no longer a single pair of noisy
+/// detections.
+pub const SPEED_MIN_HITS: u32 = 3;
+
+/// A class's typical speeds, as a bonus or penalty on the reported score of tracks with
+/// [`SPEED_MIN_HITS`] hits or more (horizontal speed from the motion model, in m/s).
+///
+/// Why: PointRCNN calls poles, tree trunks and signs pedestrians, with the same logits as real
+/// ones, and calls cyclists pedestrians too. A track that moves at walking speed is more likely
+/// a pedestrian than a static one, and one faster than any walker is not a pedestrian.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeedPrior {
+    /// Tracks faster than this (and not above `max_mps`) are moving as the class does.
+    pub moving_mps: f64,
+    /// Tracks faster than this are implausible for the class.
+    pub max_mps: f64,
+    /// Added to the score of moving tracks.
+    pub moving_bonus: f64,
+    /// Subtracted from the score of implausibly fast tracks.
+    pub overspeed_penalty: f64,
+}
+
+impl SpeedPrior {
+    /// The score change for a track with `hits` hits moving at `speed` m/s.
+    pub fn adjustment(&self, hits: u32, speed: f64) -> f64 {
+        if hits < SPEED_MIN_HITS {
+            0.0
+        } else if speed > self.max_mps {
+            -self.overspeed_penalty
+        } else if speed > self.moving_mps {
+            self.moving_bonus
+        } else {
+            0.0
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let v = [
+            self.moving_mps,
+            self.max_mps,
+            self.moving_bonus,
+            self.overspeed_penalty,
+        ];
+        if !v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+            return Err("speed_prior values must be finite and >= 0".into());
+        }
+        if self.moving_mps >= self.max_mps {
+            return Err("speed_prior moving_mps must be below max_mps".into());
+        }
+        Ok(())
+    }
+}
+
+fn neg_inf() -> f64 {
+    f64::NEG_INFINITY
 }
 
 impl ClassConfig {
-    /// The score reported for a track with detection-based score `base`, `hits` matched
-    /// frames and `misses` frames since its last match.
-    pub fn reported_score(&self, base: f64, hits: u32, misses: u32) -> f64 {
-        base + self.hit_score_gain * f64::from(hits.min(self.hit_score_cap))
-            - self.miss_score_penalty * f64::from(misses)
+    /// The score reported for track `t`, whose `score` field holds its detection-based score:
+    /// plus the hit bonus, minus the miss penalty, plus the speed prior's adjustment.
+    pub fn reported_score(&self, t: &TrackOutput) -> f64 {
+        let speed = self
+            .speed_prior
+            .map_or(0.0, |p| p.adjustment(t.hits, t.velocity.xy().norm()));
+        t.score + self.hit_score_gain * f64::from(t.hits.min(self.hit_score_cap))
+            - self.miss_score_penalty * f64::from(t.time_since_update)
+            + speed
     }
 }
 
@@ -223,16 +307,81 @@ pub struct TrackerConfig {
 pub const AB3DMOT_TOML: &str = include_str!("../../../configs/tracker/ab3dmot.toml");
 /// The shipped CenterPoint-style configuration (`configs/tracker/centerpoint.toml`).
 pub const CENTERPOINT_TOML: &str = include_str!("../../../configs/tracker/centerpoint.toml");
+/// The shipped configuration for PointRCNN detections (`configs/tracker/pointrcnn.toml`): the
+/// AB3DMOT default plus the settings that are in PointRCNN's logit units.
+pub const POINTRCNN_TOML: &str = include_str!("../../../configs/tracker/pointrcnn.toml");
+
+/// Names of the shipped configurations, usable as a file's `base`.
+pub const BUILTIN_NAMES: [&str; 3] = ["ab3dmot", "centerpoint", "pointrcnn"];
+
+/// The TOML text of a shipped configuration.
+fn builtin_toml(name: &str) -> Option<&'static str> {
+    match name {
+        "ab3dmot" => Some(AB3DMOT_TOML),
+        "centerpoint" => Some(CENTERPOINT_TOML),
+        "pointrcnn" => Some(POINTRCNN_TOML),
+        _ => None,
+    }
+}
+
+/// Bases a configuration may stack before it is taken to loop.
+const MAX_BASE_DEPTH: usize = 8;
+
+/// Merges `over` into `base`: tables merge key by key, recursively; any other value replaces.
+fn merge_toml(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_toml(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
 
 impl TrackerConfig {
     /// Parses and validates a TOML configuration; `origin` names it in errors.
+    ///
+    /// A top-level `base = "NAME"` starts from the shipped configuration NAME (see
+    /// [`BUILTIN_NAMES`]) and overrides only the keys the text sets, so that a variant states
+    /// what it changes instead of copying the whole file.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: TrackerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let table = Self::resolve(text, origin, 0)?;
+        let cfg: TrackerConfig = table.try_into().map_err(|e| ConfigError::Parse {
             origin: origin.to_string(),
             source: Box::new(e),
         })?;
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// The table of `text` with its `base` chain merged in.
+    fn resolve(text: &str, origin: &str, depth: usize) -> Result<toml::Table, ConfigError> {
+        let parse_error = |e| ConfigError::Parse {
+            origin: origin.to_string(),
+            source: Box::new(e),
+        };
+        let mut table: toml::Table = toml::from_str(text).map_err(parse_error)?;
+        let Some(base) = table.remove("base") else {
+            return Ok(table);
+        };
+        let name = match base {
+            toml::Value::String(name) => name,
+            other => other.to_string(),
+        };
+        let base_text = builtin_toml(&name)
+            .filter(|_| depth < MAX_BASE_DEPTH)
+            .ok_or_else(|| ConfigError::UnknownBuiltin {
+                origin: origin.to_string(),
+                name: name.clone(),
+            })?;
+        let mut merged = Self::resolve(
+            base_text,
+            &format!("configs/tracker/{name}.toml"),
+            depth + 1,
+        )?;
+        merge_toml(&mut merged, table);
+        Ok(merged)
     }
 
     /// Reads, parses and validates a TOML file.
@@ -244,6 +393,15 @@ impl TrackerConfig {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
+    /// The shipped configuration `name` (one of [`BUILTIN_NAMES`]).
+    pub fn builtin(name: &str) -> Result<Self, ConfigError> {
+        let text = builtin_toml(name).ok_or_else(|| ConfigError::UnknownBuiltin {
+            origin: "builtin".into(),
+            name: name.to_string(),
+        })?;
+        Self::from_toml_str(text, &format!("configs/tracker/{name}.toml"))
+    }
+
     /// The AB3DMOT default shipped with the project.
     pub fn ab3dmot() -> Result<Self, ConfigError> {
         Self::from_toml_str(AB3DMOT_TOML, "configs/tracker/ab3dmot.toml")
@@ -252,6 +410,11 @@ impl TrackerConfig {
     /// The CenterPoint-style configuration shipped with the project.
     pub fn centerpoint() -> Result<Self, ConfigError> {
         Self::from_toml_str(CENTERPOINT_TOML, "configs/tracker/centerpoint.toml")
+    }
+
+    /// The configuration shipped for PointRCNN detections (KITTI).
+    pub fn pointrcnn() -> Result<Self, ConfigError> {
+        Self::from_toml_str(POINTRCNN_TOML, "configs/tracker/pointrcnn.toml")
     }
 
     /// Settings that apply to `class`.
@@ -277,8 +440,14 @@ impl TrackerConfig {
             if c.min_hits == 0 {
                 return Err(bad(&name, "min_hits must be at least 1".into()));
             }
-            if c.min_score.is_nan() {
-                return Err(bad(&name, "min_score must not be NaN".into()));
+            if c.min_score.is_nan() || c.confirm_min_score.is_nan() {
+                return Err(bad(
+                    &name,
+                    "min_score and confirm_min_score must not be NaN".into(),
+                ));
+            }
+            if let Some(p) = &c.speed_prior {
+                p.validate().map_err(|e| bad(&name, e))?;
             }
             if c.max_coast_output >= c.max_age {
                 return Err(bad(&name, "max_coast_output must be below max_age".into()));
@@ -363,6 +532,8 @@ mod tests {
         assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 6));
         assert_eq!((ped.max_coast_output, ped.coast_min_hits), (5, 2));
         assert_eq!((ped.hit_score_gain, ped.hit_score_cap), (1.0, 4));
+        assert_eq!(car.confirm_min_score, f64::NEG_INFINITY);
+        assert!(ped.speed_prior.is_none());
         let cp = TrackerConfig::centerpoint().unwrap();
         assert_eq!(cp.class(ObjectClass::Car).motion, MotionModel::Velocity);
         // Files without the score-shaping keys get them switched off.
@@ -398,5 +569,64 @@ mod tests {
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         text = AB3DMOT_TOML.replace("hit_score_gain = 1.0", "hit_score_gain = -1.0");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
+        for (from, to) in [
+            ("moving_mps = 0.6", "moving_mps = 3.0"),
+            ("overspeed_penalty = 5.0", "overspeed_penalty = nan"),
+            ("confirm_min_score = 6.0", "confirm_min_score = nan"),
+        ] {
+            assert!(POINTRCNN_TOML.contains(from));
+            let text = POINTRCNN_TOML.replace(from, to);
+            assert!(TrackerConfig::from_toml_str(&text, "t").is_err(), "{to}");
+        }
+    }
+
+    #[test]
+    fn a_base_is_overridden_only_where_the_file_says() {
+        let ab = TrackerConfig::ab3dmot().unwrap();
+        let rcnn = TrackerConfig::pointrcnn().unwrap();
+        // The PointRCNN file changes exactly its three keys (and the name).
+        let mut expected = ab.clone();
+        expected.name = "pointrcnn".into();
+        expected.default.confirm_min_score = 6.0;
+        let car = expected.classes.get_mut(&ObjectClass::Car).unwrap();
+        car.confirm_min_score = 6.0;
+        let ped = expected.classes.get_mut(&ObjectClass::Pedestrian).unwrap();
+        ped.speed_prior = Some(SpeedPrior {
+            moving_mps: 0.6,
+            max_mps: 3.0,
+            moving_bonus: 2.0,
+            overspeed_penalty: 5.0,
+        });
+        assert_eq!(rcnn, expected);
+        // Bases stack, and a user file may set one nested key.
+        let text = "base = \"pointrcnn\"\n[classes.car]\nmax_age = 7\n";
+        let mine = TrackerConfig::from_toml_str(text, "mine").unwrap();
+        assert_eq!(mine.class(ObjectClass::Car).max_age, 7);
+        assert_eq!(mine.class(ObjectClass::Car).confirm_min_score, 6.0);
+        assert_eq!(mine.kalman, ab.kalman);
+        // Unknown bases and unknown keys are errors, not silently ignored.
+        let err = TrackerConfig::from_toml_str("base = \"nope\"", "t").unwrap_err();
+        assert!(
+            err.to_string().contains("unknown tracker config \"nope\""),
+            "{err}"
+        );
+        assert_eq!(TrackerConfig::builtin("pointrcnn").unwrap(), rcnn);
+        assert!(TrackerConfig::builtin("nope").is_err());
+        let text = "base = \"ab3dmot\"\n[classes.car]\nmax_agee = 7\n";
+        assert!(TrackerConfig::from_toml_str(text, "t").is_err());
+    }
+
+    #[test]
+    fn speed_prior_needs_three_hits() {
+        let p = SpeedPrior {
+            moving_mps: 0.6,
+            max_mps: 3.0,
+            moving_bonus: 2.0,
+            overspeed_penalty: 5.0,
+        };
+        let adj = |hits, speed| p.adjustment(hits, speed);
+        assert_eq!((adj(3, 0.0), adj(3, 0.6), adj(3, 1.5)), (0.0, 0.0, 2.0));
+        assert_eq!((adj(3, 3.0), adj(3, 3.1), adj(9, 20.0)), (2.0, -5.0, -5.0));
+        assert_eq!((adj(2, 1.5), adj(1, 20.0)), (0.0, 0.0));
     }
 }

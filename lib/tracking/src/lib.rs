@@ -13,8 +13,8 @@ mod track;
 mod tracker;
 
 pub use config::{
-    ClassConfig, ConfigError, KalmanConfig, Matcher, Metric, MotionModel, ScoreMode, TrackerConfig,
-    VelocityConfig,
+    ClassConfig, ConfigError, KalmanConfig, Matcher, Metric, MotionModel, ScoreMode, SpeedPrior,
+    TrackerConfig, VelocityConfig, SPEED_MIN_HITS,
 };
 pub use track::TrackOutput;
 pub use tracker::{StepOutcome, TimeReset, TrackError, Tracker, TrackerStats};

@@ -56,6 +56,8 @@ pub(crate) struct Track {
     pub time_since_update: u32,
     score: f64,
     n_scores: u32,
+    /// Highest matched detection score so far.
+    pub best_det_score: f64,
 }
 
 impl Track {
@@ -86,6 +88,7 @@ impl Track {
             time_since_update: 0,
             score,
             n_scores: 1,
+            best_det_score: score,
         }
     }
 
@@ -142,6 +145,7 @@ impl Track {
         self.hits = self.hits.saturating_add(1);
         self.time_since_update = 0;
         self.n_scores = self.n_scores.saturating_add(1);
+        self.best_det_score = self.best_det_score.max(det_score);
         self.score = match score_mode {
             ScoreMode::Mean => self.score + (det_score - self.score) / f64::from(self.n_scores),
             ScoreMode::Ema { alpha } => alpha * det_score + (1.0 - alpha) * self.score,

@@ -210,6 +210,7 @@ impl Tracker {
                 let coasting = t.time_since_update > 0;
                 t.time_since_update <= c.max_coast_output
                     && !(coasting && t.hits < c.coast_min_hits)
+                    && t.best_det_score >= c.confirm_min_score
                     && !(coasting
                         && sensor
                             .is_some_and(|p| bev_range(&t.bbox().center, &p) < c.coast_min_range_m))
@@ -217,10 +218,7 @@ impl Tracker {
             })
             .map(|t| {
                 let mut o = t.output(&self.cfg.velocity);
-                o.score =
-                    self.cfg
-                        .class(t.class)
-                        .reported_score(o.score, o.hits, o.time_since_update);
+                o.score = self.cfg.class(t.class).reported_score(&o);
                 o
             })
             .collect();
@@ -588,6 +586,61 @@ mod tests {
         let pose = pose_from_xyz_yaw(100.0, 0.0, 0.0, 0.0);
         let out = t.step_base_link(0, &pose, &[car(30.0, 40.0)]).unwrap();
         assert!((out.tracks[0].score - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn tracks_are_reported_once_confirmed_by_a_strong_detection() {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
+        (c.confirm_min_score, c.range_score_gain) = (6.0, 0.0);
+        let mut t = Tracker::new(cfg).unwrap();
+        let scored = |x: f64, score: f64| Detection {
+            score,
+            ..car(x, 0.0)
+        };
+        // Two weak detections: tracked (one track, no duplicate), not reported.
+        assert!(t.step(0, &[scored(0.0, 5.0)]).tracks.is_empty());
+        assert!(t.step(DT, &[scored(1.0, 5.9)]).tracks.is_empty());
+        assert_eq!(t.num_tracks(), 1);
+        // A strong one confirms it; weak ones afterwards keep it reported.
+        let out = t.step(2 * DT, &[scored(2.0, 6.0)]);
+        assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![1]);
+        let out = t.step(3 * DT, &[scored(3.0, 1.0)]);
+        assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn speed_prior_scores_walkers_up_and_fast_pedestrians_down() {
+        let mut cfg = TrackerConfig::ab3dmot().unwrap();
+        let c = cfg.classes.get_mut(&ObjectClass::Pedestrian).unwrap();
+        (c.hit_score_gain, c.score) = (0.0, crate::config::ScoreMode::Last);
+        c.speed_prior = Some(crate::config::SpeedPrior {
+            moving_mps: 0.6,
+            max_mps: 3.0,
+            moving_bonus: 2.0,
+            overspeed_penalty: 5.0,
+        });
+        let mut t = Tracker::new(cfg).unwrap();
+        let ped = |x: f64, y: f64| Detection {
+            bbox: Box3::new(Point3::new(x, y, 0.9), Vector3::new(0.8, 0.6, 1.7), 0.0),
+            class: ObjectClass::Pedestrian,
+            score: 5.0,
+        };
+        // Standing, walking at 1.5 m/s and "walking" at 8 m/s (a misclassified cyclist).
+        let scores = |k: i64, t: &mut Tracker| -> Vec<f64> {
+            let s = k as f64 * 0.1;
+            let dets = [ped(0.0, 0.0), ped(1.5 * s, 10.0), ped(8.0 * s, 20.0)];
+            t.step(k * DT, &dets)
+                .tracks
+                .iter()
+                .map(|o| o.score)
+                .collect()
+        };
+        assert_eq!(scores(0, &mut t), vec![5.0; 3]);
+        assert_eq!(scores(1, &mut t), vec![5.0; 3], "two hits: no prior yet");
+        for k in 2..6 {
+            assert_eq!(scores(k, &mut t), vec![5.0, 7.0, 0.0], "frame {k}");
+        }
     }
 
     #[test]

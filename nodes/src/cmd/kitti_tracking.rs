@@ -37,7 +37,9 @@ pub struct TrackArgs {
     /// Folder for the KITTI result files (`NNNN.txt`, one per sequence).
     #[arg(long, required_unless_present = "bags")]
     pub kitti_out: Option<PathBuf>,
-    /// Tracker configuration TOML; default: the shipped configs/tracker/ab3dmot.toml.
+    /// Tracker configuration TOML; default: configs/tracker/ab3dmot.toml for bags, and
+    /// configs/tracker/pointrcnn.toml (its settings in PointRCNN's logit units) for --kitti,
+    /// whose detections are PointRCNN's.
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
@@ -51,7 +53,7 @@ impl TrackArgs {
         };
         let cfg = match &self.config {
             Some(p) => TrackerConfig::from_file(p)?,
-            None => TrackerConfig::ab3dmot()?,
+            None => TrackerConfig::pointrcnn()?,
         };
         let root = KittiRoot::new(kitti);
         let seqs = if self.seqs.is_empty() {

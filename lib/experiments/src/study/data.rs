@@ -6,7 +6,7 @@ use std::str::FromStr;
 
 use ppt_dataset::TrajectoryTable;
 use ppt_sim::{Scenario, ScenarioConfig};
-use ppt_tracking::TrackerConfig;
+use ppt_tracking::{ConfigError, TrackerConfig};
 
 use crate::e2e_tables::EgoPositions;
 use crate::sim_data::{simulate_log, SimLogSpec};
@@ -30,18 +30,14 @@ pub struct SeedData {
 
 /// A tracker configuration by name.
 pub fn tracker_config(name: &str) -> Result<TrackerConfig, ExperimentError> {
-    let cfg = match name {
-        "ab3dmot" => TrackerConfig::ab3dmot(),
-        "centerpoint" => TrackerConfig::centerpoint(),
-        other => {
-            return Err(ExperimentError::InvalidInput {
-                what: format!("unknown tracker {other:?} (known: ab3dmot, centerpoint)"),
-            })
-        }
-    };
-    cfg.map_err(|e| ExperimentError::Setup {
-        what: format!("tracker {name}"),
-        detail: e.to_string(),
+    TrackerConfig::builtin(name).map_err(|e| match e {
+        ConfigError::UnknownBuiltin { .. } => ExperimentError::InvalidInput {
+            what: e.to_string(),
+        },
+        e => ExperimentError::Setup {
+            what: format!("tracker {name}"),
+            detail: e.to_string(),
+        },
     })
 }
 

@@ -79,6 +79,17 @@ pub fn evaluate(seqs: &[EvalSequence], cfg: &EvalConfig) -> EvalSummary {
     for (&th, &r) in thresholds.iter().zip(&recalls) {
         let pass = kitti_clear(seqs, cfg, th);
         s_sum += pass.clear.smota(r);
+        let c = &pass.clear;
+        tracing::debug!(
+            recall = r,
+            threshold = th,
+            tp = c.tp,
+            fp = c.fp,
+            fn_ = c.fn_,
+            ids = c.id_switches,
+            smota = c.smota(r),
+            "sAMOTA recall point"
+        );
         m_sum += pass.clear.mota();
         p_sum += pass.clear.motp();
         if pass.clear.mota() > best_mota {
