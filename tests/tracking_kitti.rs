@@ -1,7 +1,7 @@
 //! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000, 0005 (Car) and
 //! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
-//! was measured with configs/tracker/ab3dmot.toml (Car sAMOTA 90.0, MOTA 83.8, MOTP 77.8;
-//! Pedestrian sAMOTA 93.3, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
+//! was measured with configs/tracker/pointrcnn.toml, the `--kitti` default (Car sAMOTA 90.3,
+//! MOTA 83.1, MOTP 78.0; Pedestrian sAMOTA 94.4, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
 //! ground truth against itself, and against a copy perturbed in known ways.
 
 mod common;
@@ -78,7 +78,7 @@ fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
     assert!(motp >= 0.76, "car MOTP {motp}");
     let (samota, mota, motp, ..) = metrics(&v, "pedestrian");
     eprintln!("pedestrian sAMOTA {samota:.4} MOTA {mota:.4} MOTP {motp:.4}");
-    assert!(samota >= 0.92, "pedestrian sAMOTA {samota}");
+    assert!(samota >= 0.93, "pedestrian sAMOTA {samota}");
     assert!(mota >= 0.87, "pedestrian MOTA {mota}");
     assert!(motp >= 0.50, "pedestrian MOTP {motp}");
 
