@@ -22,7 +22,8 @@ tracker:
     detector: primary
     tf_topic: /tf
     output_topic: /tracks
-    config: ""                # empty: shipped configs/tracker/ab3dmot.toml
+    config: ""                # empty: shipped configs/tracker/ab3dmot.toml; PointRCNN logits:
+                              # configs/tracker/ab3dmot_pointrcnn.toml
     map_frame: map
     base_frame: base_link
     max_pending: 10

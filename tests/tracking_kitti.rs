@@ -1,6 +1,6 @@
 //! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000, 0005 (Car) and
 //! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
-//! was measured with configs/tracker/pointrcnn.toml, the `--kitti` default (Car sAMOTA 90.3,
+//! was measured with configs/tracker/ab3dmot_pointrcnn.toml, the `--kitti` default (Car sAMOTA 90.3,
 //! MOTA 83.1, MOTP 78.0; Pedestrian sAMOTA 94.4, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
 //! ground truth against itself, and against a copy perturbed in known ways.
 

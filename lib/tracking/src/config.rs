@@ -223,13 +223,12 @@ impl SpeedPrior {
     }
 
     fn validate(&self) -> Result<(), String> {
-        let v = [
+        if !finite_non_negative(&[
             self.moving_mps,
             self.max_mps,
             self.moving_bonus,
             self.overspeed_penalty,
-        ];
-        if !v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+        ]) {
             return Err("speed_prior values must be finite and >= 0".into());
         }
         if self.moving_mps >= self.max_mps {
@@ -237,6 +236,11 @@ impl SpeedPrior {
         }
         Ok(())
     }
+}
+
+/// True when every value is finite and at least 0 (gains, penalties, ranges).
+fn finite_non_negative(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite() && *v >= 0.0)
 }
 
 fn neg_inf() -> f64 {
@@ -307,19 +311,21 @@ pub struct TrackerConfig {
 pub const AB3DMOT_TOML: &str = include_str!("../../../configs/tracker/ab3dmot.toml");
 /// The shipped CenterPoint-style configuration (`configs/tracker/centerpoint.toml`).
 pub const CENTERPOINT_TOML: &str = include_str!("../../../configs/tracker/centerpoint.toml");
-/// The shipped configuration for PointRCNN detections (`configs/tracker/pointrcnn.toml`): the
-/// AB3DMOT default plus the settings that are in PointRCNN's logit units.
-pub const POINTRCNN_TOML: &str = include_str!("../../../configs/tracker/pointrcnn.toml");
+/// The shipped configuration for PointRCNN detections
+/// (`configs/tracker/ab3dmot_pointrcnn.toml`): the AB3DMOT default plus the settings that are in
+/// PointRCNN's logit units.
+pub const AB3DMOT_POINTRCNN_TOML: &str =
+    include_str!("../../../configs/tracker/ab3dmot_pointrcnn.toml");
 
 /// Names of the shipped configurations, usable as a file's `base`.
-pub const BUILTIN_NAMES: [&str; 3] = ["ab3dmot", "centerpoint", "pointrcnn"];
+pub const BUILTIN_NAMES: [&str; 3] = ["ab3dmot", "centerpoint", "ab3dmot_pointrcnn"];
 
 /// The TOML text of a shipped configuration.
 fn builtin_toml(name: &str) -> Option<&'static str> {
     match name {
         "ab3dmot" => Some(AB3DMOT_TOML),
         "centerpoint" => Some(CENTERPOINT_TOML),
-        "pointrcnn" => Some(POINTRCNN_TOML),
+        "ab3dmot_pointrcnn" => Some(AB3DMOT_POINTRCNN_TOML),
         _ => None,
     }
 }
@@ -413,8 +419,11 @@ impl TrackerConfig {
     }
 
     /// The configuration shipped for PointRCNN detections (KITTI).
-    pub fn pointrcnn() -> Result<Self, ConfigError> {
-        Self::from_toml_str(POINTRCNN_TOML, "configs/tracker/pointrcnn.toml")
+    pub fn ab3dmot_pointrcnn() -> Result<Self, ConfigError> {
+        Self::from_toml_str(
+            AB3DMOT_POINTRCNN_TOML,
+            "configs/tracker/ab3dmot_pointrcnn.toml",
+        )
     }
 
     /// Settings that apply to `class`.
@@ -452,13 +461,12 @@ impl TrackerConfig {
             if c.max_coast_output >= c.max_age {
                 return Err(bad(&name, "max_coast_output must be below max_age".into()));
             }
-            let shaping = [
+            if !finite_non_negative(&[
                 c.hit_score_gain,
                 c.miss_score_penalty,
                 c.range_score_gain,
                 c.coast_min_range_m,
-            ];
-            if !shaping.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            ]) {
                 return Err(bad(
                     &name,
                     "hit_score_gain, miss_score_penalty, range_score_gain and coast_min_range_m \
@@ -574,8 +582,8 @@ mod tests {
             ("overspeed_penalty = 5.0", "overspeed_penalty = nan"),
             ("confirm_min_score = 6.0", "confirm_min_score = nan"),
         ] {
-            assert!(POINTRCNN_TOML.contains(from));
-            let text = POINTRCNN_TOML.replace(from, to);
+            assert!(AB3DMOT_POINTRCNN_TOML.contains(from));
+            let text = AB3DMOT_POINTRCNN_TOML.replace(from, to);
             assert!(TrackerConfig::from_toml_str(&text, "t").is_err(), "{to}");
         }
     }
@@ -583,10 +591,10 @@ mod tests {
     #[test]
     fn a_base_is_overridden_only_where_the_file_says() {
         let ab = TrackerConfig::ab3dmot().unwrap();
-        let rcnn = TrackerConfig::pointrcnn().unwrap();
+        let rcnn = TrackerConfig::ab3dmot_pointrcnn().unwrap();
         // The PointRCNN file changes exactly its three keys (and the name).
         let mut expected = ab.clone();
-        expected.name = "pointrcnn".into();
+        expected.name = "ab3dmot_pointrcnn".into();
         expected.default.confirm_min_score = 6.0;
         let car = expected.classes.get_mut(&ObjectClass::Car).unwrap();
         car.confirm_min_score = 6.0;
@@ -599,7 +607,7 @@ mod tests {
         });
         assert_eq!(rcnn, expected);
         // Bases stack, and a user file may set one nested key.
-        let text = "base = \"pointrcnn\"\n[classes.car]\nmax_age = 7\n";
+        let text = "base = \"ab3dmot_pointrcnn\"\n[classes.car]\nmax_age = 7\n";
         let mine = TrackerConfig::from_toml_str(text, "mine").unwrap();
         assert_eq!(mine.class(ObjectClass::Car).max_age, 7);
         assert_eq!(mine.class(ObjectClass::Car).confirm_min_score, 6.0);
@@ -610,7 +618,7 @@ mod tests {
             err.to_string().contains("unknown tracker config \"nope\""),
             "{err}"
         );
-        assert_eq!(TrackerConfig::builtin("pointrcnn").unwrap(), rcnn);
+        assert_eq!(TrackerConfig::builtin("ab3dmot_pointrcnn").unwrap(), rcnn);
         assert!(TrackerConfig::builtin("nope").is_err());
         let text = "base = \"ab3dmot\"\n[classes.car]\nmax_agee = 7\n";
         assert!(TrackerConfig::from_toml_str(text, "t").is_err());

@@ -38,8 +38,8 @@ pub struct TrackArgs {
     #[arg(long, required_unless_present = "bags")]
     pub kitti_out: Option<PathBuf>,
     /// Tracker configuration TOML; default: configs/tracker/ab3dmot.toml for bags, and
-    /// configs/tracker/pointrcnn.toml (its settings in PointRCNN's logit units) for --kitti,
-    /// whose detections are PointRCNN's.
+    /// configs/tracker/ab3dmot_pointrcnn.toml (its settings in PointRCNN's logit units) for
+    /// --kitti, whose detections are PointRCNN's.
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
@@ -53,7 +53,7 @@ impl TrackArgs {
         };
         let cfg = match &self.config {
             Some(p) => TrackerConfig::from_file(p)?,
-            None => TrackerConfig::pointrcnn()?,
+            None => TrackerConfig::ab3dmot_pointrcnn()?,
         };
         let root = KittiRoot::new(kitti);
         let seqs = if self.seqs.is_empty() {
