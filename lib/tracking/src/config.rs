@@ -330,9 +330,6 @@ fn builtin_toml(name: &str) -> Option<&'static str> {
     }
 }
 
-/// Bases a configuration may stack before it is taken to loop.
-const MAX_BASE_DEPTH: usize = 8;
-
 /// Merges `over` into `base`: tables merge key by key, recursively; any other value replaces.
 fn merge_toml(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
@@ -352,7 +349,7 @@ impl TrackerConfig {
     /// [`BUILTIN_NAMES`]) and overrides only the keys the text sets, so that a variant states
     /// what it changes instead of copying the whole file.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let table = Self::resolve(text, origin, 0)?;
+        let table = Self::resolve(text, origin)?;
         let cfg: TrackerConfig = table.try_into().map_err(|e| ConfigError::Parse {
             origin: origin.to_string(),
             source: Box::new(e),
@@ -361,8 +358,9 @@ impl TrackerConfig {
         Ok(cfg)
     }
 
-    /// The table of `text` with its `base` chain merged in.
-    fn resolve(text: &str, origin: &str, depth: usize) -> Result<toml::Table, ConfigError> {
+    /// The table of `text` with its `base` chain merged in (bases are shipped files, so the
+    /// chain is finite).
+    fn resolve(text: &str, origin: &str) -> Result<toml::Table, ConfigError> {
         let parse_error = |e| ConfigError::Parse {
             origin: origin.to_string(),
             source: Box::new(e),
@@ -375,17 +373,11 @@ impl TrackerConfig {
             toml::Value::String(name) => name,
             other => other.to_string(),
         };
-        let base_text = builtin_toml(&name)
-            .filter(|_| depth < MAX_BASE_DEPTH)
-            .ok_or_else(|| ConfigError::UnknownBuiltin {
-                origin: origin.to_string(),
-                name: name.clone(),
-            })?;
-        let mut merged = Self::resolve(
-            base_text,
-            &format!("configs/tracker/{name}.toml"),
-            depth + 1,
-        )?;
+        let base_text = builtin_toml(&name).ok_or_else(|| ConfigError::UnknownBuiltin {
+            origin: origin.to_string(),
+            name: name.clone(),
+        })?;
+        let mut merged = Self::resolve(base_text, &format!("configs/tracker/{name}.toml"))?;
         merge_toml(&mut merged, table);
         Ok(merged)
     }
