@@ -161,7 +161,6 @@ pub struct ClassConfig {
     /// ranking that sAMOTA integrates over. Default: no limit.
     #[serde(default = "neg_inf")]
     pub confirm_min_score: f64,
-
     /// Prediction model.
     pub motion: MotionModel,
     /// Track score.
@@ -349,36 +348,48 @@ impl TrackerConfig {
     /// [`BUILTIN_NAMES`]) and overrides only the keys the text sets, so that a variant states
     /// what it changes instead of copying the whole file.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let table = Self::resolve(text, origin)?;
-        let cfg: TrackerConfig = table.try_into().map_err(|e| ConfigError::Parse {
-            origin: origin.to_string(),
-            source: Box::new(e),
-        })?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// The table of `text` with its `base` chain merged in (bases are shipped files, so the
-    /// chain is finite).
-    fn resolve(text: &str, origin: &str) -> Result<toml::Table, ConfigError> {
         let parse_error = |e| ConfigError::Parse {
             origin: origin.to_string(),
             source: Box::new(e),
         };
         let mut table: toml::Table = toml::from_str(text).map_err(parse_error)?;
-        let Some(base) = table.remove("base") else {
-            return Ok(table);
+        let cfg: TrackerConfig = match table.remove("base") {
+            // Straight from the text, so that errors keep their line and column.
+            None => toml::from_str(text).map_err(parse_error)?,
+            Some(base) => Self::onto_base(base, table, origin)?
+                .try_into()
+                .map_err(parse_error)?,
         };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// `over` merged onto the shipped configuration named by `base`, whose own base is merged
+    /// in first (bases are shipped files, so the chain is finite).
+    fn onto_base(
+        base: toml::Value,
+        over: toml::Table,
+        origin: &str,
+    ) -> Result<toml::Table, ConfigError> {
         let name = match base {
             toml::Value::String(name) => name,
             other => other.to_string(),
         };
-        let base_text = builtin_toml(&name).ok_or_else(|| ConfigError::UnknownBuiltin {
-            origin: origin.to_string(),
-            name: name.clone(),
+        let Some(text) = builtin_toml(&name) else {
+            return Err(ConfigError::UnknownBuiltin {
+                origin: origin.to_string(),
+                name,
+            });
+        };
+        let shipped = format!("configs/tracker/{name}.toml");
+        let mut merged: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: shipped.clone(),
+            source: Box::new(e),
         })?;
-        let mut merged = Self::resolve(base_text, &format!("configs/tracker/{name}.toml"))?;
-        merge_toml(&mut merged, table);
+        if let Some(next) = merged.remove("base") {
+            merged = Self::onto_base(next, merged, &shipped)?;
+        }
+        merge_toml(&mut merged, over);
         Ok(merged)
     }
 
@@ -402,20 +413,17 @@ impl TrackerConfig {
 
     /// The AB3DMOT default shipped with the project.
     pub fn ab3dmot() -> Result<Self, ConfigError> {
-        Self::from_toml_str(AB3DMOT_TOML, "configs/tracker/ab3dmot.toml")
+        Self::builtin("ab3dmot")
     }
 
     /// The CenterPoint-style configuration shipped with the project.
     pub fn centerpoint() -> Result<Self, ConfigError> {
-        Self::from_toml_str(CENTERPOINT_TOML, "configs/tracker/centerpoint.toml")
+        Self::builtin("centerpoint")
     }
 
     /// The configuration shipped for PointRCNN detections (KITTI).
     pub fn ab3dmot_pointrcnn() -> Result<Self, ConfigError> {
-        Self::from_toml_str(
-            AB3DMOT_POINTRCNN_TOML,
-            "configs/tracker/ab3dmot_pointrcnn.toml",
-        )
+        Self::builtin("ab3dmot_pointrcnn")
     }
 
     /// Settings that apply to `class`.
@@ -567,6 +575,10 @@ mod tests {
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         text = AB3DMOT_TOML.replace("[classes.car]", "[classes.spaceship]");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
+        // A typo in a file without a base is reported with its line.
+        text = AB3DMOT_TOML.replace("max_age = 5", "max_agee = 5");
+        let err = TrackerConfig::from_toml_str(&text, "t").unwrap_err();
+        assert!(err.to_string().contains("line"), "{err}");
         text = AB3DMOT_TOML.replace("hit_score_gain = 1.0", "hit_score_gain = -1.0");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         for (from, to) in [
