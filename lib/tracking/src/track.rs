@@ -22,8 +22,8 @@ pub struct TrackOutput {
     pub pose_covariance: Matrix4<f64>,
     /// Covariance of (vx, vy, vz).
     pub velocity_covariance: Matrix3<f64>,
-    /// Causal score: from the matched detection scores so far, plus the class's hit bonus and
-    /// minus its miss penalty (see [`crate::ClassConfig::reported_score`]).
+    /// Causal score: from the matched detection scores so far, plus the class's hit bonus, minus
+    /// its miss penalty, plus its speed prior (see [`crate::ClassConfig::reported_score`]).
     pub score: f64,
     /// Frames since the track was born (0 in its birth frame).
     pub age: u32,
