@@ -5,6 +5,7 @@ mod common;
 
 use std::collections::BTreeMap;
 
+use ppt_msgs::sensor_msgs::CameraInfo;
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_msgs::{cdr, RosMessage};
@@ -50,6 +51,23 @@ fn sequence_0003_matches_source_files() {
         assert_eq!(w[1].0 - w[0].0, 100_000_000);
     }
     assert_eq!(decode_topic::<TFMessage>(&bag, "/tf_static").len(), 1);
+    // The camera's projection is P2 of the calib file, in the camera frame of /tf_static.
+    let camera = decode_topic::<CameraInfo>(&bag, "/camera_info");
+    assert_eq!(camera.len(), 1);
+    let p2: Vec<f64> = std::fs::read_to_string(data.join("calib/0003.txt"))
+        .unwrap()
+        .lines()
+        .find_map(|l| l.strip_prefix("P2:"))
+        .unwrap()
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(camera[0].1.p.to_vec(), p2);
+    assert_eq!((camera[0].1.width, camera[0].1.height), (1242, 375));
+    let statics = &decode_topic::<TFMessage>(&bag, "/tf_static")[0]
+        .1
+        .transforms;
+    assert_eq!(statics[0].child_frame_id, camera[0].1.header.frame_id);
     let gt = bag.messages(&["/ground_truth"]).count();
     assert_eq!(gt, 144);
 

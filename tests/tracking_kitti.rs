@@ -138,6 +138,101 @@ struct Perturbed {
     switched: u64,
 }
 
+#[test]
+fn bag_mode_kitti_out_gives_the_kitti_mode_results() {
+    let Some(data) = common::kitti_data() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
+    let data = data.to_str().unwrap();
+    common::ppt(&[
+        "import",
+        "kitti",
+        "--data",
+        data,
+        "--seq",
+        "0,5",
+        "--out",
+        &path("bags"),
+    ]);
+    let config = common::workspace_root().join("configs/tracker/ab3dmot_pointrcnn.toml");
+    let config = config.to_str().unwrap();
+    common::ppt(&[
+        "track",
+        "--all",
+        &path("bags/kitti_0000"),
+        &path("bags/kitti_0005"),
+        "--out",
+        &path("tracked"),
+        "--kitti-out",
+        &path("from_bags"),
+        "--config",
+        config,
+    ]);
+    common::ppt(&[
+        "track",
+        "--kitti",
+        data,
+        "--seqs",
+        "0,5",
+        "--kitti-out",
+        &path("from_kitti"),
+    ]);
+    // Line for line the same objects; scores went through the message's f32.
+    for seq in ["0000", "0005"] {
+        let read = |d: &str| std::fs::read_to_string(dir.path().join(d).join(format!("{seq}.txt")));
+        let (bag, kitti) = (read("from_bags").unwrap(), read("from_kitti").unwrap());
+        assert!(kitti.lines().count() > 1000, "{seq}");
+        assert_eq!(bag.lines().count(), kitti.lines().count(), "{seq}");
+        for (a, b) in bag.lines().zip(kitti.lines()) {
+            let (a, b): (Vec<&str>, Vec<&str>) = (a.split(' ').collect(), b.split(' ').collect());
+            assert_eq!(a[..3], b[..3], "{seq}: {a:?} vs {b:?}");
+            for (x, y) in a[3..].iter().zip(&b[3..]) {
+                let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+                assert!(
+                    (x - y).abs() <= 1e-5 * y.abs().max(1.0),
+                    "{seq}: {a:?} vs {b:?}"
+                );
+            }
+        }
+    }
+
+    // Bags without a camera, or whose name carries no sequence number, are refused clearly.
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let fail = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = fail(&[
+        "track",
+        sample.to_str().unwrap(),
+        "--out",
+        &path("t1"),
+        "--kitti-out",
+        &path("k1"),
+    ]);
+    assert!(err.contains("/camera_info"), "{err}");
+    std::fs::rename(
+        dir.path().join("bags/kitti_0000"),
+        dir.path().join("bags/kitti"),
+    )
+    .unwrap();
+    let err = fail(&[
+        "track",
+        &path("bags/kitti"),
+        "--out",
+        &path("t2"),
+        "--kitti-out",
+        &path("k2"),
+    ]);
+    assert!(err.contains("does not end"), "{err}");
+}
+
 /// Copies `/ground_truth` of `src` to `/tracks` of a new bag `dst`: every 10th frame, cars with
 /// an id divisible by 3 are lifted 10 m (a miss and a false positive each); from frame 15 on,
 /// cars with `id % 4 == 1` get a new id. The devkit counts that as a switch where the object's

@@ -1,13 +1,14 @@
 //! Conversions between the domain types of the `lib/` crates and ROS 2 messages. The only place
 //! that knows both sides, so that algorithms never see a message and messages never see a filter.
 
-use nalgebra::{Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3x4, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use ppt_geometry::{Box3, Detection, ObjectClass, Pose, StampNs};
 use ppt_msgs::autoware_perception_msgs::{
     ObjectClassification, Shape, TrackedObject, TrackedObjectKinematics, TrackedObjects,
 };
 use ppt_msgs::builtin_interfaces::Time;
 use ppt_msgs::geometry_msgs;
+use ppt_msgs::sensor_msgs::CameraInfo;
 use ppt_msgs::std_msgs::Header;
 use ppt_msgs::unique_identifier_msgs::UUID;
 use ppt_msgs::vision_msgs::{
@@ -27,6 +28,47 @@ pub enum ConvertError {
     NoClass,
     #[error("invalid box: {0}")]
     BadBox(#[from] ppt_geometry::GeometryError),
+    #[error("camera_info has no projection matrix (P is all zeros)")]
+    NoProjection,
+}
+
+/// `sensor_msgs/CameraInfo` of a rectified camera with projection `p` (3x4) and image size: K is
+/// P's left 3x3, R the identity, no distortion. What `ppt import kitti` records on `/camera_info`.
+pub fn camera_info_msg(
+    stamp: StampNs,
+    frame_id: &str,
+    p: &Matrix3x4<f64>,
+    width: u32,
+    height: u32,
+) -> CameraInfo {
+    let row_major = |rows: usize, cols: usize| -> Vec<f64> {
+        (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| p[(r, c)]))
+            .collect()
+    };
+    let mut msg = CameraInfo {
+        header: header(stamp, frame_id),
+        height,
+        width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        ..Default::default()
+    };
+    msg.k.copy_from_slice(&row_major(3, 3));
+    msg.p.copy_from_slice(&row_major(3, 4));
+    msg
+}
+
+/// The projection matrix P of a `sensor_msgs/CameraInfo` (rectified camera frame to pixels).
+pub fn projection_of(msg: &CameraInfo) -> Result<Matrix3x4<f64>, ConvertError> {
+    if !msg.p.iter().all(|v| v.is_finite()) {
+        return Err(ConvertError::NonFinite("camera_info P"));
+    }
+    if msg.p.iter().all(|v| *v == 0.0) {
+        return Err(ConvertError::NoProjection);
+    }
+    Ok(Matrix3x4::from_row_slice(&msg.p))
 }
 
 /// Nanoseconds to `builtin_interfaces/Time` (floor seconds, non-negative nanoseconds).

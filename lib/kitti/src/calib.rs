@@ -87,6 +87,16 @@ impl Calib {
         })
     }
 
+    /// A calibration from its parts, e.g. as a bag carries them (`/tf_static` base_link ->
+    /// camera, `/camera_info` P): `cam_to_base_matrix` is `cam_to_base`'s matrix.
+    pub fn from_parts(cam_to_base: Pose, p2: Matrix3x4<f64>) -> Self {
+        Self {
+            cam_to_base,
+            p2,
+            cam_to_base_matrix: cam_to_base.to_homogeneous(),
+        }
+    }
+
     /// A KITTI camera-frame box as a `base_link` box (geometric centre, yaw about base z).
     pub fn cam_box_to_base(&self, b: &CamBox) -> Box3 {
         let center_cam = Point3::new(b.x, b.y - b.h / 2.0, b.z);

@@ -8,15 +8,18 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use ppt_geometry::{Box3, Detection, Pose, StampNs};
-use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS};
+use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS, IMAGE_HEIGHT, IMAGE_WIDTH};
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+use ppt_msgs::sensor_msgs::CameraInfo;
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_rosbag::WriterOptions;
 use rayon::prelude::*;
 
 use crate::bagio::{latched_qos_yaml, TypedBagWriter};
-use crate::convert::{detection_array_msg, tracked_objects_msg, transform_msg, TrackedState};
+use crate::convert::{
+    camera_info_msg, detection_array_msg, tracked_objects_msg, transform_msg, TrackedState,
+};
 
 /// Which dataset to import.
 #[derive(Subcommand)]
@@ -64,6 +67,9 @@ pub const KITTI_EPOCH_NS: StampNs = 1_316_995_200 * 1_000_000_000;
 pub const MAP_FRAME: &str = "map";
 pub const BASE_FRAME: &str = "base_link";
 pub const CAMERA_FRAME: &str = "camera";
+/// Topic of the camera's calibration (`sensor_msgs/CameraInfo`, latched): P2, so that tracks
+/// can be written back as KITTI results (`ppt track BAG --kitti-out`).
+pub const CAMERA_INFO_TOPIC: &str = "/camera_info";
 
 /// What one imported sequence contains, for the summary line.
 struct Imported {
@@ -178,6 +184,18 @@ fn import_sequence(root: &KittiRoot, seq: u32, out: &Path) -> anyhow::Result<Imp
                 &sequence.calib.cam_to_base,
             )],
         },
+    )?;
+    bag.add_topic_with_qos::<CameraInfo>(CAMERA_INFO_TOPIC, &latched_qos_yaml())?;
+    bag.write(
+        CAMERA_INFO_TOPIC,
+        frame_stamp(0),
+        &camera_info_msg(
+            frame_stamp(0),
+            CAMERA_FRAME,
+            &sequence.calib.p2,
+            IMAGE_WIDTH as u32,
+            IMAGE_HEIGHT as u32,
+        ),
     )?;
     let mut n_labels = 0;
     for (f, pose) in sequence.poses.iter().enumerate() {

@@ -8,8 +8,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
-use ppt_geometry::{wrap_angle, Detection, StampNs};
-use ppt_kitti::{write_tracking_results, KittiObject, KittiRoot, KittiType, Sequence};
+use ppt_geometry::{wrap_angle, Box3, Detection, ObjectClass, Pose, StampNs};
+use ppt_kitti::{write_tracking_results, Calib, KittiObject, KittiRoot, KittiType, Sequence};
 use ppt_tracking::{Tracker, TrackerConfig};
 use rayon::prelude::*;
 
@@ -20,7 +20,7 @@ const FRAME_NS: StampNs = 100_000_000;
 #[derive(Args)]
 pub struct TrackArgs {
     /// Bag mode: bag(s) with /detections and /tf to track into --out (see `track_bag`).
-    #[arg(conflicts_with_all = ["kitti", "kitti_out"])]
+    #[arg(conflicts_with = "kitti")]
     pub bags: Vec<PathBuf>,
     /// Bag mode: output bag directory (a folder of bags with --all).
     #[arg(long, requires = "bags")]
@@ -34,7 +34,8 @@ pub struct TrackArgs {
     /// Sequences to track (comma-separated); default: every sequence with detections.
     #[arg(long, value_delimiter = ',')]
     pub seqs: Vec<u32>,
-    /// Folder for the KITTI result files (`NNNN.txt`, one per sequence).
+    /// Folder for the KITTI result files (`NNNN.txt`, one per sequence). In bag mode: one per
+    /// bag, NNNN from the bag's name, projected with its /camera_info and /tf_static.
     #[arg(long, required_unless_present = "bags")]
     pub kitti_out: Option<PathBuf>,
     /// Tracker configuration TOML; default: configs/tracker/ab3dmot.toml for bags, and
@@ -47,10 +48,20 @@ pub struct TrackArgs {
 impl TrackArgs {
     /// Tracks the sequences in parallel (one tracker per sequence) and writes the results.
     pub fn run(self) -> Result<()> {
-        let (Some(kitti), Some(kitti_out)) = (&self.kitti, &self.kitti_out) else {
+        let Some(kitti) = &self.kitti else {
             let out = self.out.as_deref().context("bag mode needs --out DIR")?;
-            return super::track_bag::run(&self.bags, out, self.config.as_deref(), self.all);
+            return super::track_bag::run(
+                &self.bags,
+                out,
+                self.config.as_deref(),
+                self.all,
+                self.kitti_out.as_deref(),
+            );
         };
+        let kitti_out = self
+            .kitti_out
+            .as_deref()
+            .context("--kitti needs --kitti-out DIR")?;
         let cfg = match &self.config {
             Some(p) => TrackerConfig::from_file(p)?,
             None => TrackerConfig::ab3dmot_pointrcnn()?,
@@ -101,6 +112,33 @@ fn track_one(root: &KittiRoot, seq: u32, cfg: &TrackerConfig, out: &Path) -> Res
     Ok(objects.len())
 }
 
+/// A map-frame track box as a KITTI result object of `frame`, in the camera frame of that frame
+/// (`base_from_map` is the inverse ego pose), or `None` when the box does not project into
+/// image 2: KITTI scores only what the camera sees.
+pub fn kitti_object(
+    calib: &Calib,
+    frame: u32,
+    base_from_map: &Pose,
+    id: u64,
+    class: ObjectClass,
+    bbox: &Box3,
+    score: f64,
+) -> Option<KittiObject> {
+    let cam = calib.base_box_to_cam(&bbox.transformed(base_from_map));
+    let bbox2d = calib.project_to_image(&cam)?;
+    Some(KittiObject {
+        frame,
+        track_id: i64::try_from(id).ok(),
+        kind: KittiType::from_class(class),
+        truncated: 0.0,
+        occluded: 0,
+        alpha: wrap_angle(cam.ry - cam.x.atan2(cam.z)),
+        bbox2d,
+        cam,
+        score: Some(score),
+    })
+}
+
 /// Tracks one loaded sequence and returns the tracks as KITTI result objects (camera frame).
 ///
 /// Track boxes that do not project into image 2 are left out: KITTI scores only what the
@@ -129,25 +167,17 @@ pub fn track_sequence(seq: &Sequence, cfg: &TrackerConfig) -> Result<Vec<KittiOb
         let sensor = Point3::from(pose.translation.vector);
         let step = tracker.step_with_sensor(f as StampNs * FRAME_NS, Some(sensor), &dets);
         let base_from_map = pose.inverse();
-        for t in step.tracks {
-            let cam = seq
-                .calib
-                .base_box_to_cam(&t.bbox.transformed(&base_from_map));
-            let Some(bbox2d) = seq.calib.project_to_image(&cam) else {
-                continue;
-            };
-            out.push(KittiObject {
+        out.extend(step.tracks.iter().filter_map(|t| {
+            kitti_object(
+                &seq.calib,
                 frame,
-                track_id: i64::try_from(t.id).ok(),
-                kind: KittiType::from_class(t.class),
-                truncated: 0.0,
-                occluded: 0,
-                alpha: wrap_angle(cam.ry - cam.x.atan2(cam.z)),
-                bbox2d,
-                cam,
-                score: Some(t.score),
-            });
-        }
+                &base_from_map,
+                t.id,
+                t.class,
+                &t.bbox,
+                t.score,
+            )
+        }));
     }
     let stats = tracker.stats();
     if stats.dropped_invalid > 0 || stats.time_resets > 0 {

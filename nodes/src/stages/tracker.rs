@@ -146,11 +146,24 @@ impl TrackerStage {
         self.release(true)
     }
 
+    /// The `map <- base` pose of a frame stamped `stamp` that the stage has released: the one
+    /// its tracks were computed with, while the transforms around it are still buffered, and
+    /// otherwise the last known pose. What writes tracks back into a sensor frame needs it.
+    pub fn map_from_base_at(&self, stamp: StampNs) -> Option<Pose> {
+        match self.lookup_stamp(stamp) {
+            Lookup::Found(p, _) => Some(p),
+            Lookup::NotYet => self.last_pose,
+        }
+    }
+
     fn lookup(&self, frame: &DetectionFrame) -> Lookup {
         if frame.frame_id.trim_start_matches('/') == self.cfg.map_frame {
             return Lookup::Found(Pose::identity(), "in_map");
         }
-        let s = frame.stamp;
+        self.lookup_stamp(frame.stamp)
+    }
+
+    fn lookup_stamp(&self, s: StampNs) -> Lookup {
         if let Some(p) = self.tf.get(&s) {
             return Lookup::Found(*p, "pose_exact");
         }
