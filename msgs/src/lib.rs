@@ -4,7 +4,10 @@
 //! # Layout
 //!
 //! - `msgs/msg/<package>/<Type>.msg` — the single source of truth: upstream ROS 2 definitions
-//!   (copied verbatim from `shared/ros_msgs`; licences in `msgs/licenses/`).
+//!   (copied verbatim from `shared/ros_msgs`; licences in `msgs/licenses/`). `sensor_msgs`
+//!   (CameraInfo, RegionOfInterest), which `shared/ros_msgs` lacks, has the upstream fields with
+//!   shortened comments; `tests/rosbags_interop.rs` checks its encoding and RIHS01 hash against
+//!   rosbags' own definitions.
 //! - `msgs/build/` — our own small generator (`build.rs`): `parse.rs` reads `.msg` files,
 //!   `definition.rs` builds the rosbag2 schema text, `hash.rs` the RIHS01 hash, and
 //!   `emit.rs` writes `$OUT_DIR/generated.rs`, included below.

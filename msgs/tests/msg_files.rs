@@ -1,5 +1,5 @@
 //! The generated types mirror the `.msg` files exactly, and the `.msg` files are verbatim
-//! copies of the upstream definitions in `shared/ros_msgs`.
+//! copies of the upstream definitions in `shared/ros_msgs` where it has them.
 //!
 //! The `.msg` reading here is deliberately independent of the build-script parser.
 
