@@ -593,6 +593,29 @@ mod tests {
     }
 
     #[test]
+    fn the_original_ab3dmot_file_has_the_papers_values() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/tracker/ab3dmot_original.toml");
+        let cfg = TrackerConfig::from_file(&path).unwrap();
+        let car = cfg.class(ObjectClass::Car);
+        assert_eq!(
+            (car.matcher, car.metric),
+            (Matcher::Hungarian, Metric::Giou3d)
+        );
+        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 3, 2));
+        let ped = cfg.class(ObjectClass::Pedestrian);
+        assert_eq!((ped.matcher, ped.metric), (Matcher::Greedy, Metric::Giou3d));
+        assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 4));
+        for c in [car, ped] {
+            // Every live track output (v2), no score shaping, no second stage.
+            assert_eq!(c.max_coast_output, c.max_age - 1);
+            assert_eq!((c.hit_score_gain, c.range_score_gain), (0.0, 0.0));
+            assert_eq!((c.second_stage_distance_m, c.coast_min_hits), (0.0, 0));
+            assert_eq!(c.score, ScoreMode::Last);
+        }
+    }
+
+    #[test]
     fn a_base_is_overridden_only_where_the_file_says() {
         let ab = TrackerConfig::ab3dmot().unwrap();
         let rcnn = TrackerConfig::ab3dmot_pointrcnn().unwrap();
