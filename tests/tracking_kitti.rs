@@ -231,6 +231,17 @@ fn bag_mode_kitti_out_gives_the_kitti_mode_results() {
         &path("k2"),
     ]);
     assert!(err.contains("does not end"), "{err}");
+    let err = fail(&[
+        "track",
+        "--all",
+        &path("bags/kitti_0005"),
+        &path("bags/kitti_0005"),
+        "--out",
+        &path("t3"),
+        "--kitti-out",
+        &path("k3"),
+    ]);
+    assert!(err.contains("same KITTI result file"), "{err}");
 }
 
 /// Copies `/ground_truth` of `src` to `/tracks` of a new bag `dst`: every 10th frame, cars with

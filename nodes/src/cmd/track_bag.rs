@@ -284,6 +284,19 @@ pub fn run(
         );
         return Ok(());
     }
+    if kitti_out.is_some() {
+        // One result file per sequence: two bags of the same number would overwrite each other.
+        let mut seen = BTreeMap::new();
+        for bag in bags {
+            if let Some(other) = seen.insert(sequence_of(bag)?, bag) {
+                bail!(
+                    "{} and {} would both write the same KITTI result file",
+                    other.display(),
+                    bag.display()
+                );
+            }
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bar = ProgressBar::new(bags.len() as u64);
     bar.set_style(
