@@ -28,8 +28,6 @@ pub enum ConvertError {
     NoClass,
     #[error("invalid box: {0}")]
     BadBox(#[from] ppt_geometry::GeometryError),
-    #[error("camera_info has no projection matrix (P is all zeros)")]
-    NoProjection,
 }
 
 /// `sensor_msgs/CameraInfo` of a rectified camera with projection `p` (3x4) and image size: K is
@@ -60,15 +58,11 @@ pub fn camera_info_msg(
     msg
 }
 
-/// The projection matrix P of a `sensor_msgs/CameraInfo` (rectified camera frame to pixels).
-pub fn projection_of(msg: &CameraInfo) -> Result<Matrix3x4<f64>, ConvertError> {
-    if !msg.p.iter().all(|v| v.is_finite()) {
-        return Err(ConvertError::NonFinite("camera_info P"));
-    }
-    if msg.p.iter().all(|v| *v == 0.0) {
-        return Err(ConvertError::NoProjection);
-    }
-    Ok(Matrix3x4::from_row_slice(&msg.p))
+/// The projection matrix P of a `sensor_msgs/CameraInfo` (rectified camera frame to pixels), or
+/// `None` when it is unusable: a non-finite entry, or all zeros (an uncalibrated camera).
+pub fn projection_of(msg: &CameraInfo) -> Option<Matrix3x4<f64>> {
+    let usable = msg.p.iter().all(|v| v.is_finite()) && msg.p.iter().any(|v| *v != 0.0);
+    usable.then(|| Matrix3x4::from_row_slice(&msg.p))
 }
 
 /// Nanoseconds to `builtin_interfaces/Time` (floor seconds, non-negative nanoseconds).

@@ -31,7 +31,10 @@ pub enum ConfigError {
         source: Box<toml::de::Error>,
     },
     /// A name (a file's `base`, or [`TrackerConfig::builtin`]'s) names no shipped configuration.
-    #[error("{origin}: unknown tracker config {name:?} (shipped: {})", BUILTIN_NAMES.join(", "))]
+    #[error(
+        "{origin}: unknown tracker config {name:?} (shipped: {})",
+        builtin_names()
+    )]
     UnknownBuiltin {
         /// File name, `<string>` or `builtin`.
         origin: String,
@@ -316,17 +319,21 @@ pub const CENTERPOINT_TOML: &str = include_str!("../../../configs/tracker/center
 pub const AB3DMOT_POINTRCNN_TOML: &str =
     include_str!("../../../configs/tracker/ab3dmot_pointrcnn.toml");
 
-/// Names of the shipped configurations, usable as a file's `base`.
-pub const BUILTIN_NAMES: [&str; 3] = ["ab3dmot", "centerpoint", "ab3dmot_pointrcnn"];
+/// The shipped configurations by name (usable as a file's `base`), with their TOML text.
+pub const BUILTINS: [(&str, &str); 3] = [
+    ("ab3dmot", AB3DMOT_TOML),
+    ("centerpoint", CENTERPOINT_TOML),
+    ("ab3dmot_pointrcnn", AB3DMOT_POINTRCNN_TOML),
+];
 
 /// The TOML text of a shipped configuration.
 fn builtin_toml(name: &str) -> Option<&'static str> {
-    match name {
-        "ab3dmot" => Some(AB3DMOT_TOML),
-        "centerpoint" => Some(CENTERPOINT_TOML),
-        "ab3dmot_pointrcnn" => Some(AB3DMOT_POINTRCNN_TOML),
-        _ => None,
-    }
+    BUILTINS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
+/// The shipped names, comma-separated, for error messages.
+fn builtin_names() -> String {
+    BUILTINS.map(|(n, _)| n).join(", ")
 }
 
 /// Merges `over` into `base`: tables merge key by key, recursively; any other value replaces.
@@ -345,7 +352,7 @@ impl TrackerConfig {
     /// Parses and validates a TOML configuration; `origin` names it in errors.
     ///
     /// A top-level `base = "NAME"` starts from the shipped configuration NAME (see
-    /// [`BUILTIN_NAMES`]) and overrides only the keys the text sets, so that a variant states
+    /// [`BUILTINS`]) and overrides only the keys the text sets, so that a variant states
     /// what it changes instead of copying the whole file.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let parse_error = |e| ConfigError::Parse {
@@ -402,7 +409,7 @@ impl TrackerConfig {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
-    /// The shipped configuration `name` (one of [`BUILTIN_NAMES`]).
+    /// The shipped configuration `name` (one of [`BUILTINS`]).
     pub fn builtin(name: &str) -> Result<Self, ConfigError> {
         let text = builtin_toml(name).ok_or_else(|| ConfigError::UnknownBuiltin {
             origin: "builtin".into(),

@@ -106,7 +106,12 @@ impl KittiResults {
             })?;
         let cam_to_base = pose_of_transform(&cam_to_base.transform)
             .with_context(|| format!("{}: {base_frame} -> {frame}", bag.display()))?;
-        let p = projection_of(&camera).with_context(|| format!("{}", bag.display()))?;
+        let p = projection_of(&camera).with_context(|| {
+            format!(
+                "{}: {CAMERA_INFO_TOPIC} has no usable projection P (non-finite or all zeros)",
+                bag.display()
+            )
+        })?;
         Ok(Self {
             seq: sequence_of(bag)?,
             calib: Calib::from_parts(cam_to_base, p),
@@ -157,15 +162,8 @@ fn sequence_of(bag: &Path) -> Result<u32> {
         .file_stem()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let digits: String = name
-        .chars()
-        .rev()
-        .take_while(char::is_ascii_digit)
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-        .collect();
-    digits.parse().map_err(|_| {
+    let stem = name.trim_end_matches(|c: char| c.is_ascii_digit());
+    name[stem.len()..].parse().map_err(|_| {
         anyhow::anyhow!(
             "{}: --kitti-out names result files by sequence, and this bag's name does not end \
              in its number (e.g. kitti_0003)",

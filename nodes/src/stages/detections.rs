@@ -108,7 +108,6 @@ pub fn reason_of(e: &ConvertError) -> &'static str {
         ConvertError::NoClass => "no_class",
         ConvertError::BadBox(ppt_geometry::GeometryError::NonFinite) => "non_finite",
         ConvertError::BadBox(ppt_geometry::GeometryError::NonPositiveSize) => "zero_size",
-        ConvertError::NoProjection => "no_projection",
     }
 }
 
