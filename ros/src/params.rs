@@ -18,16 +18,20 @@ pub struct ParamDecl {
     /// Default value; fixes the type.
     pub default: ParameterValue,
     /// What it does (shown by `ppt node NAME --help-params`).
-    pub description: &'static str,
+    pub description: String,
 }
 
 impl ParamDecl {
     /// A declaration.
-    pub fn new(name: &'static str, default: ParameterValue, description: &'static str) -> Self {
+    pub fn new(
+        name: &'static str,
+        default: ParameterValue,
+        description: impl Into<String>,
+    ) -> Self {
         Self {
             name,
             default,
-            description,
+            description: description.into(),
         }
     }
 }

@@ -1,5 +1,5 @@
 //! Interoperability with the independent Python `rosbags` library, both directions.
-//! Needs a Python with `rosbags` (see tests/python-requirements.txt) at `$PPT_PYTHON` or
+//! Needs a Python with `rosbags` (see testkit/python/requirements.txt) at `$PPT_PYTHON` or
 //! `<workspace>/.venv/bin/python`; skips with a message when absent, fails when `CI` is set.
 
 mod common;
@@ -12,7 +12,7 @@ use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
 use serde_json::Value;
 
 fn run_script(python: &PathBuf, script: &str, arg: &std::path::Path) -> Value {
-    let script = workspace_root().join("tests/interop").join(script);
+    let script = ppt_testkit::interop_script(script);
     let out = Command::new(python).arg(&script).arg(arg).output().unwrap();
     assert!(
         out.status.success(),

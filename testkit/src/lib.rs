@@ -17,6 +17,11 @@ pub fn required() -> bool {
     std::env::var_os("CI").is_some()
 }
 
+/// A Python script of the interop tests (`testkit/python/NAME`), shared by every crate's tests.
+pub fn interop_script(name: &str) -> PathBuf {
+    workspace_root().join("testkit/python").join(name)
+}
+
 /// Skips (prints why and returns `None`) or, under CI, fails.
 fn skip<T>(why: String) -> Option<T> {
     assert!(!required(), "{why} (CI is set, so this is a failure)");
@@ -25,7 +30,7 @@ fn skip<T>(why: String) -> Option<T> {
 }
 
 /// The Python interpreter of the interop tests, `$PPT_PYTHON` or `<root>/.venv/bin/python`
-/// (`scripts/test` creates it from `tests/python-requirements*.txt`), provided it can import
+/// (`scripts/test` creates it from `testkit/python/requirements*.txt`), provided it can import
 /// every module of `modules`. Otherwise the test is skipped with a message, or fails under CI.
 pub fn interop_python(modules: &[&str]) -> Option<PathBuf> {
     let candidate = std::env::var_os("PPT_PYTHON")
@@ -45,7 +50,7 @@ pub fn interop_python(modules: &[&str]) -> Option<PathBuf> {
             .is_ok_and(|s| s.success());
         if !ok {
             return skip(format!(
-                "{} cannot `{imports}` (see tests/python-requirements*.txt)",
+                "{} cannot `{imports}` (see testkit/python/requirements*.txt)",
                 candidate.display()
             ));
         }

@@ -9,6 +9,7 @@ mod import_table;
 mod kitti;
 mod manifest;
 mod parquet_io;
+mod shards;
 mod store;
 mod track;
 
@@ -18,5 +19,6 @@ pub use import_table::{parse_table, ColumnSpec, TableColumn, TableImportOptions}
 pub use kitti::{kitti_objects_to_tracks, KittiTrackSource};
 pub use manifest::{sha256_file, Manifest, Provenance, SCHEMA_VERSION};
 pub use parquet_io::{read_parquet, write_parquet};
+pub use shards::{ShardWriter, SHARD_PREFIX};
 pub use store::{read_dataset, read_datasets, write_dataset, MANIFEST_FILE, TABLE_FILE};
 pub use track::{fill_velocities, State, Track, TrajectoryTable};

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use nalgebra::Point3;
 use ppt_dataset::{kitti_objects_to_tracks, KittiTrackSource, Track, TrajectoryTable};
-use ppt_geometry::{Detection, StampNs};
+use ppt_geometry::StampNs;
 use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS};
 use ppt_tracking::{Tracker, TrackerConfig};
 
@@ -33,26 +33,12 @@ pub fn track_pointrcnn(
         detail: e.to_string(),
     })?;
     let mut tracks: BTreeMap<u64, Track> = BTreeMap::new();
-    let mut next = 0usize;
-    for (f, pose) in seq.poses.iter().enumerate() {
-        let frame = u32::try_from(f).unwrap_or(u32::MAX);
-        let mut dets = Vec::new();
-        while let Some(o) = seq.detections.get(next).filter(|o| o.frame <= frame) {
-            next += 1;
-            if o.frame != frame {
-                continue;
-            }
-            if let (Some(class), Some(score)) = (o.kind.object_class(), o.score) {
-                dets.push(Detection {
-                    bbox: seq.calib.cam_box_to_base(&o.cam).transformed(pose),
-                    class,
-                    score,
-                });
-            }
-        }
-        let stamp = f as StampNs * FRAME_PERIOD_NS;
-        let sensor = Point3::from(pose.translation.vector);
-        for t in tracker.step_with_sensor(stamp, Some(sensor), &dets).tracks {
+    for f in seq.map_frames() {
+        let sensor = Point3::from(f.pose.translation.vector);
+        for t in tracker
+            .step_with_sensor(f.stamp, Some(sensor), &f.detections)
+            .tracks
+        {
             tracks
                 .entry(t.id)
                 .or_insert_with(|| Track {
@@ -63,7 +49,7 @@ pub fn track_pointrcnn(
                     states: Vec::new(),
                 })
                 .states
-                .push(output_state(stamp, &t));
+                .push(output_state(f.stamp, &t));
         }
     }
     Ok(TrajectoryTable {

@@ -23,6 +23,18 @@ pub struct CamBox {
     pub ry: f64,
 }
 
+impl CamBox {
+    /// The box as an upright box in a rigidly rotated copy of the camera frame (x = z_cam,
+    /// y = -x_cam, z = -y_cam): overlaps are exactly the devkit's, no calibration needed.
+    pub fn upright_box(&self) -> Box3 {
+        Box3::new(
+            Point3::new(self.z, -self.x, -(self.y - self.h / 2.0)),
+            Vector3::new(self.l, self.w, self.h),
+            wrap_angle(-self.ry - std::f64::consts::FRAC_PI_2),
+        )
+    }
+}
+
 /// The calibration of one sequence, reduced to what the pipeline needs: the pose of the rectified
 /// camera in `base_link` and the projection matrix of the left colour camera.
 #[derive(Debug, Clone, PartialEq)]

@@ -22,7 +22,7 @@ pub use objects::{
     parse_detections, parse_tracking_file, write_tracking_results, KittiObject, KittiType,
 };
 pub use oxts::{parse_oxts, poses_from_oxts, OxtsRecord};
-pub use sequence::{KittiRoot, Sequence, LABELED_SEQUENCES};
+pub use sequence::{KittiRoot, MapFrame, Sequence, LABELED_SEQUENCES};
 
 /// Frame interval of KITTI recordings (10 Hz), in nanoseconds.
 pub const FRAME_PERIOD_NS: i64 = 100_000_000;

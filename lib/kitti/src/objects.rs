@@ -1,9 +1,9 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use ppt_geometry::{wrap_angle, ObjectClass};
+use ppt_geometry::{wrap_angle, Box3, ObjectClass, Pose};
 
-use crate::calib::CamBox;
+use crate::calib::{Calib, CamBox};
 use crate::error::{parse_numbers, read_file, KittiError, Parsed, SkippedLine};
 
 /// The object types of KITTI labels and results.
@@ -93,6 +93,35 @@ pub struct KittiObject {
     pub cam: CamBox,
     /// Detector or tracker score; `None` for human labels.
     pub score: Option<f64>,
+}
+
+impl KittiObject {
+    /// A map-frame track box as a KITTI tracking result of `frame`, in the camera frame of that
+    /// frame (`base_from_map` is the inverse ego pose), or `None` when the box does not project
+    /// into image 2: KITTI scores only what the camera sees.
+    pub fn from_map_box(
+        calib: &Calib,
+        frame: u32,
+        base_from_map: &Pose,
+        id: u64,
+        class: ObjectClass,
+        bbox: &Box3,
+        score: f64,
+    ) -> Option<Self> {
+        let cam = calib.base_box_to_cam(&bbox.transformed(base_from_map));
+        let bbox2d = calib.project_to_image(&cam)?;
+        Some(Self {
+            frame,
+            track_id: i64::try_from(id).ok(),
+            kind: KittiType::from_class(class),
+            truncated: 0.0,
+            occluded: 0,
+            alpha: wrap_angle(cam.ry - cam.x.atan2(cam.z)),
+            bbox2d,
+            cam,
+            score: Some(score),
+        })
+    }
 }
 
 fn skipped(path: &Path, line: usize, reason: impl Into<String>) -> SkippedLine {

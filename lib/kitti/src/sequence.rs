@@ -1,6 +1,6 @@
 use std::path::{Path, PathBuf};
 
-use ppt_geometry::Pose;
+use ppt_geometry::{Detection, Pose, StampNs};
 
 use crate::calib::Calib;
 use crate::error::{KittiError, SkippedLine};
@@ -35,10 +35,52 @@ pub struct Sequence {
     pub skipped: Vec<SkippedLine>,
 }
 
+/// One frame of a sequence as a tracker takes it: the scored detections of every class the
+/// pipeline knows, in the `map` frame, with the ego pose and a stamp at KITTI's 10 Hz.
+#[derive(Debug, Clone)]
+pub struct MapFrame<'a> {
+    /// Frame index.
+    pub frame: u32,
+    /// `frame * FRAME_PERIOD_NS` (sequences carry no absolute times).
+    pub stamp: StampNs,
+    /// `map <- base_link` of the frame.
+    pub pose: &'a Pose,
+    /// Detections of the frame in `map`; those without a pipeline class or a score are left out.
+    pub detections: Vec<Detection>,
+}
+
 impl Sequence {
     /// Number of frames (one per oxts line).
     pub fn num_frames(&self) -> usize {
         self.poses.len()
+    }
+
+    /// The frames of the sequence in order, one per ego pose, each with its detections moved
+    /// from the camera into the `map` frame. Detections of frames without a pose are left out.
+    pub fn map_frames(&self) -> impl Iterator<Item = MapFrame<'_>> + '_ {
+        let mut next = 0usize;
+        (0u32..).zip(&self.poses).map(move |(frame, pose)| {
+            let mut detections = Vec::new();
+            while let Some(o) = self.detections.get(next).filter(|o| o.frame <= frame) {
+                next += 1;
+                if o.frame != frame {
+                    continue;
+                }
+                if let (Some(class), Some(score)) = (o.kind.object_class(), o.score) {
+                    detections.push(Detection {
+                        bbox: self.calib.cam_box_to_base(&o.cam).transformed(pose),
+                        class,
+                        score,
+                    });
+                }
+            }
+            MapFrame {
+                frame,
+                stamp: StampNs::from(frame) * crate::FRAME_PERIOD_NS,
+                pose,
+                detections,
+            }
+        })
     }
 }
 

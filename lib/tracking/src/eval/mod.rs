@@ -6,6 +6,7 @@
 
 mod amota;
 mod clear;
+pub mod devkit;
 mod hota;
 mod kitti;
 mod mot;

@@ -1,0 +1,212 @@
+//! `ppt play BAG`: publishes a bag's topics on DDS with their original timing (scaled by
+//! `--rate`), optionally `/clock` (rosgraph_msgs/Clock) for nodes with `use_sim_time`, with
+//! the recorded QoS (transient local for latched topics such as `/tf_static`, reliable
+//! keep-last otherwise). Payloads go out exactly as stored, undecoded.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use ppt_msgs::rosgraph_msgs::Clock;
+use ppt_msgs::RosMessage;
+use ppt_ros::raw::RawCdr;
+use ppt_ros::{qos, RawPublisher, RosArgs, RosEnv, RosNode};
+use ppt_rosbag::BagReader;
+
+use ppt_pipeline::convert::time_msg;
+
+/// Arguments of `ppt play`.
+#[derive(Args)]
+pub struct PlayArgs {
+    /// Bag directory (or .mcap file).
+    pub bag: PathBuf,
+    /// Playback speed factor (2 = twice as fast).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Start again from the beginning when the bag ends (until SIGINT/SIGTERM).
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Publish the log time on /clock before each message time step.
+    #[arg(long)]
+    pub clock: bool,
+    /// Topics to play (comma-separated); default: all topics of known types.
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// Before playing, wait until every played topic has at least this many subscribers.
+    #[arg(long, default_value_t = 0)]
+    pub wait_subscribers: usize,
+    /// Give up waiting for subscribers after this many seconds.
+    #[arg(long, default_value_t = 30.0)]
+    pub wait_timeout: f64,
+    /// Seconds to wait after the subscribers matched (lets the rest of the graph match too).
+    #[arg(long, default_value_t = 0.0)]
+    pub start_delay: f64,
+    /// Seconds to stay up after the last message (after acknowledgments), so late
+    /// retransmissions can still be answered before the writers go away.
+    #[arg(long, default_value_t = 1.0)]
+    pub linger: f64,
+    /// ROS arguments (--ros-args ...), e.g. remaps of the played topics.
+    #[arg(last = true, allow_hyphen_values = true)]
+    pub ros_args: Vec<String>,
+}
+
+struct Played {
+    name: String,
+    publisher: RawPublisher,
+}
+
+impl PlayArgs {
+    /// Plays the bag.
+    pub fn run(self) -> Result<()> {
+        anyhow::ensure!(
+            self.rate.is_finite() && self.rate > 0.0,
+            "--rate must be a positive number"
+        );
+        let reader = BagReader::open(&self.bag)
+            .with_context(|| format!("opening {}", self.bag.display()))?;
+        let mut ros_args = vec!["--ros-args".to_string()];
+        ros_args.extend(self.ros_args.iter().cloned());
+        let args = RosArgs::parse(ros_args)?;
+        let env = RosEnv::from_env()?;
+        let mut node = RosNode::new("ppt_play", &[], &args, &env)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
+            .context("installing the SIGINT/SIGTERM handler")?;
+
+        let mut played = Vec::new();
+        for t in reader.topics() {
+            if !self.topics.is_empty() && !self.topics.contains(&t.name) {
+                continue;
+            }
+            let Some(info) = ppt_msgs::registry::lookup(&t.ros_type) else {
+                node.warn(&format!("skipping {}: unknown type {}", t.name, t.ros_type));
+                continue;
+            };
+            let q = if qos::is_latched_yaml(&t.offered_qos_profiles) {
+                qos::latched(node.depth())
+            } else {
+                qos::reliable(node.depth())
+            };
+            let publisher = node.raw_publisher(&t.name, info, &q)?;
+            played.push(Played {
+                name: t.name.clone(),
+                publisher,
+            });
+        }
+        for wanted in &self.topics {
+            if !played.iter().any(|p| &p.name == wanted) {
+                bail!("topic {wanted} is not in {}", self.bag.display());
+            }
+        }
+        let clock = if self.clock {
+            Some(node.raw_publisher("/clock", Clock::INFO, &qos::reliable(10))?)
+        } else {
+            None
+        };
+        self.wait_for_subscribers(&played, &stop)?;
+        let names: Vec<&str> = played.iter().map(|p| p.name.as_str()).collect();
+        let mut total = 0u64;
+        loop {
+            total += self.play_once(&mut node, &reader, &played, &names, clock.as_ref(), &stop)?;
+            if !self.repeat || stop.load(Ordering::SeqCst) {
+                break;
+            }
+        }
+        for p in played.iter().map(|p| &p.publisher).chain(clock.as_ref()) {
+            if !p.wait_for_acks(Duration::from_secs(5)) {
+                node.warn(&format!(
+                    "{}: not every subscriber acknowledged the last messages",
+                    p.topic()
+                ));
+            }
+        }
+        if self.linger > 0.0 && self.linger.is_finite() {
+            std::thread::sleep(Duration::from_secs_f64(self.linger));
+        }
+        node.log_diagnostics("");
+        node.info(&format!("played {total} messages"));
+        Ok(())
+    }
+
+    fn wait_for_subscribers(&self, played: &[Played], stop: &AtomicBool) -> Result<()> {
+        if self.wait_subscribers > 0 {
+            let start = Instant::now();
+            loop {
+                let missing: Vec<&str> = played
+                    .iter()
+                    .filter(|p| p.publisher.matched() < self.wait_subscribers)
+                    .map(|p| p.name.as_str())
+                    .collect();
+                if missing.is_empty() {
+                    break;
+                }
+                if stop.load(Ordering::SeqCst) {
+                    bail!("interrupted while waiting for subscribers");
+                }
+                if start.elapsed().as_secs_f64() > self.wait_timeout {
+                    bail!(
+                        "fewer than {} subscribers on {} after {} s",
+                        self.wait_subscribers,
+                        missing.join(", "),
+                        self.wait_timeout
+                    );
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        if self.start_delay > 0.0 && self.start_delay.is_finite() {
+            std::thread::sleep(Duration::from_secs_f64(self.start_delay));
+        }
+        Ok(())
+    }
+
+    fn play_once(
+        &self,
+        node: &mut RosNode,
+        reader: &BagReader,
+        played: &[Played],
+        names: &[&str],
+        clock: Option<&RawPublisher>,
+        stop: &AtomicBool,
+    ) -> Result<u64> {
+        let start = Instant::now();
+        let mut first: Option<u64> = None;
+        let mut last_clock: Option<u64> = None;
+        let mut n = 0u64;
+        for raw in reader.messages(names) {
+            let raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
+            if stop.load(Ordering::SeqCst) {
+                break;
+            }
+            let t0 = *first.get_or_insert(raw.log_time_ns);
+            let offset = Duration::from_secs_f64(
+                raw.log_time_ns.saturating_sub(t0) as f64 * 1e-9 / self.rate,
+            );
+            if let Some(wait) = offset.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+            if let Some(c) = clock {
+                if last_clock != Some(raw.log_time_ns) {
+                    last_clock = Some(raw.log_time_ns);
+                    let stamp = i64::try_from(raw.log_time_ns).unwrap_or(i64::MAX);
+                    let msg = Clock {
+                        clock: time_msg(stamp),
+                    };
+                    let bytes = ppt_msgs::cdr::to_bytes(&msg)?;
+                    node.publish_raw(c, RawCdr(bytes))?;
+                }
+            }
+            let Some(p) = played.iter().find(|p| *p.name == *raw.topic) else {
+                continue;
+            };
+            node.publish_raw(&p.publisher, RawCdr(raw.data))?;
+            n += 1;
+            node.tick("");
+        }
+        Ok(n)
+    }
+}

@@ -1,0 +1,318 @@
+//! `ppt track BAG --out DIR` (bag mode): replays `/detections` and `/tf` of a bag in log-time
+//! order through the same `detections` and `tracker` stages as `ppt node`, and writes the
+//! tracks as `/tracks` (autoware TrackedObjects in `map`) into a new bag. `--all BAGS...` runs
+//! bags in parallel, one output bag per input under `--out`. `--kitti-out DIR` also writes each
+//! bag's tracks in KITTI tracking result format, back in the camera frame of each frame, as
+//! `DIR/NNNN.txt` (NNNN from the bag's name, e.g. `kitti_0003`), projected with the bag's
+//! `/camera_info` and its `/tf_static` base_link -> camera transform.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use ppt_geometry::{Pose, StampNs};
+use ppt_kitti::{write_tracking_results, Calib, KittiObject};
+use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+use ppt_msgs::sensor_msgs::CameraInfo;
+use ppt_msgs::tf2_msgs::TFMessage;
+use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_rosbag::{BagReader, WriterOptions};
+use ppt_tracking::TrackerConfig;
+use rayon::prelude::*;
+
+use ppt_pipeline::bagio::{decode, TypedBagWriter};
+use ppt_pipeline::convert::{pose_of_transform, projection_of, stamp_of, tracked_state_of};
+use ppt_pipeline::names::{
+    CAMERA_INFO_TOPIC, DEFAULT_DETECTOR, DETECTIONS_TOPIC, TF_STATIC_TOPIC, TF_TOPIC, TRACKS_TOPIC,
+};
+use ppt_pipeline::{
+    DetectionFrame, DetectionsConfig, DetectionsStage, TrackerStage, TrackerStageConfig,
+};
+
+/// What one bag gave.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TrackBagSummary {
+    /// Frames of tracks written.
+    pub frames: u64,
+    /// Track boxes written over all frames.
+    pub boxes: u64,
+    /// Counters of both stages, `detections: ...; tracker: ...`.
+    pub counters: String,
+}
+
+/// KITTI result objects of one bag (`--kitti-out`), gathered as its tracks come out.
+struct KittiResults {
+    /// Sequence number, from the bag's name.
+    seq: u32,
+    /// The bag's camera.
+    calib: Calib,
+    /// Frame index (order in the bag) of each `/detections` stamp.
+    frames: BTreeMap<StampNs, u32>,
+    objects: Vec<KittiObject>,
+}
+
+impl KittiResults {
+    /// Reads what projecting needs from `bag`: `/camera_info` and `/tf_static`.
+    fn open(bag: &Path, reader: &BagReader, base_frame: &str) -> Result<Self> {
+        let mut camera: Option<CameraInfo> = None;
+        let mut statics = Vec::new();
+        for raw in reader.messages(&[CAMERA_INFO_TOPIC, TF_STATIC_TOPIC]) {
+            let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
+            if &*raw.topic == CAMERA_INFO_TOPIC {
+                camera.get_or_insert(decode::<CameraInfo>(&raw)?);
+            } else {
+                statics.extend(decode::<TFMessage>(&raw)?.transforms);
+            }
+        }
+        let camera = camera.with_context(|| {
+            format!(
+                "{}: no {CAMERA_INFO_TOPIC}: --kitti-out needs the camera's projection \
+                 (`ppt import kitti` bags have it)",
+                bag.display()
+            )
+        })?;
+        let frame = camera.header.frame_id.trim_start_matches('/');
+        let cam_to_base = statics
+            .iter()
+            .find(|t| {
+                t.header.frame_id.trim_start_matches('/') == base_frame
+                    && t.child_frame_id.trim_start_matches('/') == frame
+            })
+            .with_context(|| {
+                format!(
+                    "{}: no {base_frame} -> {frame} transform on {TF_STATIC_TOPIC}",
+                    bag.display()
+                )
+            })?;
+        let cam_to_base = pose_of_transform(&cam_to_base.transform)
+            .with_context(|| format!("{}: {base_frame} -> {frame}", bag.display()))?;
+        let p = projection_of(&camera).with_context(|| {
+            format!(
+                "{}: {CAMERA_INFO_TOPIC} has no usable projection P (non-finite or all zeros)",
+                bag.display()
+            )
+        })?;
+        Ok(Self {
+            seq: sequence_of(bag)?,
+            calib: Calib::from_parts(cam_to_base, p),
+            frames: BTreeMap::new(),
+            objects: Vec::new(),
+        })
+    }
+
+    /// Numbers a `/detections` frame: KITTI frames are the bag's detection messages in order.
+    fn frame_seen(&mut self, stamp: StampNs) {
+        let next = u32::try_from(self.frames.len()).unwrap_or(u32::MAX);
+        self.frames.entry(stamp).or_insert(next);
+    }
+
+    /// Adds the tracks of one frame, computed with the ego pose `map_from_base`.
+    fn add(&mut self, tracks: &TrackedObjects, map_from_base: &Pose) {
+        let Some(&frame) = self.frames.get(&stamp_of(&tracks.header.stamp)) else {
+            return;
+        };
+        let base_from_map = map_from_base.inverse();
+        self.objects.extend(tracks.objects.iter().filter_map(|o| {
+            let s = tracked_state_of(o).ok()?;
+            KittiObject::from_map_box(
+                &self.calib,
+                frame,
+                &base_from_map,
+                s.id,
+                s.class,
+                &s.bbox,
+                s.score,
+            )
+        }));
+    }
+
+    /// Writes `dir/NNNN.txt`.
+    fn write(&self, dir: &Path) -> Result<PathBuf> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join(format!("{:04}.txt", self.seq));
+        std::fs::write(&path, write_tracking_results(&self.objects))
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+}
+
+/// The KITTI sequence number of a bag: the digits its name ends with (`kitti_0003` -> 3).
+fn sequence_of(bag: &Path) -> Result<u32> {
+    let name = bag
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.trim_end_matches(|c: char| c.is_ascii_digit());
+    name[stem.len()..].parse().map_err(|_| {
+        anyhow::anyhow!(
+            "{}: --kitti-out names result files by sequence, and this bag's name does not end \
+             in its number (e.g. kitti_0003)",
+            bag.display()
+        )
+    })
+}
+
+/// Tracks one bag into the bag directory `out`, and with `kitti_out` also into
+/// `kitti_out/NNNN.txt` (KITTI tracking results).
+pub fn track_bag(
+    bag: &Path,
+    out: &Path,
+    cfg: &TrackerConfig,
+    kitti_out: Option<&Path>,
+) -> Result<TrackBagSummary> {
+    let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
+    let stage_cfg = TrackerStageConfig::default();
+    let mut kitti = kitti_out
+        .map(|_| KittiResults::open(bag, &reader, &stage_cfg.base_frame))
+        .transpose()?;
+    let mut detections = DetectionsStage::new(DetectionsConfig::default());
+    let mut tracker = TrackerStage::new(cfg.clone(), stage_cfg)?;
+    let mut writer = TypedBagWriter::create(out, WriterOptions::default())?;
+    let mut summary = TrackBagSummary {
+        frames: 0,
+        boxes: 0,
+        counters: String::new(),
+    };
+    let mut write = |log_time: u64,
+                     tracks: Vec<TrackedObjects>,
+                     tracker: &TrackerStage,
+                     kitti: Option<&mut KittiResults>|
+     -> Result<()> {
+        let stamp = i64::try_from(log_time).context("log time overflows i64")?;
+        if let Some(k) = kitti {
+            for t in &tracks {
+                if let Some(pose) = tracker.map_from_base_at(stamp_of(&t.header.stamp)) {
+                    k.add(t, &pose);
+                }
+            }
+        }
+        for t in tracks {
+            summary.frames += 1;
+            summary.boxes += t.objects.len() as u64;
+            writer.write(TRACKS_TOPIC, stamp, &t)?;
+        }
+        Ok(())
+    };
+    let mut last_time = 0u64;
+    for raw in reader.messages(&[DETECTIONS_TOPIC, TF_TOPIC]) {
+        let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
+        last_time = raw.log_time_ns;
+        let out = if &*raw.topic == TF_TOPIC {
+            tracker.handle_tf(&decode::<TFMessage>(&raw)?)
+        } else {
+            let msg = decode::<Detection3DArray>(&raw)?;
+            if let Some(k) = kitti.as_mut() {
+                k.frame_seen(stamp_of(&msg.header.stamp));
+            }
+            let now = i64::try_from(raw.log_time_ns).ok();
+            // Through the normalised message, exactly as `ppt node detections` hands frames
+            // to `ppt node tracker`, so offline and live tracks agree bit for bit.
+            detections
+                .handle_detection_array(DEFAULT_DETECTOR, &msg, now)
+                .into_iter()
+                .flat_map(|f| {
+                    tracker.handle_detections(DetectionFrame::from_msg(&f.detector, &f.to_msg()).0)
+                })
+                .collect()
+        };
+        for n in tracker.take_notices() {
+            tracing::warn!(bag = %bag.display(), "{n}");
+        }
+        write(raw.log_time_ns, out, &tracker, kitti.as_mut())?;
+    }
+    let rest = tracker.finish();
+    write(last_time, rest, &tracker, kitti.as_mut())?;
+    for n in tracker.take_notices() {
+        tracing::warn!(bag = %bag.display(), "{n}");
+    }
+    writer.finish()?;
+    if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
+        let path = k.write(dir)?;
+        tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());
+    }
+    summary.counters = format!(
+        "detections: {}; tracker: {}",
+        detections.counters(),
+        tracker.counters()
+    );
+    Ok(summary)
+}
+
+/// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`.
+pub fn run(
+    bags: &[PathBuf],
+    out: &Path,
+    config: Option<&Path>,
+    all: bool,
+    kitti_out: Option<&Path>,
+) -> Result<()> {
+    let cfg = ppt_pipeline::load_tracker_config(config)?;
+    if !all {
+        let [bag] = bags else {
+            bail!("ppt track takes one BAG (use --all for several)");
+        };
+        let s = track_bag(bag, out, &cfg, kitti_out)?;
+        println!(
+            "{}: {} frames, {} track boxes -> {} ({})",
+            bag.display(),
+            s.frames,
+            s.boxes,
+            out.display(),
+            s.counters
+        );
+        return Ok(());
+    }
+    if kitti_out.is_some() {
+        // One result file per sequence: two bags of the same number would overwrite each other.
+        let mut seen = BTreeMap::new();
+        for bag in bags {
+            if let Some(other) = seen.insert(sequence_of(bag)?, bag) {
+                bail!(
+                    "{} and {} would both write the same KITTI result file",
+                    other.display(),
+                    bag.display()
+                );
+            }
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let bar = ProgressBar::new(bags.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} bags {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let results: Vec<Result<(PathBuf, TrackBagSummary)>> = bags
+        .par_iter()
+        .map(|bag| {
+            let name = bag
+                .file_name()
+                .with_context(|| format!("{} has no file name", bag.display()))?;
+            let dest = out.join(name);
+            let r = track_bag(bag, &dest, &cfg, kitti_out).map(|s| (dest, s));
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut failed = 0usize;
+    for (bag, r) in bags.iter().zip(results) {
+        match r {
+            Ok((dest, s)) => println!(
+                "{}: {} frames, {} track boxes -> {}",
+                bag.display(),
+                s.frames,
+                s.boxes,
+                dest.display()
+            ),
+            Err(e) => {
+                failed += 1;
+                eprintln!("{}: {e:#}", bag.display());
+            }
+        }
+    }
+    if failed > 0 {
+        bail!("{failed} of {} bags failed", bags.len());
+    }
+    Ok(())
+}

@@ -1,0 +1,58 @@
+//! Helpers shared by the integration tests of the `ppt` binary: where the binary, the shared data and
+//! the interop Python live.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The workspace root (the folder holding `Cargo.toml` with `[workspace]`).
+pub fn workspace_root() -> PathBuf {
+    ppt_testkit::workspace_root()
+}
+
+/// `../shared/data/kitti` beside the workspace, or `None` (with a printed SKIP) where absent.
+pub fn kitti_data() -> Option<PathBuf> {
+    let path = workspace_root().join("../shared/data/kitti");
+    if path.join("oxts").is_dir() {
+        Some(path)
+    } else {
+        eprintln!("SKIP: KITTI data not found at {}", path.display());
+        None
+    }
+}
+
+/// The Python interpreter with the interop packages ([`ppt_testkit::interop_python`]).
+pub fn python() -> Option<PathBuf> {
+    ppt_testkit::interop_python(&[])
+}
+
+/// Runs the `ppt` binary with `args`, asserting success, and returns its output.
+pub fn ppt(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args(args)
+        .output()
+        .expect("run ppt");
+    assert!(
+        out.status.success(),
+        "ppt {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs a script of `testkit/python` with the interop Python, asserting success; returns stdout.
+pub fn interop_script(python: &Path, script: &str, args: &[&Path]) -> String {
+    let out = Command::new(python)
+        .arg(ppt_testkit::interop_script(script))
+        .args(args)
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{script} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8 output")
+}

@@ -1,0 +1,651 @@
+//! Multi-process pipeline over DDS: `ppt play` of a small `ppt sim` bag -> `ppt node
+//! detections` -> `ppt node tracker` -> `ppt node forecaster` and `ppt node recorder`, with
+//! `ppt node echo` recording `/tracks` and `/predictions`, each a separate process, all inside
+//! one `scripts/netns` loopback-only namespace.
+//!
+//! Checks: the live tracks, predictions and recorded dataset shards equal what `ppt run` writes
+//! for the same bag, stamp by stamp and row by row (reliable QoS is lossless); a node killed and
+//! restarted does not take its peers down; a recorder killed with SIGKILL mid-run leaves every
+//! committed shard readable and a restarted one carries on; malformed payloads are counted in
+//! the diagnostics line and dropped while the node keeps working.
+
+#[path = "dds_support.rs"]
+mod support;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
+use ppt_msgs::tf2_msgs::TFMessage;
+use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_msgs::RosMessage;
+use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
+use support::*;
+
+const NODES: &str = r#"
+$PPT node echo --ros-args -p output:=$T/live -p idle_timeout_s:=4.0 -p diagnostics_period_s:=1.0 >$T/echo.log 2>&1 &
+E=$!
+$PPT node tracker --ros-args -p diagnostics_period_s:=1.0 >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true -p diagnostics_period_s:=1.0 >$T/det.log 2>&1 &
+D=$!
+"#;
+
+fn sim(dir: &std::path::Path, seconds: &str) -> std::path::PathBuf {
+    let bag = dir.join("sim");
+    ppt_ok(&[
+        "sim",
+        "--scenario",
+        "highway",
+        "--seconds",
+        seconds,
+        "--seed",
+        "11",
+        "--detectors",
+        "pointrcnn_kitti",
+        "--out",
+        bag.to_str().unwrap_or_default(),
+    ]);
+    bag
+}
+
+/// Committed shards of a dataset folder, by name.
+fn shards(dataset: &Path) -> BTreeMap<String, ppt_dataset::TrajectoryTable> {
+    let mut out = BTreeMap::new();
+    for e in std::fs::read_dir(dataset).expect("listing the dataset") {
+        let e = e.unwrap();
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("shard_") {
+            let (_, table) = ppt_dataset::read_dataset(&e.path())
+                .unwrap_or_else(|err| panic!("committed shard {name} unreadable: {err}"));
+            out.insert(name, table);
+        }
+    }
+    out
+}
+
+/// Every decoded `/predictions` message of a bag, by stamp.
+fn predictions(bag: &Path) -> BTreeMap<i64, PredictedObjects> {
+    let reader = BagReader::open(bag).expect("opening predictions bag");
+    reader
+        .messages(&["/predictions"])
+        .map(|m| {
+            let m = m.expect("reading /predictions");
+            let p = ppt_msgs::cdr::from_bytes::<PredictedObjects>(&m.data)
+                .expect("decoding /predictions");
+            let s =
+                i64::from(p.header.stamp.sec) * 1_000_000_000 + i64::from(p.header.stamp.nanosec);
+            (s, p)
+        })
+        .collect()
+}
+
+/// The four stages plus an echo of `/tracks` and `/predictions`, recorder shards of 2 s. The
+/// forecaster forecasts every frame (`every_frame`), as `ppt run` does, even when a loaded
+/// machine delays it past the next frame.
+const PIPELINE: &str = r#"
+$PPT node echo --ros-args -p output:=$T/live -p idle_timeout_s:=4.0 -p diagnostics_period_s:=1.0 -p 'topics:=[/tracks, /predictions]' -p 'types:=[autoware_perception_msgs/msg/TrackedObjects, autoware_perception_msgs/msg/PredictedObjects]' >$T/echo.log 2>&1 &
+E=$!
+$PPT node recorder --ros-args -p output:=$T/live_dataset -p shard_seconds:=2.0 -p log:=sim -p diagnostics_period_s:=1.0 >$T/recorder.log 2>&1 &
+R=$!
+$PPT node forecaster --ros-args -p diagnostics_period_s:=1.0 -p every_frame:=true >$T/forecaster.log 2>&1 &
+F=$!
+$PPT node tracker --ros-args -p diagnostics_period_s:=1.0 >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true -p diagnostics_period_s:=1.0 >$T/det.log 2>&1 &
+D=$!
+"#;
+
+#[test]
+fn dds_pipeline_gives_the_ppt_run_tracks_predictions_and_dataset() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_pipeline_gives_the_ppt_run_tracks_predictions_and_dataset") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let bag = sim(t, "6");
+    let offline = t.join("offline");
+    ppt_ok(&[
+        "run",
+        bag.to_str().unwrap(),
+        "--out",
+        offline.to_str().unwrap(),
+        "--shard-seconds",
+        "2",
+    ]);
+    let script = format!(
+        "{PIPELINE}
+$PPT play $T/sim --clock --rate 3 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
+P=$?
+wait $E
+kill -TERM $TR $D $F $R
+wait $TR; TRC=$?
+wait $D; DC=$?
+wait $F; FC=$?
+wait $R; RC=$?
+echo play=$P tracker=$TRC detections=$DC forecaster=$FC recorder=$RC
+"
+    );
+    let out = in_netns(&script, t, 150);
+    let logs = format!(
+        "stdout: {}\nstderr: {}\nplay:\n{}\ndetections:\n{}\ntracker:\n{}\nforecaster:\n{}\nrecorder:\n{}\necho:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+        log(t, "play.log"),
+        log(t, "det.log"),
+        log(t, "tracker.log"),
+        log(t, "forecaster.log"),
+        log(t, "recorder.log"),
+        log(t, "echo.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout)
+            .contains("play=0 tracker=0 detections=0 forecaster=0 recorder=0"),
+        "{logs}"
+    );
+    let want = tracks(&offline.join("bag"));
+    let got = tracks(&t.join("live"));
+    assert_eq!(want.len(), 60, "offline: one /tracks per frame");
+    assert!(
+        want.iter().map(|m| m.objects.len()).sum::<usize>() > 60,
+        "the drive should have tracks"
+    );
+    let by_stamp = |v: &[ppt_msgs::autoware_perception_msgs::TrackedObjects]| {
+        v.iter()
+            .map(|m| (stamp(m), m.clone()))
+            .collect::<BTreeMap<_, _>>()
+    };
+    let (want, got) = (by_stamp(&want), by_stamp(&got));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "live and offline frames differ\n{logs}"
+    );
+    for (s, w) in &want {
+        assert_eq!(got.get(s), Some(w), "tracks at {s} ns differ");
+    }
+
+    // The forecaster node forecasts what `ppt run` forecasts, frame by frame.
+    let (want_p, got_p) = (
+        predictions(&offline.join("bag")),
+        predictions(&t.join("live")),
+    );
+    assert_eq!(
+        got_p.keys().collect::<Vec<_>>(),
+        want_p.keys().collect::<Vec<_>>(),
+        "live and offline prediction frames differ\n{logs}"
+    );
+    assert!(
+        want_p.values().map(|p| p.objects.len()).sum::<usize>() > 30,
+        "the drive should have forecasts"
+    );
+    for (s, w) in &want_p {
+        let g = &got_p[s];
+        assert_eq!(
+            g.objects.len(),
+            w.objects.len(),
+            "objects forecast at {s} ns"
+        );
+        assert_eq!(g, w, "predictions at {s} ns differ");
+    }
+
+    // The recorder node commits the same shards, row for row, as `ppt run`'s recorder.
+    let (want_d, got_d) = (
+        shards(&offline.join("dataset")),
+        shards(&t.join("live_dataset")),
+    );
+    assert!(want_d.len() >= 3, "6 s of stamps in 2 s shards");
+    assert_eq!(
+        got_d.keys().collect::<Vec<_>>(),
+        want_d.keys().collect::<Vec<_>>(),
+        "{logs}"
+    );
+    assert_eq!(got_d, want_d, "recorded rows differ");
+}
+
+#[test]
+fn dds_killed_node_restarts_without_crashing_peers() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_killed_node_restarts_without_crashing_peers") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let bag = sim(t, "8");
+    let last_stamp = {
+        let offline = t.join("offline");
+        ppt_ok(&[
+            "track",
+            bag.to_str().unwrap(),
+            "--out",
+            offline.to_str().unwrap(),
+        ]);
+        tracks(&offline).iter().map(stamp).max().unwrap_or(0)
+    };
+    let script = format!(
+        "{NODES}
+$PPT play $T/sim --clock --rate 2 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1 &
+PL=$!
+sleep 3.5
+kill -KILL $D
+sleep 0.5
+$PPT node detections --ros-args -p use_sim_time:=true >$T/det2.log 2>&1 &
+D2=$!
+wait $PL; P=$?
+kill -0 $TR; ALIVE=$?
+wait $E
+kill -TERM $TR $D2
+wait $TR; TRC=$?
+wait $D2; DC=$?
+echo play=$P alive=$ALIVE tracker=$TRC detections=$DC
+"
+    );
+    let out = in_netns(&script, t, 150);
+    let logs = format!(
+        "stdout: {}\nplay:\n{}\ntracker:\n{}\ndetections (restarted):\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "play.log"),
+        log(t, "tracker.log"),
+        log(t, "det2.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 alive=0 tracker=0 detections=0"),
+        "{logs}"
+    );
+    let live = tracks(&t.join("live"));
+    let stamps: Vec<i64> = live.iter().map(stamp).collect();
+    // Frames before the kill and frames after the restart both reached the recorder.
+    assert!(
+        stamps
+            .first()
+            .is_some_and(|&s| s < last_stamp - 4_000_000_000),
+        "{stamps:?}\n{logs}"
+    );
+    assert!(
+        stamps.last().is_some_and(|&s| s == last_stamp),
+        "{stamps:?}\n{logs}"
+    );
+    assert!(
+        stamps.len() < 80,
+        "the gap while the node was down has no frames: {stamps:?}"
+    );
+}
+
+#[test]
+fn dds_recorder_killed_mid_run_leaves_committed_shards_readable() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_recorder_killed_mid_run_leaves_committed_shards_readable") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    sim(t, "10");
+    // Shards of 1 s of stamps; the bag plays in 5 s; the recorder is killed about 2.5 s into
+    // playback, then a new one is started on the same folder.
+    let script = "
+REC='-p output:='$T/dataset' -p shard_seconds:=1.0 -p diagnostics_period_s:=1.0'
+$PPT node recorder --ros-args $REC >$T/recorder.log 2>&1 &
+R=$!
+$PPT node tracker >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true >$T/det.log 2>&1 &
+D=$!
+$PPT play $T/sim --clock --rate 2 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1 &
+PL=$!
+sleep 5
+kill -KILL $R
+wait $R
+ls -a $T/dataset >$T/after_kill.txt
+$PPT node recorder --ros-args $REC >$T/recorder2.log 2>&1 &
+R2=$!
+wait $PL; P=$?
+sleep 1.5
+kill -0 $TR; ALIVE=$?
+kill -TERM $R2 $TR $D
+wait $R2; RC=$?
+wait $TR
+wait $D
+echo play=$P alive=$ALIVE recorder2=$RC
+";
+    let out = in_netns(script, t, 120);
+    let logs = format!(
+        "stdout: {}\nplay:\n{}\nrecorder:\n{}\nrecorder (restarted):\n{}\nafter kill:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "play.log"),
+        log(t, "recorder.log"),
+        log(t, "recorder2.log"),
+        log(t, "after_kill.txt"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 alive=0 recorder2=0"),
+        "{logs}"
+    );
+    let after_kill: Vec<String> = log(t, "after_kill.txt")
+        .lines()
+        .filter(|l| l.starts_with("shard_"))
+        .map(String::from)
+        .collect();
+    assert!(
+        !after_kill.is_empty(),
+        "the killed recorder had committed shards\n{logs}"
+    );
+    // Every committed shard reads back (read_dataset checks the manifest against the table),
+    // those of the killed recorder included; nothing is left open; numbering continued.
+    let all = shards(&t.join("dataset"));
+    println!(
+        "shards committed before the SIGKILL: {}, in all: {}",
+        after_kill.len(),
+        all.len()
+    );
+    for name in &after_kill {
+        assert!(all.contains_key(name), "{name} vanished\n{logs}");
+    }
+    assert!(
+        all.len() > after_kill.len(),
+        "the restarted recorder committed nothing\n{logs}"
+    );
+    let names: Vec<String> = (0..all.len()).map(|i| format!("shard_{i:05}")).collect();
+    assert_eq!(all.keys().cloned().collect::<Vec<_>>(), names, "{logs}");
+    let leftovers: Vec<String> = std::fs::read_dir(t.join("dataset"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with("shard_"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}\n{logs}");
+    for (name, table) in &all {
+        assert!(table.num_rows() > 0, "{name} is empty");
+    }
+}
+
+#[test]
+fn dds_malformed_payloads_are_counted_and_dropped() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_malformed_payloads_are_counted_and_dropped") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    // A bag of three malformed payloads followed by a valid transform and frame, for the
+    // tracker; and for the forecaster and recorder, three malformed /tracks payloads and one
+    // well-formed frame of two invalid objects (no class; NaN velocity).
+    let stamp0: i64 = 1_767_225_600_000_000_000;
+    {
+        let mut w = BagWriter::create(t.join("bad"), WriterOptions::default()).unwrap();
+        let topic = |name: &str, info: ppt_msgs::TypeInfo| {
+            let mut i = TopicInfo::new(name, info.ros_type, info.definition);
+            i.type_hash = Some(info.type_hash.to_string());
+            i
+        };
+        let det = w
+            .add_topic(&topic("/detections/valid/primary", Detection3DArray::INFO))
+            .unwrap();
+        let tf = w.add_topic(&topic("/tf", TFMessage::INFO)).unwrap();
+        let tracks_topic = w
+            .add_topic(&topic("/tracks", TrackedObjects::INFO))
+            .unwrap();
+        let t0 = stamp0 as u64;
+        for (i, garbage) in [
+            vec![0x00, 0x01, 0x00, 0x00, 0xff, 0xff, 0xff, 0x7f],
+            vec![0x00, 0x01, 0x00, 0x00, 0x01],
+            vec![
+                0x00, 0x01, 0x00, 0x00, 0x05, 0, 0, 0, b'a', b'b', b'c', b'd', 0xff, 0, 0, 0,
+            ],
+        ]
+        .iter()
+        .enumerate()
+        {
+            // 300 ms apart, so each is published on its own.
+            w.write(det, t0 + i as u64 * 300_000_000, garbage).unwrap();
+            w.write(
+                tracks_topic,
+                t0 + 150_000_000 + i as u64 * 300_000_000,
+                garbage,
+            )
+            .unwrap();
+        }
+        let time = ppt_msgs::builtin_interfaces::Time {
+            sec: (stamp0 / 1_000_000_000) as i32,
+            nanosec: 0,
+        };
+        let header = ppt_msgs::std_msgs::Header {
+            stamp: time,
+            frame_id: "map".into(),
+        };
+        let mut transform = ppt_msgs::geometry_msgs::TransformStamped {
+            header: header.clone(),
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        transform.transform.translation.x = 1.0;
+        let mut nan_object = ppt_msgs::autoware_perception_msgs::TrackedObject {
+            classification: vec![ppt_msgs::autoware_perception_msgs::ObjectClassification {
+                label: 1,
+                probability: 1.0,
+            }],
+            ..Default::default()
+        };
+        nan_object
+            .kinematics
+            .pose_with_covariance
+            .pose
+            .orientation
+            .w = 1.0;
+        nan_object.shape.dimensions.x = 4.0;
+        nan_object.shape.dimensions.y = 1.8;
+        nan_object.shape.dimensions.z = 1.5;
+        nan_object.kinematics.twist_with_covariance.twist.linear.x = f64::NAN;
+        let bad_tracks = TrackedObjects {
+            header: header.clone(),
+            objects: vec![Default::default(), nan_object],
+        };
+        w.write(
+            tracks_topic,
+            t0 + 900_000_000,
+            &ppt_msgs::cdr::to_bytes(&bad_tracks).unwrap(),
+        )
+        .unwrap();
+        let tf_msg = TFMessage {
+            transforms: vec![transform],
+        };
+        w.write(
+            tf,
+            t0 + 1_000_000_000,
+            &ppt_msgs::cdr::to_bytes(&tf_msg).unwrap(),
+        )
+        .unwrap();
+        let frame = Detection3DArray {
+            header: ppt_msgs::std_msgs::Header {
+                frame_id: "base_link".into(),
+                ..header
+            },
+            detections: vec![],
+        };
+        w.write(
+            det,
+            t0 + 1_100_000_000,
+            &ppt_msgs::cdr::to_bytes(&frame).unwrap(),
+        )
+        .unwrap();
+        w.finish().unwrap();
+    }
+    let script = "
+$PPT node tracker --ros-args -p diagnostics_period_s:=0.3 >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node forecaster >$T/forecaster.log 2>&1 &
+F=$!
+$PPT node recorder --ros-args -p output:=$T/dataset >$T/recorder.log 2>&1 &
+R=$!
+sleep 2
+$PPT play $T/bad --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
+P=$?
+sleep 1.5
+kill -0 $TR; ALIVE=$?
+kill -0 $F; FA=$?
+kill -0 $R; RA=$?
+kill -TERM $TR $F $R
+wait $TR; TRC=$?
+wait $F; FC=$?
+wait $R; RC=$?
+echo play=$P alive=$ALIVE tracker=$TRC forecaster=$FA,$FC recorder=$RA,$RC
+";
+    let out = in_netns(script, t, 90);
+    let tracker = log(t, "tracker.log");
+    let logs = format!(
+        "stdout: {}\nplay:\n{}\ntracker:\n{tracker}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "play.log"),
+    );
+    let logs = format!(
+        "{logs}\nforecaster:\n{}\nrecorder:\n{}",
+        log(t, "forecaster.log"),
+        log(t, "recorder.log")
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout)
+            .contains("play=0 alive=0 tracker=0 forecaster=0,0 recorder=0,0"),
+        "{logs}"
+    );
+    // The forecaster and recorder dropped the malformed payloads and the invalid objects,
+    // counted by reason, and kept going.
+    for name in ["forecaster.log", "recorder.log"] {
+        let l = log(t, name);
+        let last = l
+            .lines()
+            .rfind(|l| l.contains("diagnostics:"))
+            .unwrap_or_default();
+        assert!(
+            last.contains("dropped malformed_cdr=3"),
+            "{name}: {last}\n{logs}"
+        );
+        assert!(
+            last.contains("no_class=1") && last.contains("non_finite=1"),
+            "{name}: {last}\n{logs}"
+        );
+    }
+    // A periodic line (not only the final one) already showed the count.
+    let lines: Vec<&str> = tracker
+        .lines()
+        .filter(|l| l.contains("dropped malformed_cdr=3"))
+        .collect();
+    assert!(lines.len() >= 2, "{logs}");
+    assert!(
+        tracker.contains("received /detections/valid/primary=4 /tf=1; published /tracks=1"),
+        "{logs}"
+    );
+}
+
+/// Interop with an independent DDS implementation, both ways: Eclipse Cyclone DDS publishes
+/// `/tf` and `/detections` with the ROS 2 type names and subscribes to the nodes' `/tracks` and
+/// `/predictions` (`testkit/python/cyclone_pipeline.py` checks the boxes and the forecasts).
+#[test]
+fn dds_cyclone_publisher_gets_tracks_and_predictions_back() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_cyclone_publisher_gets_tracks_and_predictions_back") {
+        return;
+    }
+    let python = std::env::var("PPT_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| root().join(".venv/bin/python"));
+    let has_cyclone = std::process::Command::new(&python)
+        .args(["-c", "import cyclonedds.domain"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_cyclone {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "cyclonedds is not importable by {} under CI",
+            python.display()
+        );
+        println!(
+            "SKIP dds_cyclone_publisher_gets_tracks_and_predictions_back: no cyclonedds in {}",
+            python.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let script = format!(
+        "
+$PPT node tracker >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p max_age_s:=0.0 -p max_future_s:=1.0e9 >$T/det.log 2>&1 &
+D=$!
+$PPT node forecaster >$T/forecaster.log 2>&1 &
+F=$!
+{} {} 20 >$T/cyclone.log 2>&1
+C=$?
+kill -TERM $TR $D $F
+wait $TR; TRC=$?
+wait $D; DC=$?
+wait $F; FC=$?
+echo cyclone=$C tracker=$TRC detections=$DC forecaster=$FC
+",
+        python.display(),
+        ppt_testkit::interop_script("cyclone_pipeline.py").display()
+    );
+    let out = in_netns(&script, t, 120);
+    let logs = format!(
+        "stdout: {}\ncyclone:\n{}\ntracker:\n{}\ndetections:\n{}\nforecaster:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "cyclone.log"),
+        log(t, "tracker.log"),
+        log(t, "det.log"),
+        log(t, "forecaster.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout)
+            .contains("cyclone=0 tracker=0 detections=0 forecaster=0"),
+        "{logs}"
+    );
+    let cyclone = log(t, "cyclone.log");
+    assert!(cyclone.contains("received 20 tracks frames"), "{logs}");
+    assert!(cyclone.contains("received 20 predictions frames"), "{logs}");
+}
+
+#[test]
+fn dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Started outside any namespace: the benchmark must re-run itself under scripts/netns.
+    let out = std::process::Command::new(ppt())
+        .args([
+            "bench",
+            "pipeline",
+            "--agents",
+            "10",
+            "--seconds",
+            "3",
+            "--work",
+        ])
+        .arg(dir.path().join("bench"))
+        .env("PPT_LOG", "info,rustdds=warn,ros2_client=warn")
+        .output()
+        .expect("running ppt bench pipeline");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("re-running inside a loopback-only namespace"),
+        "{stderr}"
+    );
+    let row: Vec<&str> = stdout
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some("10"))
+        .unwrap_or_else(|| panic!("no row for 10 agents:\n{stdout}"))
+        .split_whitespace()
+        .collect();
+    assert_eq!(row.len(), 16, "{stdout}");
+    assert_eq!(row[3], "30", "frames seen by the probe\n{stdout}");
+    for (i, cell) in row.iter().enumerate().skip(4).take(6) {
+        assert!(
+            cell.parse::<f64>().is_ok_and(|v| v >= 0.0),
+            "column {i} is not a latency: {cell}\n{stdout}"
+        );
+    }
+}

@@ -1,0 +1,242 @@
+//! `ppt run` over the bundled sample bag: deterministic output, the same tracks as the offline
+//! `ppt track`, forecasts for tracked objects, and a dataset that survives SIGKILL.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
+use ppt_msgs::cdr;
+use ppt_rosbag::BagReader;
+
+fn sample() -> std::path::PathBuf {
+    common::workspace_root().join("bags/sample_urban")
+}
+
+fn topic_bytes(bag: &Path, topic: &str) -> Vec<(u64, Vec<u8>)> {
+    BagReader::open(bag)
+        .unwrap()
+        .messages(&[topic])
+        .map(|m| {
+            let m = m.unwrap();
+            (m.log_time_ns, m.data)
+        })
+        .collect()
+}
+
+fn files_under(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn run_is_deterministic_and_matches_offline_tracking() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, t) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("t"),
+    );
+    let bag = sample();
+    let out = common::ppt(&[
+        "run",
+        bag.to_str().unwrap(),
+        "--out",
+        a.to_str().unwrap(),
+        "--shard-seconds",
+        "10",
+    ]);
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        summary.contains("track boxes") && summary.contains("forecasts"),
+        "{summary}"
+    );
+    common::ppt(&[
+        "run",
+        bag.to_str().unwrap(),
+        "--out",
+        b.to_str().unwrap(),
+        "--shard-seconds",
+        "10",
+    ]);
+    assert_eq!(files_under(&a), files_under(&b), "two runs differ");
+
+    common::ppt(&["track", bag.to_str().unwrap(), "--out", t.to_str().unwrap()]);
+    let online = topic_bytes(&a.join("bag"), "/tracks");
+    let offline = topic_bytes(&t, "/tracks");
+    assert!(!online.is_empty());
+    assert_eq!(online, offline, "ppt run and ppt track disagree");
+
+    // Every forecast frame follows a track frame; objects carry K paths with probabilities.
+    let predictions = topic_bytes(&a.join("bag"), "/predictions");
+    assert_eq!(predictions.len(), online.len());
+    let mut forecast_objects = 0;
+    for ((_, p), (_, t)) in predictions.iter().zip(&online) {
+        let p: PredictedObjects = cdr::from_bytes(p).unwrap();
+        let t: TrackedObjects = cdr::from_bytes(t).unwrap();
+        assert_eq!(p.header, t.header);
+        for o in &p.objects {
+            assert!(t.objects.iter().any(|x| x.object_id == o.object_id));
+            let paths = &o.kinematics.predicted_paths;
+            assert!(!paths.is_empty());
+            let total: f32 = paths.iter().map(|q| q.confidence).sum();
+            assert!((total - 1.0).abs() < 1e-3, "{total}");
+            assert_eq!(paths[0].path.len(), 30);
+            assert_eq!(paths[0].time_step.nanosec, 100_000_000);
+            forecast_objects += 1;
+        }
+    }
+    assert!(forecast_objects > 100, "{forecast_objects}");
+
+    // 30 s at 10 s per shard: three committed shards, each a readable dataset.
+    let shards: Vec<_> = std::fs::read_dir(a.join("dataset"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(
+        shards.iter().filter(|s| s.starts_with("shard_")).count(),
+        3,
+        "{shards:?}"
+    );
+    assert!(!shards.iter().any(|s| s.starts_with(".open-")));
+}
+
+#[test]
+fn sigkill_leaves_committed_shards_readable() {
+    // A long simulated bag, small shards, and a kill after a moment: whatever was committed must
+    // read back as datasets; an open shard is never visible under a committed name.
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("long");
+    common::ppt(&[
+        "sim",
+        "--scenario",
+        "highway",
+        "--seconds",
+        "600",
+        "--seed",
+        "3",
+        "--agents",
+        "60",
+        "--detectors",
+        "lidar_good",
+        "--out",
+        bag.to_str().unwrap(),
+    ]);
+    let out = dir.path().join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args([
+            "run",
+            bag.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--shard-seconds",
+            "5",
+        ])
+        .spawn()
+        .unwrap();
+    let dataset = out.join("dataset");
+    // Wait until at least one shard is committed, then kill.
+    for _ in 0..400 {
+        let committed = std::fs::read_dir(&dataset)
+            .map(|d| {
+                d.filter_map(|e| e.ok())
+                    .any(|e| e.file_name().to_string_lossy().starts_with("shard_"))
+            })
+            .unwrap_or(false);
+        if committed {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(25));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let mut committed = 0;
+    for e in std::fs::read_dir(&dataset).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().into_string().unwrap();
+        if name.starts_with("shard_") {
+            let (manifest, table) =
+                ppt_dataset::read_dataset(&e.path()).unwrap_or_else(|err| panic!("{name}: {err}"));
+            assert_eq!(manifest.rows, table.num_rows());
+            committed += 1;
+        }
+    }
+    assert!(committed >= 1);
+}
+
+/// `ppt run --params-file` reads the nodes' params file: the shipped one (defaults for every
+/// stage parameter) changes nothing, and a stage parameter set there reaches the stage.
+#[test]
+fn params_file_configures_the_stages_as_the_nodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = sample();
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["run", bag.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        common::ppt(&args);
+    };
+    let (plain, shipped, custom) = (
+        dir.path().join("plain"),
+        dir.path().join("shipped"),
+        dir.path().join("custom"),
+    );
+    let shipped_params = common::workspace_root().join("launch_scripts/params.yaml");
+    run(&plain, &[]);
+    run(
+        &shipped,
+        &["--params-file", shipped_params.to_str().unwrap()],
+    );
+    assert_eq!(
+        files_under(&plain.join("bag")),
+        files_under(&shipped.join("bag")),
+        "the shipped params file holds the defaults"
+    );
+
+    let params = dir.path().join("params.yaml");
+    std::fs::write(
+        &params,
+        "tracker:\n  ros__parameters:\n    output_topic: /tracks_x\n\
+         forecaster:\n  ros__parameters:\n    horizon_s: 1.5\n    output_topic: /paths\n",
+    )
+    .unwrap();
+    run(&custom, &["--params-file", params.to_str().unwrap()]);
+    let tracks = topic_bytes(&custom.join("bag"), "/tracks_x");
+    assert_eq!(tracks, topic_bytes(&plain.join("bag"), "/tracks"));
+    let paths = topic_bytes(&custom.join("bag"), "/paths");
+    assert_eq!(paths.len(), tracks.len());
+    let p: PredictedObjects = cdr::from_bytes(&paths[paths.len() - 1].1).unwrap();
+    assert!(!p.objects.is_empty());
+    assert_eq!(p.objects[0].kinematics.predicted_paths[0].path.len(), 15);
+
+    // A typo is an error naming the stage, the parameter and the known ones.
+    std::fs::write(&params, "tracker:\n  ros__parameters:\n    max_pendng: 3\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args(["run", bag.to_str().unwrap(), "--out"])
+        .arg(dir.path().join("typo"))
+        .args(["--params-file", params.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("tracker: unknown parameter \"max_pendng\"") && err.contains("max_pending"),
+        "{err}"
+    );
+}

@@ -1,0 +1,51 @@
+//! The pipeline without a transport: detections -> tracker -> forecaster -> recorder.
+//!
+//! Each stage turns input messages into output messages with `handle_*` methods and keeps
+//! counters of what it dropped and why; the `ppt-nodes` crate feeds them from DDS, and the
+//! `ppt` binary from a bag (`ppt run`, `ppt track BAG`). Around them:
+//! - [`config`]: every stage's parameters, defaults and docs, the one source of the nodes'
+//!   ROS parameters, the shipped params file and `ppt run --params-file`;
+//! - [`names`]: the topic and frame names every driver uses by default;
+//! - [`convert`]: domain types to and from the wire messages;
+//! - [`tf`]: the `map <- base_link` transform buffer the tracker stage places frames with;
+//! - [`bagio`]: typed writing and decoding of rosbag2 messages.
+
+pub mod bagio;
+pub mod config;
+pub mod convert;
+pub mod counters;
+pub mod detections;
+pub mod forecaster;
+pub mod names;
+pub mod recorder;
+pub mod tf;
+pub mod tracker;
+
+use std::path::Path;
+
+pub use config::PipelineConfig;
+pub use counters::Counters;
+pub use detections::{DetectionFrame, DetectionsConfig, DetectionsStage, InputFormat};
+pub use forecaster::ForecasterStage;
+pub use recorder::{RecorderConfig, RecorderStage};
+pub use tracker::{TrackerStage, TrackerStageConfig};
+
+/// A tracked state at `stamp` as a row of the trajectory dataset (the forecaster's history and
+/// the recorder's output share it).
+pub(crate) fn dataset_state(
+    stamp: ppt_geometry::StampNs,
+    s: &crate::convert::TrackedState,
+) -> ppt_dataset::State {
+    ppt_dataset::State::from_box(stamp, &s.bbox, (s.velocity.x, s.velocity.y), s.score)
+}
+
+/// The tracker configuration from a TOML file, or the shipped detector-agnostic default
+/// (`configs/tracker/ab3dmot.toml`) when none is given.
+pub fn load_tracker_config(config: Option<&Path>) -> anyhow::Result<ppt_tracking::TrackerConfig> {
+    use anyhow::Context;
+    Ok(match config {
+        Some(p) => ppt_tracking::TrackerConfig::from_file(p)
+            .with_context(|| format!("loading tracker config {}", p.display()))?,
+        None => ppt_tracking::TrackerConfig::ab3dmot()?,
+    })
+}

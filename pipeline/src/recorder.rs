@@ -1,0 +1,212 @@
+//! The `recorder` stage: `TrackedObjects` in, the pseudo-labeled trajectory dataset out, in
+//! rolling shards of a span of stamps each, committed atomically by
+//! [`ppt_dataset::ShardWriter`] (a crash loses at most the open shard).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use ppt_dataset::{Provenance, ShardWriter, Track, TrajectoryTable};
+use ppt_geometry::StampNs;
+use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+
+use crate::convert;
+use crate::Counters;
+
+/// Where and how the recorder writes.
+#[derive(Debug, Clone)]
+pub struct RecorderConfig {
+    /// Dataset folder holding the shards.
+    pub out: PathBuf,
+    /// Span of stamps one shard covers.
+    pub shard_ns: StampNs,
+    /// `source` column of the rows (e.g. `sim/pointrcnn_kitti+ab3dmot`).
+    pub source: String,
+    /// `log` column of the rows (e.g. the bag name).
+    pub log: String,
+    /// Provenance written into each shard's manifest.
+    pub provenance: Provenance,
+}
+
+impl RecorderConfig {
+    /// The configuration the `recorder` parameters describe, writing into `out`, for tracks
+    /// made with `tracker` from the bag (or stream) named `source_bag`.
+    pub fn new(
+        out: PathBuf,
+        p: &crate::config::RecorderParams,
+        tracker: &ppt_tracking::TrackerConfig,
+        source_bag: &str,
+    ) -> anyhow::Result<Self> {
+        Ok(Self {
+            out,
+            shard_ns: p.shard_ns()?,
+            source: format!("{}+{}", p.detector, tracker.name),
+            log: p.log.clone(),
+            provenance: Provenance {
+                detector: p.detector.clone(),
+                tracker: tracker.name.clone(),
+                tracker_config_hash: tracker.stable_hash(),
+                source_bag: source_bag.to_string(),
+                source_bag_sha256: String::new(),
+                software_version: env!("CARGO_PKG_VERSION").into(),
+            },
+        })
+    }
+}
+
+/// The stage.
+pub struct RecorderStage {
+    cfg: RecorderConfig,
+    tracks: BTreeMap<u64, Track>,
+    shard_start: Option<StampNs>,
+    shards: ShardWriter,
+    counters: Counters,
+}
+
+impl RecorderStage {
+    /// Opens (or resumes) the dataset folder `cfg.out`.
+    pub fn open(cfg: RecorderConfig) -> anyhow::Result<Self> {
+        let shards = ShardWriter::open(&cfg.out)
+            .with_context(|| format!("opening the dataset folder {}", cfg.out.display()))?;
+        Ok(Self {
+            cfg,
+            tracks: BTreeMap::new(),
+            shard_start: None,
+            shards,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Frames, rows, shards and drops by reason so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Records one frame; commits the open shard first when this frame starts a new span.
+    pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> anyhow::Result<()> {
+        self.counters.inc("frames_in");
+        let stamp = convert::stamp_of(&msg.header.stamp);
+        match self.shard_start {
+            Some(start) if stamp >= start + self.cfg.shard_ns || stamp < start => self.commit()?,
+            _ => {}
+        }
+        self.shard_start.get_or_insert(stamp);
+        for object in &msg.objects {
+            let s = match convert::tracked_state_of(object) {
+                Ok(s) => s,
+                Err(e) => {
+                    self.counters.inc(crate::detections::reason_of(&e));
+                    continue;
+                }
+            };
+            let track = self.tracks.entry(s.id).or_insert_with(|| Track {
+                source: self.cfg.source.clone(),
+                log: self.cfg.log.clone(),
+                track_id: s.id as i64,
+                class: s.class,
+                states: Vec::new(),
+            });
+            if track
+                .states
+                .last()
+                .is_some_and(|last| last.stamp_ns >= stamp)
+            {
+                self.counters.inc("stale_stamp");
+                continue;
+            }
+            track.states.push(crate::dataset_state(stamp, &s));
+            self.counters.inc("rows");
+        }
+        Ok(())
+    }
+
+    /// Commits the open shard (if it holds anything) and returns every committed shard.
+    pub fn finish(mut self) -> anyhow::Result<Vec<PathBuf>> {
+        self.commit()?;
+        Ok(self.shards.into_committed())
+    }
+
+    fn commit(&mut self) -> anyhow::Result<()> {
+        self.shard_start = None;
+        let tracks: Vec<Track> = std::mem::take(&mut self.tracks)
+            .into_values()
+            .filter(|t| !t.states.is_empty())
+            .collect();
+        let table = TrajectoryTable { tracks };
+        if self
+            .shards
+            .commit(&table, self.cfg.provenance.clone())
+            .context("writing a shard")?
+            .is_some()
+        {
+            self.counters.inc("shards");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::convert::{test_car, tracked_objects_msg, TrackedState};
+    use nalgebra::Point3;
+    use ppt_dataset::SHARD_PREFIX;
+    use std::path::Path;
+
+    fn frame(stamp: StampNs, ids: &[u64]) -> TrackedObjects {
+        let states: Vec<TrackedState> = ids
+            .iter()
+            .map(|&id| test_car(id, Point3::new(stamp as f64 * 1e-9, id as f64, 0.8)))
+            .collect();
+        tracked_objects_msg(stamp, "map", &states)
+    }
+
+    fn config(out: &Path) -> RecorderConfig {
+        RecorderConfig {
+            out: out.to_path_buf(),
+            shard_ns: 1_000_000_000,
+            source: "test".into(),
+            log: "log".into(),
+            provenance: Provenance::default(),
+        }
+    }
+
+    #[test]
+    fn shards_roll_by_time_and_resume_after_a_crash() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rec = RecorderStage::open(config(dir.path())).unwrap();
+        for k in 0..25 {
+            rec.handle_tracks(&frame(k * 100_000_000, &[1, 2])).unwrap();
+        }
+        // 2.5 s at 1 s per shard: two committed, one open.
+        let on_disk = |d: &Path| {
+            std::fs::read_dir(d)
+                .unwrap()
+                .filter(|e| {
+                    e.as_ref()
+                        .unwrap()
+                        .file_name()
+                        .to_string_lossy()
+                        .starts_with(SHARD_PREFIX)
+                })
+                .count()
+        };
+        assert_eq!(on_disk(dir.path()), 2);
+        let (m, t) = ppt_dataset::read_dataset(&dir.path().join("shard_00000")).unwrap();
+        assert_eq!((m.rows, t.tracks.len()), (20, 2));
+        // A crash mid-write leaves an open shard; a new recorder removes it and continues numbering.
+        drop(rec);
+        std::fs::create_dir(dir.path().join(".open-shard_00002")).unwrap();
+        std::fs::write(
+            dir.path().join(".open-shard_00002/trajectories.parquet"),
+            b"partial",
+        )
+        .unwrap();
+        let mut rec = RecorderStage::open(config(dir.path())).unwrap();
+        assert!(!dir.path().join(".open-shard_00002").exists());
+        rec.handle_tracks(&frame(5_000_000_000, &[3])).unwrap();
+        let shards = rec.finish().unwrap();
+        assert_eq!(shards, vec![dir.path().join("shard_00002")]);
+        assert!(ppt_dataset::read_dataset(&dir.path().join("shard_00001")).is_ok());
+    }
+}
