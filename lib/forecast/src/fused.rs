@@ -54,7 +54,7 @@ impl CustomOp3 for LayerNormOp {
         let g = contiguous_f32(sg, lg)?;
         let b = contiguous_f32(sb, lb)?;
         let d = g.len();
-        if d == 0 || b.len() != d || x.len() % d != 0 {
+        if d == 0 || b.len() != d || lx.shape().dims().last() != Some(&d) {
             candle_core::bail!("layer norm: input {:?}, gain {d}", lx.shape());
         }
         let mut out = vec![0f32; x.len()];
@@ -507,7 +507,31 @@ pub(crate) fn softmax(x: &Tensor) -> Result<Tensor> {
 
 #[cfg(test)]
 mod tests {
+    //! Every kernel against references composed the slow way, as candle tests its fused ops
+    //! against `*_slow` twins: plain f64 loops (`*_reference`, which also return the size of the
+    //! terms behind each output, so an error is measured against the rounding an f32 kernel
+    //! cannot avoid) and the composed candle ops that the differentiable modules of [`crate::nn`]
+    //! run (`*_slow`). Attention runs on every path this CPU has: the portable loops called
+    //! directly, the AVX2 copy, the dispatcher and the tensor entry point.
+
+    use candle_core::{Device, D};
+
     use super::*;
+
+    /// The epsilon the model's layer norms use.
+    const EPS: f32 = 1e-5;
+    /// The additive bias of a masked key, as the batches build it.
+    const MASK: f32 = -1e9;
+
+    /// Bounds on the worst error of each kernel, relative to the size of the terms behind an
+    /// output (see each reference), set a few times above the worst measured on x86_64 with AVX2
+    /// (in brackets; each test prints its own with `--nocapture`).
+    const REDUCTION_TOL: f64 = 3e-7; // sum 5.4e-8, dot 5.7e-8
+    const EXP_TOL: f64 = 1e-6; // 2.5e-7
+    const LAYER_NORM_TOL: f64 = 2e-6; // 6.6e-7 against f64, 1.9e-7 against the composed ops
+    const LINEAR_TOL: f64 = 1e-6; // 1.9e-7 against f64, 6.5e-8 against the composed ops
+    const SOFTMAX_TOL: f64 = 5e-7; // 1.4e-7 against f64, 0 against the composed ops
+    const ATTENTION_TOL: f64 = 2e-6; // 3.1e-7 against f64, 4.6e-7 against the composed ops
 
     #[test]
     fn polynomial_exp_matches_libm() {
@@ -521,9 +545,714 @@ mod tests {
             let want = a.exp();
             worst = worst.max((g - want).abs() / want);
         }
-        assert!(worst < 1e-6, "worst relative error {worst}");
+        eprintln!("exp_shifted: worst relative error {worst:.2e} against libm");
+        assert!(f64::from(worst) < EXP_TOL, "worst relative error {worst}");
         let mut masked = [3.0f32, -1e9, 3.0];
         exp_shifted(&mut masked, 3.0);
         assert_eq!(masked, [1.0, 0.0, 1.0]);
+    }
+
+    /// Deterministic pseudo-random numbers (SplitMix64), so that a failure reproduces.
+    struct Rng(u64);
+
+    impl Rng {
+        /// Uniform in `[0, 1)`.
+        fn unit(&mut self) -> f32 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 40) as f32 / (1u64 << 24) as f32
+        }
+
+        /// `n` values uniform in `[lo, hi)`.
+        fn uniform(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+            (0..n).map(|_| lo + (hi - lo) * self.unit()).collect()
+        }
+    }
+
+    fn tensor(v: &[f32], dims: &[usize]) -> candle_core::Result<Tensor> {
+        Tensor::from_slice(v, dims, &Device::Cpu)
+    }
+
+    fn host(t: &Tensor) -> candle_core::Result<Vec<f32>> {
+        t.flatten_all()?.to_vec1::<f32>()
+    }
+
+    fn widen(v: &[f32]) -> Vec<f64> {
+        v.iter().map(|&x| f64::from(x)).collect()
+    }
+
+    /// The same values as `t` (at least 2-d) in a layout that is not contiguous: its last two
+    /// dimensions stored transposed.
+    fn strided(t: &Tensor) -> candle_core::Result<Tensor> {
+        t.t()?.contiguous()?.t()
+    }
+
+    /// The same values as `t`, contiguous but at an offset into a storage whose first row is NaN,
+    /// so a kernel that ignored the offset would show it.
+    fn offset(t: &Tensor) -> candle_core::Result<Tensor> {
+        let mut dims = t.dims().to_vec();
+        dims[0] = 1;
+        let pad = Tensor::full(f32::NAN, dims, t.device())?;
+        Tensor::cat(&[&pad, t], 0)?.narrow(0, 1, t.dim(0)?)
+    }
+
+    /// Largest `|got - want| / scale` over the elements; a non-finite output fails.
+    fn worst(got: &[f32], want: &[f64], scale: &[f64]) -> f64 {
+        assert_eq!(got.len(), want.len(), "output length");
+        assert_eq!(got.len(), scale.len(), "scale length");
+        got.iter()
+            .zip(want)
+            .zip(scale)
+            .fold(0.0, |m, ((&g, &w), &s)| {
+                assert!(g.is_finite(), "output {g} where {w} was expected");
+                m.max((f64::from(g) - w).abs() / s)
+            })
+    }
+
+    /// `got` and `want` hold the same values, exactly.
+    fn assert_same(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}: length");
+        if let Some((i, (g, w))) = got.iter().zip(want).enumerate().find(|(_, (g, w))| g != w) {
+            panic!("{what}: element {i} is {g}, expected {w}");
+        }
+    }
+
+    #[test]
+    fn reductions_match_f64_sums() {
+        let mut rng = Rng(5);
+        let (mut err_sum, mut err_dot) = (0f64, 0f64);
+        for len in 0..=70 {
+            let a = rng.uniform(len, -1.0, 1.0);
+            let b = rng.uniform(len, -1.0, 1.0);
+            let (want, size) = a.iter().fold((0f64, 0f64), |(s, m), &x| {
+                (s + f64::from(x), m + f64::from(x).abs())
+            });
+            err_sum = err_sum.max((f64::from(sum(&a)) - want).abs() / size.max(f64::MIN_POSITIVE));
+            let (want, size) = a.iter().zip(&b).fold((0f64, 0f64), |(s, m), (&x, &y)| {
+                let t = f64::from(x) * f64::from(y);
+                (s + t, m + t.abs())
+            });
+            err_dot =
+                err_dot.max((f64::from(dot(&a, &b)) - want).abs() / size.max(f64::MIN_POSITIVE));
+            let top = a.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            assert_eq!(max(&a), top, "max of {len} values");
+            let mut masked = a.clone();
+            masked.push(f32::NEG_INFINITY);
+            masked.insert(0, MASK);
+            assert_eq!(max(&masked), top.max(MASK), "max of {len} values and masks");
+        }
+        eprintln!(
+            "sum: worst error {err_sum:.2e}, dot: {err_dot:.2e} (relative to the sum of |terms|)"
+        );
+        assert!(err_sum < REDUCTION_TOL, "sum: worst error {err_sum:.2e}");
+        assert!(err_dot < REDUCTION_TOL, "dot: worst error {err_dot:.2e}");
+    }
+
+    #[test]
+    fn exp_shifted_matches_libm_under_any_shift() {
+        let mut rng = Rng(6);
+        let mut err = 0f64;
+        for top in [-1e4f32, -3.0, 0.0, 7.5, 1e4] {
+            let mut x: Vec<f32> = rng
+                .uniform(4096, 0.0, 86.0)
+                .iter()
+                .map(|u| top - u)
+                .collect();
+            x.push(top);
+            let want: Vec<f64> = x
+                .iter()
+                .map(|&v| (f64::from(v) - f64::from(top)).exp())
+                .collect();
+            exp_shifted(&mut x, top);
+            err = err.max(worst(&x, &want, &want));
+            assert_eq!(x.last(), Some(&1.0), "exp(0) under shift {top}");
+            // Below the underflow, masks and padding all give exactly 0.
+            let mut under = [top - 88.0, top - 1e3, MASK, f32::NEG_INFINITY];
+            exp_shifted(&mut under, top);
+            assert_eq!(under, [0.0; 4], "underflow under shift {top}");
+        }
+        eprintln!("exp_shifted: worst relative error {err:.2e} under shifts");
+        assert!(err < EXP_TOL, "exp_shifted: worst relative error {err:.2e}");
+    }
+
+    /// Layer norm of each row of width `g.len()` in f64: two-pass mean and variance, then gain
+    /// and bias. Two scales per output: `|g| (|x̂| + 1) + |b|`, what the two-pass kernel rounds,
+    /// and that plus `|g| |mean| / sqrt(var + eps)`, the amplified rounding of the mean that an
+    /// f32 implementation may add (the composed ops take the mean as the sum times `1/d`, so a
+    /// constant row comes out some 1e-5 off its bias, where the kernel gives the bias exactly).
+    fn layer_norm_reference(
+        x: &[f32],
+        g: &[f32],
+        b: &[f32],
+        eps: f32,
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let d = g.len();
+        let (mut want, mut scale, mut scale_mean) = (Vec::new(), Vec::new(), Vec::new());
+        for row in x.chunks_exact(d) {
+            let mean = row.iter().map(|&v| f64::from(v)).sum::<f64>() / d as f64;
+            let var = row
+                .iter()
+                .map(|&v| (f64::from(v) - mean).powi(2))
+                .sum::<f64>()
+                / d as f64;
+            let inv = 1.0 / (var + f64::from(eps)).sqrt();
+            for ((&v, &g), &b) in row.iter().zip(g).zip(b) {
+                let (g, b) = (f64::from(g), f64::from(b));
+                let xn = (f64::from(v) - mean) * inv;
+                want.push(xn * g + b);
+                scale.push(g.abs() * (xn.abs() + 1.0) + b.abs());
+                scale_mean.push(g.abs() * (xn.abs() + 1.0 + mean.abs() * inv) + b.abs());
+            }
+        }
+        (want, scale, scale_mean)
+    }
+
+    /// Layer norm composed from candle ops, as [`crate::nn::LayerNorm`] runs it with gradients.
+    fn layer_norm_slow(
+        x: &Tensor,
+        g: &Tensor,
+        b: &Tensor,
+        eps: f32,
+    ) -> candle_core::Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        let xn = xc.broadcast_div(&(var + f64::from(eps))?.sqrt()?)?;
+        xn.broadcast_mul(g)?.broadcast_add(b)
+    }
+
+    #[test]
+    fn layer_norm_matches_its_references() -> Result<()> {
+        let mut rng = Rng(1);
+        let (mut err_ref, mut err_slow) = (0f64, 0f64);
+        let rows = 6;
+        for d in [
+            1, 2, 3, 5, 7, 8, 9, 15, 16, 17, 24, 31, 32, 33, 63, 64, 65, 100, 128, 257,
+        ] {
+            let mut x = rng.uniform(rows * d, -1.0, 1.0);
+            for (r, row) in x.chunks_exact_mut(d).enumerate() {
+                for v in row.iter_mut() {
+                    *v = match r {
+                        1 => *v + 3.0,   // away from zero
+                        2 => *v * 100.0, // wide
+                        3 => 0.75,       // constant: normalises to the bias
+                        4 => *v * 1e-3,  // variance below eps
+                        _ => *v,
+                    };
+                }
+            }
+            let (g, b) = (rng.uniform(d, 0.5, 1.5), rng.uniform(d, -0.5, 0.5));
+            let (want, scale, scale_mean) = layer_norm_reference(&x, &g, &b, EPS);
+            let (gt, bt) = (tensor(&g, &[d])?, tensor(&b, &[d])?);
+            let xt = tensor(&x, &[2, rows / 2, d])?;
+            let got = host(&layer_norm(&xt, &gt, &bt, EPS)?)?;
+            err_ref = err_ref.max(worst(&got, &want, &scale));
+            let slow = widen(&host(&layer_norm_slow(&xt, &gt, &bt, EPS)?)?);
+            err_slow = err_slow.max(worst(&got, &slow, &scale_mean));
+            assert_same(
+                &got[3 * d..4 * d],
+                &b,
+                &format!("constant row of width {d}"),
+            );
+            for view in [strided(&xt)?, offset(&xt)?] {
+                let again = host(&layer_norm(&view, &gt, &bt, EPS)?)?;
+                assert_same(&again, &got, &format!("width {d}, {:?}", view.layout()));
+            }
+        }
+        eprintln!(
+            "layer_norm: worst error {err_ref:.2e} against f64, {err_slow:.2e} against the composed ops"
+        );
+        assert!(err_ref < LAYER_NORM_TOL, "against f64: {err_ref:.2e}");
+        assert!(
+            err_slow < LAYER_NORM_TOL,
+            "against the composed ops: {err_slow:.2e}"
+        );
+        Ok(())
+    }
+
+    /// `x @ w + b` (then a ReLU) in f64, `w` `[inp, out]`; the scale of an output is
+    /// `|b| + Σ |x w|`.
+    fn linear_reference(x: &[f32], w: &[f32], b: &[f32], relu: bool) -> (Vec<f64>, Vec<f64>) {
+        let out = b.len();
+        let inp = w.len() / out;
+        let (mut want, mut scale) = (Vec::new(), Vec::new());
+        for row in x.chunks_exact(inp) {
+            for (j, &bj) in b.iter().enumerate() {
+                let bj = f64::from(bj);
+                let (s, size) = row.iter().zip(w.iter().skip(j).step_by(out)).fold(
+                    (bj, bj.abs()),
+                    |(s, size), (&x, &w)| {
+                        let t = f64::from(x) * f64::from(w);
+                        (s + t, size + t.abs())
+                    },
+                );
+                want.push(if relu { s.max(0.0) } else { s });
+                scale.push(size.max(f64::MIN_POSITIVE));
+            }
+        }
+        (want, scale)
+    }
+
+    /// The affine map composed from candle ops, as [`crate::nn::Linear`] runs it with gradients.
+    fn linear_slow(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> candle_core::Result<Tensor> {
+        let (inp, out) = w.dims2()?;
+        let mut dims = x.dims().to_vec();
+        let rows = x.elem_count() / inp;
+        let y = x.reshape((rows, inp))?.matmul(w)?.broadcast_add(b)?;
+        if let Some(last) = dims.last_mut() {
+            *last = out;
+        }
+        let y = y.reshape(dims)?;
+        if relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
+    }
+
+    #[test]
+    fn linear_matches_its_references() -> Result<()> {
+        let mut rng = Rng(2);
+        let (mut err_ref, mut err_slow) = (0f64, 0f64);
+        let shapes: [(&[usize], usize); 13] = [
+            (&[1, 1], 1),
+            (&[1, 8], 8),
+            (&[3, 5], 7),
+            (&[4, 16], 48),
+            (&[17, 9], 33),
+            (&[7, 64], 64),
+            (&[5, 65], 3),
+            (&[33, 31], 17),
+            (&[2, 3, 12], 20),
+            (&[2, 2, 5, 40], 9),
+            (&[130, 24], 72),
+            (&[1, 300], 5),
+            (&[9, 128], 257),
+        ];
+        for (dims, out) in shapes {
+            let inp = dims.last().copied().unwrap_or(1);
+            let rows: usize = dims.iter().product::<usize>() / inp;
+            let x = rng.uniform(rows * inp, -1.0, 1.0);
+            let w = rng.uniform(inp * out, -1.0, 1.0);
+            let b = rng.uniform(out, -1.0, 1.0);
+            let (xt, wt, bt) = (
+                tensor(&x, dims)?,
+                tensor(&w, &[inp, out])?,
+                tensor(&b, &[out])?,
+            );
+            let mut plain = Vec::new();
+            for relu in [false, true] {
+                let what = format!("{dims:?} x [{inp}, {out}], relu {relu}");
+                let (want, scale) = linear_reference(&x, &w, &b, relu);
+                let y = linear(&xt, &wt, &bt, relu)?;
+                assert_eq!(y.dims()[..dims.len() - 1], dims[..dims.len() - 1], "{what}");
+                assert_eq!(y.dims().last(), Some(&out), "{what}");
+                let got = host(&y)?;
+                err_ref = err_ref.max(worst(&got, &want, &scale));
+                let slow = widen(&host(&linear_slow(&xt, &wt, &bt, relu)?)?);
+                err_slow = err_slow.max(worst(&got, &slow, &scale));
+                let x2 = xt.reshape((rows, inp))?;
+                for (xv, wv) in [
+                    (strided(&x2)?, wt.clone()),
+                    (offset(&x2)?, strided(&wt)?),
+                    (x2.clone(), offset(&wt)?),
+                ] {
+                    let again = host(&linear(&xv, &wv, &bt, relu)?)?;
+                    assert_same(
+                        &again,
+                        &got,
+                        &format!("{what}, {:?} {:?}", xv.layout(), wv.layout()),
+                    );
+                }
+                if relu {
+                    let relu_after: Vec<f32> = plain.iter().map(|v: &f32| v.max(0.0)).collect();
+                    assert_same(&got, &relu_after, &format!("{what}: fused relu"));
+                } else {
+                    plain = got;
+                }
+            }
+        }
+        eprintln!("linear: worst error {err_ref:.2e} against f64, {err_slow:.2e} against the composed ops");
+        assert!(err_ref < LINEAR_TOL, "against f64: {err_ref:.2e}");
+        assert!(
+            err_slow < LINEAR_TOL,
+            "against the composed ops: {err_slow:.2e}"
+        );
+        Ok(())
+    }
+
+    /// Softmax of each row of width `d` in f64. The scale of an output `p` is
+    /// `p (1 + |x - max|)` (floored far below anything that matters): f32 rounds `x - max`
+    /// relative to its size, and `exp` turns that into a relative error of `p`.
+    fn softmax_reference(x: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) {
+        let (mut want, mut scale) = (Vec::new(), Vec::new());
+        for row in x.chunks_exact(d) {
+            let top = row
+                .iter()
+                .fold(f64::NEG_INFINITY, |m, &v| m.max(f64::from(v)));
+            let e: Vec<f64> = row.iter().map(|&v| (f64::from(v) - top).exp()).collect();
+            let total: f64 = e.iter().sum();
+            for (p, &v) in e.iter().zip(row) {
+                want.push(p / total);
+                scale.push((p / total * (1.0 + (f64::from(v) - top).abs())).max(1e-30));
+            }
+        }
+        (want, scale)
+    }
+
+    #[test]
+    fn softmax_matches_its_references() -> Result<()> {
+        let mut rng = Rng(4);
+        let (mut err_ref, mut err_slow) = (0f64, 0f64);
+        let rows = 8;
+        for d in [1, 2, 3, 7, 8, 9, 16, 17, 31, 64, 100, 257] {
+            let mut x = rng.uniform(rows * d, -1.0, 1.0);
+            for (r, row) in x.chunks_exact_mut(d).enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v = match r {
+                        1 => *v * 1e4,                // far apart: one-hot
+                        2 => *v * 5.0 - 1e4,          // large negative, close together
+                        3 => *v * 5.0 + 1e4,          // large positive, close together
+                        4 if j % 3 == 1 => MASK,      // some masked
+                        5 => MASK,                    // all masked: uniform
+                        6 => *v * 100.0,              // partly underflowing
+                        7 if j != d / 2 => *v + MASK, // all but one masked
+                        _ => *v,
+                    };
+                }
+            }
+            let (want, scale) = softmax_reference(&x, d);
+            let xt = tensor(&x, &[2, rows / 2, d])?;
+            let got = host(&softmax(&xt)?)?;
+            err_ref = err_ref.max(worst(&got, &want, &scale));
+            let slow = widen(&host(&candle_nn::ops::softmax(&xt, D::Minus1)?)?);
+            err_slow = err_slow.max(worst(&got, &slow, &scale));
+            assert_same(
+                &got[7 * d..8 * d],
+                &want[7 * d..8 * d]
+                    .iter()
+                    .map(|&p| p as f32)
+                    .collect::<Vec<_>>(),
+                &format!("one key left of {d}"),
+            );
+            for view in [strided(&xt)?, offset(&xt)?] {
+                let again = host(&softmax(&view)?)?;
+                assert_same(&again, &got, &format!("width {d}, {:?}", view.layout()));
+            }
+        }
+        eprintln!("softmax: worst error {err_ref:.2e} against f64, {err_slow:.2e} against the composed ops");
+        assert!(err_ref < SOFTMAX_TOL, "against f64: {err_ref:.2e}");
+        assert!(
+            err_slow < SOFTMAX_TOL,
+            "against the composed ops: {err_slow:.2e}"
+        );
+        Ok(())
+    }
+
+    /// Multi-head attention in f64 with plain loops, for every batch, head and query: scores
+    /// `q·k / sqrt(dh) + bias`, softmax over the keys, the weighted sum of the values. A query
+    /// whose keys are all masked averages its values evenly: in f32 the -1e9 bias absorbs every
+    /// score, in the kernels and the composed ops alike, where f64 would still tell them apart.
+    /// The scale of an output is `Σ p |v|`.
+    fn attention_reference(
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        bias: &[f32],
+        dims: AttentionDims,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let AttentionDims {
+            len_q,
+            len_k,
+            d,
+            heads,
+            bias_rows,
+        } = dims;
+        let dh = d / heads;
+        let n = q.len() / (len_q * d);
+        let at = |x: &[f32], row: usize, h: usize, c: usize| f64::from(x[row * d + h * dh + c]);
+        let (mut want, mut scale) = (vec![0f64; q.len()], vec![0f64; q.len()]);
+        for b in 0..n {
+            for i in 0..len_q {
+                let row = b * bias_rows + if bias_rows == 1 { 0 } else { i };
+                let bias_i = &bias[row * len_k..(row + 1) * len_k];
+                let all_masked = bias_i.iter().all(|&x| x <= MASK);
+                for h in 0..heads {
+                    let scores: Vec<f64> = (0..len_k)
+                        .map(|j| {
+                            let qk: f64 = (0..dh)
+                                .map(|c| at(q, b * len_q + i, h, c) * at(k, b * len_k + j, h, c))
+                                .sum();
+                            if all_masked {
+                                0.0
+                            } else {
+                                qk / (dh as f64).sqrt() + f64::from(bias_i[j])
+                            }
+                        })
+                        .collect();
+                    let top = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let p: Vec<f64> = scores.iter().map(|s| (s - top).exp()).collect();
+                    let total: f64 = p.iter().sum();
+                    for c in 0..dh {
+                        let out = (b * len_q + i) * d + h * dh + c;
+                        for (j, p) in p.iter().enumerate() {
+                            let vj = at(v, b * len_k + j, h, c);
+                            want[out] += p / total * vj;
+                            scale[out] += p / total * vj.abs();
+                        }
+                        scale[out] = scale[out].max(1e-6);
+                    }
+                }
+            }
+        }
+        (want, scale)
+    }
+
+    /// Attention composed from candle ops, as [`crate::nn::Attention`] runs it with gradients.
+    fn attention_slow(
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        bias: &Tensor,
+        heads: usize,
+    ) -> candle_core::Result<Tensor> {
+        let (n, lq, d) = q.dims3()?;
+        let dh = d / heads;
+        let split = |x: &Tensor| -> candle_core::Result<Tensor> {
+            let (n, l, _) = x.dims3()?;
+            x.reshape((n, l, heads, dh))?.transpose(1, 2)?.contiguous()
+        };
+        let (q, k, v) = (split(q)?, split(k)?, split(v)?);
+        let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
+        let scores = scores.broadcast_add(&bias.unsqueeze(1)?)?;
+        let att = candle_nn::ops::softmax(&scores, D::Minus1)?;
+        att.matmul(&v)?.transpose(1, 2)?.reshape((n, lq, d))
+    }
+
+    /// True when this CPU runs the AVX2 copy of the attention loops.
+    fn has_avx2() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
+    /// The attention loops on every path this CPU can run: the portable loops called directly,
+    /// the AVX2 copy (when the CPU has AVX2 and FMA) and the dispatcher.
+    fn attention_paths(
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        bias: &[f32],
+        dims: AttentionDims,
+    ) -> Vec<(&'static str, Option<Vec<f32>>)> {
+        let mut paths = vec![("portable", attention_rows_any_width(q, k, v, bias, dims))];
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the CPU has just been seen to support AVX2 and FMA.
+            paths.push(("avx2", unsafe { attention_rows_avx2(q, k, v, bias, dims) }));
+        }
+        paths.push(("dispatched", attention_rows(q, k, v, bias, dims)));
+        paths
+    }
+
+    /// A bias of `rows` rows of `len_k` keys: small relative terms and masks, cycling through
+    /// four kinds of row: some keys masked, all but key `(5 row + 1) % len_k` masked, none
+    /// masked, all masked.
+    fn mask_bias(rng: &mut Rng, rows: usize, len_k: usize) -> Vec<f32> {
+        let mut bias = rng.uniform(rows * len_k, -0.5, 0.5);
+        for (t, row) in bias.chunks_exact_mut(len_k).enumerate() {
+            let keep = (5 * t + 1) % len_k;
+            for (j, x) in row.iter_mut().enumerate() {
+                let masked = match t % 4 {
+                    0 => j != keep && rng.unit() < 0.4,
+                    1 => j != keep,
+                    2 => false,
+                    _ => true,
+                };
+                if masked {
+                    *x = MASK;
+                }
+            }
+        }
+        bias
+    }
+
+    #[test]
+    fn attention_matches_its_references_for_every_head_width_and_path() -> Result<()> {
+        if !has_avx2() {
+            eprintln!("attention: no AVX2 and FMA on this CPU, skipping the AVX2 path");
+        }
+        let mut rng = Rng(3);
+        // (batch, queries, keys, one bias row per query): key counts on and off the 8-key blocks.
+        let configs = [
+            (1, 1, 1, false),
+            (2, 5, 7, true),
+            (4, 4, 13, false),
+            (1, 9, 33, true),
+            (2, 3, 8, true),
+            (4, 2, 17, false),
+            (1, 8, 64, true),
+        ];
+        let (mut err_ref, mut err_slow) = ([0f64; HEAD_WIDTHS.len()], [0f64; HEAD_WIDTHS.len()]);
+        for (w, &dh) in HEAD_WIDTHS.iter().enumerate() {
+            assert!(has_attention_kernel(dh));
+            for heads in [1, 2, 3] {
+                let d = heads * dh;
+                for (n, len_q, len_k, per_query) in configs {
+                    let bias_rows = if per_query { len_q } else { 1 };
+                    let dims = AttentionDims {
+                        len_q,
+                        len_k,
+                        d,
+                        heads,
+                        bias_rows,
+                    };
+                    let what = format!("dh {dh}, {heads} heads, n {n}, {len_q} x {len_k} keys, {bias_rows} bias rows");
+                    let q = rng.uniform(n * len_q * d, -2.0, 2.0);
+                    let k = rng.uniform(n * len_k * d, -1.0, 1.0);
+                    let v = rng.uniform(n * len_k * d, -1.0, 1.0);
+                    let bias = mask_bias(&mut rng, n * bias_rows, len_k);
+                    let (want, scale) = attention_reference(&q, &k, &v, &bias, dims);
+                    let paths = attention_paths(&q, &k, &v, &bias, dims);
+                    let Some((_, Some(got))) = paths.first() else {
+                        panic!("{what}: the portable path has no kernel");
+                    };
+                    for (name, other) in &paths {
+                        let Some(other) = other else {
+                            panic!("{what}: the {name} path has no kernel");
+                        };
+                        assert_same(other, got, &format!("{what}: {name} path against portable"));
+                    }
+                    err_ref[w] = err_ref[w].max(worst(got, &want, &scale));
+                    // A query left one key attends to it alone: its output is that key's value.
+                    for b in 0..n {
+                        for i in 0..len_q {
+                            let t = b * bias_rows + if bias_rows == 1 { 0 } else { i };
+                            if t % 4 == 1 {
+                                let keep = (b * len_k + (5 * t + 1) % len_k) * d;
+                                let out = (b * len_q + i) * d;
+                                assert_same(
+                                    &got[out..out + d],
+                                    &v[keep..keep + d],
+                                    &format!("{what}: query {b}/{i} with one key"),
+                                );
+                            }
+                        }
+                    }
+                    let (qt, kt, vt) = (
+                        tensor(&q, &[n, len_q, d])?,
+                        tensor(&k, &[n, len_k, d])?,
+                        tensor(&v, &[n, len_k, d])?,
+                    );
+                    let bt = tensor(&bias, &[n, bias_rows, len_k])?;
+                    let op = host(&attention(&qt, &kt, &vt, &bt, heads)?)?;
+                    assert_same(&op, got, &format!("{what}: tensor entry point"));
+                    let op = host(&attention(
+                        &strided(&qt)?,
+                        &offset(&kt)?,
+                        &strided(&vt)?,
+                        &bt,
+                        heads,
+                    )?)?;
+                    assert_same(&op, got, &format!("{what}: strided and offset inputs"));
+                    let slow = widen(&host(&attention_slow(&qt, &kt, &vt, &bt, heads)?)?);
+                    err_slow[w] = err_slow[w].max(worst(got, &slow, &scale));
+                }
+            }
+        }
+        for (w, dh) in HEAD_WIDTHS.iter().enumerate() {
+            eprintln!(
+                "attention dh {dh}: worst error {:.2e} against f64, {:.2e} against the composed ops",
+                err_ref[w], err_slow[w]
+            );
+        }
+        for (w, dh) in HEAD_WIDTHS.iter().enumerate() {
+            assert!(
+                err_ref[w] < ATTENTION_TOL,
+                "dh {dh} against f64: {:.2e}",
+                err_ref[w]
+            );
+            assert!(
+                err_slow[w] < ATTENTION_TOL,
+                "dh {dh} against the composed ops: {:.2e}",
+                err_slow[w]
+            );
+        }
+        Ok(())
+    }
+
+    /// Head widths without loops get no kernel on any path, and the tensor entry point refuses
+    /// them (and malformed shapes) rather than computing something else; [`crate::nn::Attention`]
+    /// checks [`has_attention_kernel`] and runs the composed ops for them.
+    #[test]
+    fn attention_refuses_what_it_has_no_kernel_for() -> Result<()> {
+        let mut rng = Rng(7);
+        let (n, len_q, len_k) = (2, 3, 5);
+        for (dh, heads) in [(1, 4), (4, 2), (12, 2), (24, 1), (48, 2), (128, 1)] {
+            assert!(!has_attention_kernel(dh), "dh {dh}");
+            let d = dh * heads;
+            let dims = AttentionDims {
+                len_q,
+                len_k,
+                d,
+                heads,
+                bias_rows: 1,
+            };
+            let q = rng.uniform(n * len_q * d, -1.0, 1.0);
+            let kv = rng.uniform(n * len_k * d, -1.0, 1.0);
+            let bias = vec![0f32; n * len_k];
+            for (name, got) in attention_paths(&q, &kv, &kv, &bias, dims) {
+                assert!(got.is_none(), "dh {dh}: the {name} path ran");
+            }
+            let (qt, kvt) = (tensor(&q, &[n, len_q, d])?, tensor(&kv, &[n, len_k, d])?);
+            let bt = tensor(&bias, &[n, 1, len_k])?;
+            assert!(attention(&qt, &kvt, &kvt, &bt, heads).is_err(), "dh {dh}");
+        }
+        let d = 16;
+        let q = tensor(&rng.uniform(n * len_q * d, -1.0, 1.0), &[n, len_q, d])?;
+        let kv = tensor(&rng.uniform(n * len_k * d, -1.0, 1.0), &[n, len_k, d])?;
+        let bias = |rows: usize, keys: usize| {
+            Tensor::zeros((n, rows, keys), candle_core::DType::F32, &Device::Cpu)
+        };
+        assert!(attention(&q, &kv, &kv, &bias(1, len_k)?, 2).is_ok());
+        assert!(
+            attention(&q, &kv, &kv, &bias(1, len_k)?, 3).is_err(),
+            "heads not dividing d"
+        );
+        assert!(
+            attention(&q, &kv, &kv, &bias(1, len_k)?, 0).is_err(),
+            "no heads"
+        );
+        assert!(
+            attention(&q, &kv, &kv, &bias(1, len_k + 1)?, 2).is_err(),
+            "bias keys"
+        );
+        assert!(
+            attention(&q, &kv, &kv, &bias(2, len_k)?, 2).is_err(),
+            "bias rows"
+        );
+        Ok(())
+    }
+
+    #[test]
+    fn layer_norm_refuses_a_gain_of_another_width() -> Result<()> {
+        let dev = candle_core::Device::Cpu;
+        let x = Tensor::zeros((2, 6), candle_core::DType::F32, &dev)?;
+        let g = Tensor::ones(4, candle_core::DType::F32, &dev)?;
+        let b = Tensor::zeros(4, candle_core::DType::F32, &dev)?;
+        // 12 values divide into rows of 4, but the rows are 6 wide.
+        assert!(layer_norm(&x, &g, &b, 1e-5).is_err());
+        let g = Tensor::ones(6, candle_core::DType::F32, &dev)?;
+        let b = Tensor::zeros(6, candle_core::DType::F32, &dev)?;
+        assert!(layer_norm(&x, &g, &b, 1e-5).is_ok());
+        Ok(())
     }
 }
