@@ -81,7 +81,10 @@ fn emit_type(
     let mut field_infos = Vec::new();
     for field in &effective_fields(spec) {
         let doc = if field.comment.iter().all(|c| c.is_empty()) {
-            format!("`{}` field `{}`.", field.ty.text, field.name)
+            format!(
+                "`{}` field of `{full}` (`.msg` type `{}`).",
+                field.name, field.ty.text
+            )
         } else {
             field
                 .comment

@@ -48,6 +48,8 @@
 //! # Ok::<(), ppt_msgs::cdr::CdrError>(())
 //! ```
 
+#![deny(missing_docs)]
+
 pub mod cdr;
 mod message;
 pub mod registry;

@@ -18,14 +18,20 @@ use ppt_msgs::vision_msgs::{
 /// Why a message (or one object inside it) could not be turned into a domain value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConvertError {
+    /// A number in the named part of the message (`position`, `orientation`, `twist`, ...) is
+    /// NaN or infinite.
     #[error("non-finite number in {0}")]
     NonFinite(&'static str),
+    /// An orientation quaternion has (near) zero length, so it stands for no rotation.
     #[error("zero-length quaternion")]
     BadQuaternion,
+    /// A class id or label that no [`ObjectClass`] stands for.
     #[error("unknown class {0:?}")]
     UnknownClass(String),
+    /// The object carries no classification (for a detection: none with a finite score).
     #[error("object has no classification")]
     NoClass,
+    /// The box has a non-finite field or a non-positive size.
     #[error("invalid box: {0}")]
     BadBox(#[from] ppt_geometry::GeometryError),
 }
@@ -251,6 +257,7 @@ pub fn detection_of(msg: &Detection3D) -> Result<Detection, ConvertError> {
 pub struct TrackedState {
     /// Stable identity; see [`uuid_of_id`].
     pub id: u64,
+    /// Most probable class.
     pub class: ObjectClass,
     /// Box in the message's frame.
     pub bbox: Box3,
@@ -258,8 +265,11 @@ pub struct TrackedState {
     pub velocity: Vector3<f64>,
     /// Existence probability (track score for pseudo-labels, 1 for ground truth).
     pub score: f64,
-    /// Row-major 6x6 covariances of pose (x, y, z, roll, pitch, yaw) and twist, where known.
+    /// Row-major 6x6 covariance of the pose (x, y, z, roll, pitch, yaw), where known; copied to
+    /// and from the message unchanged.
     pub pose_covariance: [f64; 36],
+    /// Row-major 6x6 covariance of the twist (linear x, y, z, angular x, y, z), where known;
+    /// copied to and from the message unchanged.
     pub twist_covariance: [f64; 36],
 }
 

@@ -10,6 +10,8 @@
 //! - [`tf`]: the `map <- base_link` transform buffer the tracker stage places frames with;
 //! - [`bagio`]: typed writing and decoding of rosbag2 messages.
 
+#![deny(missing_docs)]
+
 pub mod bagio;
 pub mod config;
 pub mod convert;

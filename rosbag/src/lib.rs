@@ -10,6 +10,8 @@
 //! writer was killed. Damaged input yields errors naming the file and byte offset, never a
 //! panic.
 
+#![deny(missing_docs)]
+
 mod chunk;
 mod error;
 mod info;

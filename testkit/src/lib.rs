@@ -1,6 +1,8 @@
 //! Test-only helpers shared by every crate's integration tests, so that finding the interop
 //! Python (and deciding whether a missing one skips or fails) has one definition.
 
+#![deny(missing_docs)]
+
 use std::path::PathBuf;
 use std::process::Command;
 

@@ -6,14 +6,18 @@ pub enum DatasetError {
     /// A file could not be opened, read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
     /// The Parquet layer failed (corrupt file, unsupported encoding).
     #[error("{path}: parquet: {source}")]
     Parquet {
+        /// The Parquet file.
         path: PathBuf,
+        /// The Parquet error.
         #[source]
         source: parquet::errors::ParquetError,
     },
@@ -23,29 +27,40 @@ pub enum DatasetError {
     /// The manifest is not valid JSON of the expected shape.
     #[error("{path}: manifest: {source}")]
     Manifest {
+        /// The manifest file.
         path: PathBuf,
+        /// The JSON error.
         #[source]
         source: serde_json::Error,
     },
     /// The dataset was written with another schema version than this reader understands.
     #[error("{path}: dataset schema version {found}, but this build reads version {expected}; regenerate the dataset with this version of ppt")]
     SchemaVersion {
+        /// The Parquet table or manifest.
         path: PathBuf,
+        /// The version the file records (0 when it cannot be read).
         found: u32,
+        /// The version this build writes and reads.
         expected: u32,
     },
     /// A column is missing or has the wrong type.
     #[error("{path}: column {column:?}: {problem}")]
     Column {
+        /// The Parquet file.
         path: PathBuf,
+        /// The column name.
         column: String,
+        /// What is wrong with it (missing, nulls, unexpected type).
         problem: String,
     },
     /// A value in a table cell cannot be used (unknown class, bad number).
     #[error("{path}:{line}: {problem}")]
     Cell {
+        /// The file.
         path: PathBuf,
+        /// 1-based line number.
         line: usize,
+        /// What is wrong with the value.
         problem: String,
     },
     /// An argument (column spec, rate) is invalid.

@@ -16,11 +16,13 @@ pub enum TableColumn {
     Frame,
     /// Track identifier.
     Id,
-    /// Position in metres.
+    /// Position x, metres.
     X,
+    /// Position y, metres.
     Y,
+    /// Position z, metres (0 when the table has no z column).
     Z,
-    /// Heading, radians.
+    /// Heading, radians (when absent, the heading follows the direction of motion).
     Yaw,
     /// Class name (e.g. `car`, `pedestrian`).
     Class,

@@ -3,6 +3,8 @@
 //! rows came from. Forecasting trains and evaluates on these tables only, so a table made from a
 //! tracker's output and one made from human labels are interchangeable.
 
+#![deny(missing_docs)]
+
 mod clean;
 mod error;
 mod import_table;

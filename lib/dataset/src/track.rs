@@ -7,18 +7,23 @@ use ppt_geometry::{Box3, ObjectClass, StampNs};
 pub struct State {
     /// Time of the observation, nanoseconds.
     pub stamp_ns: StampNs,
-    /// Geometric centre, metres, `map` frame.
+    /// Geometric centre x, metres, `map` frame.
     pub x: f64,
+    /// Geometric centre y, metres, `map` frame.
     pub y: f64,
+    /// Geometric centre z, metres, `map` frame.
     pub z: f64,
     /// Heading about +z, radians, wrapped to (-pi, pi].
     pub yaw: f64,
-    /// Box length, width and height, metres.
+    /// Box length (along the heading), metres.
     pub l: f64,
+    /// Box width, metres.
     pub w: f64,
+    /// Box height, metres.
     pub h: f64,
-    /// Velocity in the `map` frame, m/s.
+    /// Velocity along `map` x, m/s.
     pub vx: f64,
+    /// Velocity along `map` y, m/s.
     pub vy: f64,
     /// Confidence of the state (1 for ground truth).
     pub score: f64,

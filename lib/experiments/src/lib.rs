@@ -2,6 +2,8 @@
 //! ([`quality`]), track smoothing ([`smoothing`]) and the study runner behind `ppt experiment`
 //! ([`study`]) over simulated worlds ([`sim_data`]).
 
+#![deny(missing_docs)]
+
 pub mod e2e;
 pub mod e2e_tables;
 mod error;

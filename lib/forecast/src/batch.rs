@@ -38,8 +38,9 @@ pub struct Batch {
     pub future_host: Vec<f32>,
     /// Host copy of the target mask.
     pub target_host: Vec<bool>,
-    /// Scenes and agents padded to.
+    /// Number of scenes `B`.
     pub num_scenes: usize,
+    /// Agents per scene after padding, `A`: the largest scene's agent count.
     pub num_agents: usize,
 }
 

@@ -63,7 +63,9 @@ pub fn synthetic_table(agents: usize, steps: usize, seed: u64) -> TrajectoryTabl
 /// Median and 99th percentile of a set of durations, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Latency {
+    /// Median duration, milliseconds.
     pub median_ms: f64,
+    /// 99th-percentile duration (nearest rank), milliseconds.
     pub p99_ms: f64,
 }
 

@@ -9,23 +9,37 @@ pub enum ForecastError {
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
     /// A JSON config could not be read or written.
     #[error("{path}: {source}")]
     Json {
+        /// The JSON file.
         path: PathBuf,
+        /// The JSON error.
         #[source]
         source: serde_json::Error,
     },
     /// Saved weights do not match the saved (or requested) model config.
     #[error("{path}: weights do not match the model config: {problem}")]
-    WeightMismatch { path: PathBuf, problem: String },
+    WeightMismatch {
+        /// The checkpoint or weights file.
+        path: PathBuf,
+        /// What does not match.
+        problem: String,
+    },
     /// Writing a Parquet or PNG output failed.
     #[error("{path}: {problem}")]
-    Output { path: PathBuf, problem: String },
+    Output {
+        /// The output file.
+        path: PathBuf,
+        /// What failed.
+        problem: String,
+    },
     /// The data cannot be used (no scenes, no targets).
     #[error("{0}")]
     Data(String),

@@ -2,6 +2,8 @@
 //! transformer forecaster in candle (CPU), its training (pretraining on pseudo-labels and
 //! finetuning on labels), AV2-style metrics and a constant-velocity baseline.
 
+#![deny(missing_docs)]
+
 pub mod batch;
 pub mod bench;
 mod checkpoint;

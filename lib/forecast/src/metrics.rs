@@ -84,9 +84,13 @@ pub fn score(
 pub struct MetricsRow {
     /// Number of targets scored.
     pub count: usize,
+    /// Mean minADE (ADE of the best of [`SCORED_MODES`] modes), metres.
     pub min_ade: f64,
+    /// Mean minFDE, metres.
     pub min_fde: f64,
+    /// Fraction of targets whose minFDE exceeds [`MISS_THRESHOLD_M`].
     pub miss_rate: f64,
+    /// Mean Brier-minFDE, minFDE + (1 - p_best)^2.
     pub brier_min_fde: f64,
 }
 

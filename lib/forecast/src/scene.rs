@@ -64,8 +64,11 @@ impl SampleConfig {
 /// An agent planar pose: position and heading in the `map` frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Pose2 {
+    /// Position x, metres.
     pub x: f64,
+    /// Position y, metres.
     pub y: f64,
+    /// Heading about +z, radians.
     pub yaw: f64,
 }
 

@@ -102,8 +102,9 @@ pub struct EpochStats {
     pub epoch: usize,
     /// Mean training loss over the epoch's steps.
     pub train_loss: f64,
-    /// Validation minADE6 and minFDE6 (AV2 definitions), metres.
+    /// Validation minADE6 (AV2 definition), metres.
     pub val_min_ade: f64,
+    /// Validation minFDE6 (AV2 definition), metres.
     pub val_min_fde: f64,
     /// Learning rate at the end of the epoch.
     pub lr: f64,
@@ -115,8 +116,11 @@ pub struct EpochStats {
 pub enum Progress {
     /// One optimisation step finished.
     Step {
+        /// Steps taken so far, over all epochs.
         done: usize,
+        /// Steps planned over all epochs.
         total: usize,
+        /// Training loss of this step.
         loss: f64,
     },
     /// One epoch finished (after validation).

@@ -20,8 +20,11 @@ pub enum GeometryError {
 /// (length along heading, width, height), `yaw` is the heading about +z.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Box3 {
+    /// Geometric centre of the box, in metres, in the frame the box is expressed in.
     pub center: Point3<f64>,
+    /// (length along heading, width, height), in metres.
     pub size: Vector3<f64>,
+    /// Heading about +z, in radians, counter-clockwise from +x.
     pub yaw: f64,
 }
 

@@ -5,13 +5,21 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ObjectClass {
+    /// Label 0: an object of no known class.
     Unknown,
+    /// Label 1: a car (KITTI `Car` and `Van`).
     Car,
+    /// Label 2: a truck.
     Truck,
+    /// Label 3: a bus.
     Bus,
+    /// Label 4: a trailer.
     Trailer,
+    /// Label 5: a motorcycle.
     Motorcycle,
+    /// Label 6: a bicycle with its rider (KITTI `Cyclist`).
     Bicycle,
+    /// Label 7: a pedestrian.
     Pedestrian,
 }
 

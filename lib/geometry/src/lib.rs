@@ -2,6 +2,8 @@
 //! angle helpers. Everything is in ROS REP-103 conventions (x forward, y left, z up, metres,
 //! radians, yaw counter-clockwise about +z) and carries no dependency on ROS or any transport.
 
+#![deny(missing_docs)]
+
 mod angle;
 mod bbox;
 mod class;

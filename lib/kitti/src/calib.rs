@@ -14,12 +14,19 @@ pub const IMAGE_HEIGHT: f64 = 375.0;
 /// the camera's y axis (0 = facing camera +x).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CamBox {
+    /// Height, in metres.
     pub h: f64,
+    /// Width, in metres.
     pub w: f64,
+    /// Length, in metres.
     pub l: f64,
+    /// Bottom centre x (right), in metres.
     pub x: f64,
+    /// Bottom centre y (down), in metres: the box spans `y - h` to `y`.
     pub y: f64,
+    /// Bottom centre z (forward), in metres.
     pub z: f64,
+    /// Yaw about the camera's y axis, in radians.
     pub ry: f64,
 }
 

@@ -7,13 +7,20 @@ pub enum KittiError {
     /// The file is missing or unreadable.
     #[error("cannot read {path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The error reading it.
         #[source]
         source: std::io::Error,
     },
     /// A required entry (e.g. `Tr_velo_cam` in a calib file) is absent or malformed.
     #[error("{path}: {what}")]
-    Invalid { path: PathBuf, what: String },
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is missing or wrong.
+        what: String,
+    },
 }
 
 impl KittiError {
@@ -35,9 +42,11 @@ impl KittiError {
 /// A line that was skipped while parsing, with the reason; reported as `file:line: reason`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SkippedLine {
+    /// The file the line is in.
     pub path: PathBuf,
     /// 1-based line number.
     pub line: usize,
+    /// Why the line could not be parsed.
     pub reason: String,
 }
 
@@ -52,7 +61,9 @@ impl fmt::Display for SkippedLine {
 /// Bad lines never abort a whole file: the caller decides how loudly to report them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Parsed<T> {
+    /// One item per line that parsed, in file order.
     pub items: Vec<T>,
+    /// The lines that did not.
     pub skipped: Vec<SkippedLine>,
 }
 

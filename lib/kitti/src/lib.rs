@@ -10,6 +10,8 @@
 //! - `map`: KITTI's world frame (Mercator-projected GPS) translated so that the first frame's
 //!   base_link sits at the origin, keeping coordinates small and axes east/north/up.
 
+#![deny(missing_docs)]
+
 mod calib;
 mod error;
 mod objects;

@@ -9,14 +9,24 @@ use crate::error::{parse_numbers, read_file, KittiError, Parsed, SkippedLine};
 /// The object types of KITTI labels and results.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum KittiType {
+    /// `Car`: a passenger car.
     Car,
+    /// `Van`; the pipeline treats it as a car.
     Van,
+    /// `Truck`: a truck (the pipeline writes trailers as trucks too).
     Truck,
+    /// `Pedestrian`: a standing or walking person.
     Pedestrian,
+    /// `Person_sitting` (also read from `Person`); the pipeline treats it as a pedestrian.
     PersonSitting,
+    /// `Cyclist`: a bicycle with its rider.
     Cyclist,
+    /// `Tram`; the pipeline treats it as a bus (and writes buses as trams).
     Tram,
+    /// `Misc`: an object of none of the other types.
     Misc,
+    /// `DontCare`: an image region with unlabelled objects, where the KITTI evaluation ignores
+    /// detections.
     DontCare,
 }
 
@@ -81,15 +91,23 @@ impl KittiType {
 /// One object line of a KITTI detection, label or tracking-result file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KittiObject {
+    /// Frame number within the sequence, from 0.
     pub frame: u32,
     /// Track id for labels and tracking results; `None` for raw detections and DontCare (-1).
     pub track_id: Option<i64>,
+    /// Object type.
     pub kind: KittiType,
+    /// Truncation as the file writes it (tracking labels: 0 none, 1 partly, 2 fully out of the
+    /// image); 0 for detections.
     pub truncated: f64,
+    /// Occlusion state: 0 fully visible, 1 partly occluded, 2 largely occluded, 3 unknown; 0 for
+    /// detections.
     pub occluded: i32,
+    /// Observation angle of the object from the camera, in radians, in [-pi, pi].
     pub alpha: f64,
     /// 2D box in image 2: x1, y1, x2, y2.
     pub bbox2d: [f64; 4],
+    /// The 3D box, in the rectified camera frame.
     pub cam: CamBox,
     /// Detector or tracker score; `None` for human labels.
     pub score: Option<f64>,

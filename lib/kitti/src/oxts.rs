@@ -11,17 +11,25 @@ const EARTH_RADIUS: f64 = 6_378_137.0;
 /// One oxts line: the fields the pipeline uses (position, attitude, velocities).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OxtsRecord {
+    /// Latitude, in degrees.
     pub lat: f64,
+    /// Longitude, in degrees.
     pub lon: f64,
+    /// Altitude, in metres.
     pub alt: f64,
+    /// Roll about the vehicle's x axis, in radians.
     pub roll: f64,
+    /// Pitch about the vehicle's y axis, in radians.
     pub pitch: f64,
+    /// Heading, in radians, counter-clockwise from east.
     pub yaw: f64,
-    /// Velocity towards north and east, m/s.
+    /// Velocity towards north, m/s.
     pub vn: f64,
+    /// Velocity towards east, m/s.
     pub ve: f64,
-    /// Forward and leftward velocity in the vehicle frame, m/s.
+    /// Forward velocity in the vehicle frame, m/s.
     pub vf: f64,
+    /// Leftward velocity in the vehicle frame, m/s.
     pub vl: f64,
 }
 

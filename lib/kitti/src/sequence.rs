@@ -19,7 +19,9 @@ pub struct KittiRoot {
 /// Everything known about one sequence, in KITTI's own terms plus ego poses.
 #[derive(Debug, Clone)]
 pub struct Sequence {
+    /// Sequence number (`0000` is 0).
     pub id: u32,
+    /// The sequence's camera calibration.
     pub calib: Calib,
     /// Raw oxts records, one per frame.
     pub oxts: Vec<OxtsRecord>,

@@ -7,6 +7,8 @@
 //! together frame by frame, and the detector statistics ([`detector_stats`]) used both to
 //! measure a real detector and to check that a simulated one reproduces it.
 
+#![deny(missing_docs)]
+
 mod classes;
 mod detector;
 mod error;

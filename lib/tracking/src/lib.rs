@@ -3,6 +3,8 @@
 //! centre or Mahalanobis distance) and a CenterPoint-style velocity tracker, configured per class
 //! from TOML; plus the KITTI 3D MOT evaluation (CLEAR MOT, sAMOTA/AMOTA, HOTA) in [`eval`].
 
+#![deny(missing_docs)]
+
 pub mod assignment;
 mod associate;
 pub mod config;

@@ -14,13 +14,33 @@ use crate::assignment::{hungarian_gated, CostMatrix};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum MotEvent {
     /// Object matched to the hypothesis it had before (or to a first one).
-    Match { oid: i64, hid: i64, distance: f64 },
+    Match {
+        /// Ground-truth object id.
+        oid: i64,
+        /// Hypothesis (track) id.
+        hid: i64,
+        /// Their distance, from the frame's distance matrix.
+        distance: f64,
+    },
     /// Object matched to a different hypothesis than last time.
-    Switch { oid: i64, hid: i64, distance: f64 },
+    Switch {
+        /// Ground-truth object id.
+        oid: i64,
+        /// Hypothesis (track) id.
+        hid: i64,
+        /// Their distance, from the frame's distance matrix.
+        distance: f64,
+    },
     /// Object without a hypothesis.
-    Miss { oid: i64 },
+    Miss {
+        /// Ground-truth object id.
+        oid: i64,
+    },
     /// Hypothesis without an object.
-    FalsePositive { hid: i64 },
+    FalsePositive {
+        /// Hypothesis (track) id.
+        hid: i64,
+    },
 }
 
 /// Totals and ratios, named as motmetrics names them.
