@@ -1,7 +1,7 @@
 //! `ppt eval tracking`: the KITTI 3D MOT evaluation (AB3DMOT protocol: 3D IoU matching, whole
 //! tracks thresholded on their mean score, CLEAR MOT at the best-MOTA threshold, sAMOTA/AMOTA,
 //! HOTA) of KITTI tracking result files against KITTI labels, or of `TrackedObjects` in a bag
-//! against ground truth in a bag. Frames come from `ppt_tracking::eval::devkit::kitti_frames` or [`bag_frames`], the only
+//! against ground truth in a bag. Frames come from `ppt_kitti::devkit::kitti_frames` or [`bag_frames`], the only
 //! places that know the input formats.
 
 use std::collections::BTreeMap;
@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use ppt_geometry::{ObjectClass, StampNs};
+use ppt_kitti::devkit::{kitti_frames, KittiClass};
 use ppt_kitti::{parse_tracking_file, KittiObject};
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 use ppt_rosbag::BagReader;
-use ppt_tracking::eval::devkit::{kitti_frames, KittiClass};
 use ppt_tracking::eval::{
     evaluate, EvalConfig, EvalFrame, EvalGt, EvalSequence, EvalSummary, EvalTrack,
 };

@@ -13,6 +13,7 @@
 #![deny(missing_docs)]
 
 mod calib;
+pub mod devkit;
 mod error;
 mod objects;
 mod oxts;

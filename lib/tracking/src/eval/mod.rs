@@ -6,7 +6,6 @@
 
 mod amota;
 mod clear;
-pub mod devkit;
 mod hota;
 mod kitti;
 mod mot;

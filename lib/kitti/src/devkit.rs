@@ -1,13 +1,17 @@
 //! The KITTI devkit's input rules: which labels of a sequence are scored, which are ignored
 //! (the neighbouring class, truncation and occlusion beyond the limits) and which image regions
-//! are DontCare, turning KITTI label and result objects into evaluation frames.
+//! are DontCare, turning KITTI label and result objects into the evaluation frames of
+//! `ppt_tracking::eval`. (This crate depends on the tracking crate, not the other way round: a
+//! dev build shares generic instances with its dependents, and the tracker's nalgebra code
+//! must stay inlinable in its own crate; with the dependency the other way, `ppt bench tracker`
+//! ran 1.8x slower in dev builds.)
 
 use std::collections::BTreeMap;
 
 use ppt_geometry::ObjectClass;
-use ppt_kitti::{KittiObject, KittiType};
+use ppt_tracking::eval::{EvalFrame, EvalGt, EvalSequence, EvalTrack};
 
-use super::{EvalFrame, EvalGt, EvalSequence, EvalTrack};
+use crate::{KittiObject, KittiType};
 
 /// Ground truth with more truncation than this is ignored (KITTI devkit `max_truncation`).
 const MAX_TRUNCATION: f64 = 0.0;
