@@ -4,6 +4,8 @@
 //! message arrived); each stage declares its parameters, subscriptions and publishers in a
 //! [`StageNode`] impl in its own module here, so adding one is a module and a match arm.
 
+#![deny(missing_docs)]
+
 mod detections;
 mod echo;
 mod forecaster;
@@ -11,8 +13,6 @@ mod probe;
 mod recorder;
 mod tracker;
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
@@ -197,6 +197,12 @@ fn wrap(text: &str, width: usize) -> Vec<String> {
     lines
 }
 
+/// Runs a stage as a node on a current-thread tokio runtime: the stage loop and ros2-client's
+/// spinner are tasks of this one thread (RustDDS keeps its own protocol threads), so the
+/// spinner runs while the stage waits. The loop waits on the subscriptions
+/// ([`RosNode::next`]), a 100 ms timer (the diagnostics line, the stage's `done`) and
+/// SIGINT/SIGTERM, on which it stops gracefully: the stage finishes its outputs (the recorder
+/// commits its open shard), then the node closes in order.
 fn run_stage<S: StageNode>(ros_args: &[String]) -> Result<()> {
     let args = RosArgs::parse(ros_args.iter().cloned())?;
     if !args.rest.is_empty() {
@@ -205,34 +211,42 @@ fn run_stage<S: StageNode>(ros_args: &[String]) -> Result<()> {
             args.rest
         );
     }
-    let stop = stop_flag()?;
-    let env = RosEnv::from_env()?;
-    let mut node = RosNode::new(S::NAME, &S::params(), &args, &env)?;
-    let mut stage = S::setup(&mut node)?;
-    node.info(&format!(
-        "{} started (domain {}, {:?})",
-        node.names().fully_qualified(),
-        env.domain_id,
-        env.range
-    ));
-    while !stop.load(Ordering::SeqCst) && !stage.done() {
-        let received = node.wait(Duration::from_millis(100));
-        stage.on_messages(&mut node, &received)?;
-        node.tick(&stage.counters());
-    }
-    node.log_diagnostics(&stage.counters());
-    stage.finish(&mut node)?;
-    node.info("stopped");
-    Ok(())
-}
-
-/// A flag raised by SIGINT or SIGTERM, so nodes finish their outputs before exiting.
-fn stop_flag() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
-        .context("installing the SIGINT/SIGTERM handler")?;
-    Ok(stop)
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(async {
+        use tokio::signal::unix::{signal, SignalKind};
+        let mut interrupt = signal(SignalKind::interrupt()).context("handling SIGINT")?;
+        let mut terminate = signal(SignalKind::terminate()).context("handling SIGTERM")?;
+        let env = RosEnv::from_env()?;
+        let mut node = RosNode::new(S::NAME, &S::params(), &args, &env)?;
+        let spinner = node.spinner().map(tokio::spawn);
+        let mut stage = S::setup(&mut node)?;
+        node.info(&format!(
+            "{} started (domain {}, {:?})",
+            node.names().fully_qualified(),
+            env.domain_id,
+            env.range
+        ));
+        let mut timer = tokio::time::interval(Duration::from_millis(100));
+        timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        while !stage.done() {
+            tokio::select! {
+                biased;
+                _ = interrupt.recv() => break,
+                _ = terminate.recv() => break,
+                received = node.next() => stage.on_messages(&mut node, &received)?,
+                _ = timer.tick() => {}
+            }
+            node.tick(&stage.counters());
+        }
+        node.log_diagnostics(&stage.counters());
+        stage.finish(&mut node)?;
+        node.info("stopped");
+        node.close(spinner).await;
+        Ok(())
+    })
 }
 
 /// Ends a recording node once no message has arrived for `idle_timeout_s` after the first one

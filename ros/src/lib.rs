@@ -14,6 +14,8 @@
 //! - [`node`]: [`RosNode`], one DDS node per process with `/rosout`, parameter services and a
 //!   periodic diagnostics line built from [`Diagnostics`].
 
+#![deny(missing_docs)]
+
 pub mod args;
 pub mod diagnostics;
 pub mod env;

@@ -1,13 +1,16 @@
 //! [`RosNode`]: one ROS 2 node per process (several ros2-client nodes in one process break
 //! match counting), with `/rosout`, parameter services, raw-CDR topics and diagnostics.
 //!
-//! The node is polled: [`RosNode::wait`] returns whatever arrived on any subscription, so a
-//! stage loop is a plain `loop { for m in node.wait(..) { ... } node.tick() }` with no async
-//! code in the stages.
+//! The node runs on tokio: [`RosNode::next`] awaits the subscriptions (their readiness, on
+//! tokio's reactor) and returns whatever arrived on any of them, so a stage loop is `select!`
+//! over `node.next()`, a timer and the signals, with no async code in the stages.
+//! ros2-client's spinner (parameter services, discovery bookkeeping) is a task on the same
+//! runtime ([`RosNode::spinner`]), and [`RosNode::close`] stops the node in an order that
+//! leaves RustDDS nothing to tear down after its event loop is gone.
 
 use std::cell::Cell;
+use std::future::Future;
 use std::marker::PhantomData;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use ppt_msgs::rosgraph_msgs::Clock;
@@ -26,6 +29,18 @@ use crate::params::{ParamDecl, ParamSet, ParameterValue};
 use crate::qos;
 use crate::raw::{RawAdapter, RawCdr};
 use crate::RosError;
+
+/// Longest wait of [`RosNode::next`] between looks at the readers.
+pub const MAX_SLEEP: Duration = Duration::from_millis(5);
+
+/// The raw descriptor of the readers' epoll set, for tokio's reactor (the `mio::Poll` owns it).
+struct PollFd(std::os::fd::RawFd);
+
+impl std::os::fd::AsRawFd for PollFd {
+    fn as_raw_fd(&self) -> std::os::fd::RawFd {
+        self.0
+    }
+}
 
 /// Parameters every node has, besides its own.
 pub fn builtin_params() -> Vec<ParamDecl> {
@@ -96,9 +111,6 @@ impl RawPublisher {
     }
 }
 
-/// Longest single sleep of [`RosNode::wait`] between looks at the readers.
-pub const MAX_SLEEP: Duration = Duration::from_millis(5);
-
 /// A publisher of one message type.
 pub struct TypedPublisher<M> {
     raw: RawPublisher,
@@ -125,8 +137,11 @@ pub struct RosNode {
     dds_pub: rustdds::Publisher,
     dds_sub: rustdds::Subscriber,
     subs: Vec<Sub>,
-    /// Readiness of the readers (token = subscription index), so `wait` sleeps until data
-    /// arrives instead of polling on a timer.
+    /// The readiness poll awaited on tokio (declared before `readiness`, so it is dropped
+    /// first); made on the first [`RosNode::next`], inside the runtime.
+    ready: Option<tokio::io::unix::AsyncFd<PollFd>>,
+    /// Readiness of the readers (token = subscription index), registered once per
+    /// subscription, so waiting costs nothing per message.
     readiness: mio::Poll,
     events: mio::Events,
     clock: Option<SubId>,
@@ -136,7 +151,9 @@ pub struct RosNode {
     diagnostics_period: Option<Duration>,
     last_diagnostics: Instant,
     depth: usize,
-    _spinner: JoinHandle<()>,
+    spinner: Option<ros2_client::Spinner>,
+    /// Kept until [`RosNode::close`] has let the spinner finish.
+    participant: rustdds::DomainParticipant,
 }
 
 fn message_type_name(info: &TypeInfo) -> Result<MessageTypeName, RosError> {
@@ -192,14 +209,6 @@ impl RosNode {
         let spinner = node
             .spinner()
             .map_err(|e| RosError::dds("node spinner", e))?;
-        let spin = std::thread::Builder::new()
-            .name("ros-spinner".into())
-            .spawn(move || {
-                if let Err(e) = futures::executor::block_on(spinner.spin()) {
-                    tracing::error!("ROS spinner stopped: {e:?}");
-                }
-            })
-            .map_err(|e| RosError::dds("spinner thread", e))?;
         let policies = QosPolicyBuilder::new().build();
         let dds_pub = participant
             .create_publisher(&policies)
@@ -217,6 +226,7 @@ impl RosNode {
             dds_pub,
             dds_sub,
             subs: Vec::new(),
+            ready: None,
             readiness: mio::Poll::new().map_err(|e| RosError::dds("readiness poll", e))?,
             events: mio::Events::with_capacity(64),
             clock: None,
@@ -227,7 +237,8 @@ impl RosNode {
                 .then(|| Duration::from_secs_f64(period)),
             last_diagnostics: Instant::now(),
             depth,
-            _spinner: spin,
+            spinner: Some(spinner),
+            participant,
         };
         if this.params.bool("use_sim_time")? {
             let id = this.subscribe("/clock", Clock::INFO, &qos::reliable(10))?;
@@ -408,25 +419,81 @@ impl RosNode {
         out
     }
 
-    /// Returns what arrived, sleeping until a reader has data or `timeout` passes. The sleep
-    /// is on the readers' readiness events (a hop costs no polling delay); it is capped at
-    /// [`MAX_SLEEP`] per round so that a lost wake-up costs a few milliseconds at most.
-    pub fn wait(&mut self, timeout: Duration) -> Vec<Incoming> {
-        let start = Instant::now();
+    /// ros2-client's spinner (parameter services, discovery bookkeeping) as a future to spawn
+    /// on the runtime once; `None` after the first call.
+    pub fn spinner(&mut self) -> Option<impl Future<Output = ()> + Send + 'static> {
+        let spinner = self.spinner.take()?;
+        Some(async move {
+            if let Err(e) = spinner.spin().await {
+                tracing::error!("ROS spinner stopped: {e:?}");
+            }
+        })
+    }
+
+    /// Stops the node: drops its readers and writers, lets the spinner task (`spinner`, from
+    /// [`RosNode::spinner`]) finish, and only then releases the DDS participant, so that no
+    /// entity is torn down after the participant's event loop is gone (RustDDS logs an error
+    /// for each one that is).
+    pub async fn close(self, spinner: Option<tokio::task::JoinHandle<()>>) {
+        let participant = self.participant.clone();
+        drop(self);
+        if let Some(task) = spinner {
+            if tokio::time::timeout(Duration::from_secs(2), task)
+                .await
+                .is_err()
+            {
+                tracing::debug!("the ROS spinner did not stop within 2 s");
+            }
+        }
+        drop(participant);
+    }
+
+    /// Waits until something arrives on a subscription and returns everything that has, in
+    /// per-subscription arrival order (as [`RosNode::poll`]). The readers' readiness (one
+    /// epoll set, registered once) is awaited on tokio's reactor, and looked at again every
+    /// [`MAX_SLEEP`] so that a lost wake-up costs a few milliseconds at most. Cancel-safe:
+    /// messages are taken only when the call returns, so a caller can race it against a timer
+    /// and signals. Without subscriptions it never returns.
+    pub async fn next(&mut self) -> Vec<Incoming> {
+        if self.subs.is_empty() {
+            return std::future::pending().await;
+        }
         loop {
             let got = self.poll();
-            let left = timeout.saturating_sub(start.elapsed());
-            if !got.is_empty() || left.is_zero() {
+            if !got.is_empty() {
                 return got;
             }
-            if let Err(e) = self
-                .readiness
-                .poll(&mut self.events, Some(left.min(MAX_SLEEP)))
-            {
-                if e.kind() != std::io::ErrorKind::Interrupted {
-                    tracing::warn!("waiting for readers: {e}; falling back to a short sleep");
-                    std::thread::sleep(Duration::from_millis(1));
+            if self.ready.is_none() {
+                let fd = PollFd(std::os::fd::AsRawFd::as_raw_fd(&self.readiness));
+                // SAFETY: the descriptor is the epoll set of `self.readiness`, which lives in
+                // this node and is dropped after `self.ready` (field order), so it stays open and
+                // the same for the whole life of the AsyncFd.
+                let registered = unsafe {
+                    tokio::io::unix::AsyncFd::register_with_interest(
+                        fd,
+                        tokio::io::Interest::READABLE,
+                    )
+                };
+                match registered {
+                    Ok(ready) => self.ready = Some(ready),
+                    Err(e) => {
+                        tracing::warn!("awaiting the readers: {e}; looking every few ms instead");
+                        tokio::time::sleep(MAX_SLEEP).await;
+                        continue;
+                    }
                 }
+            }
+            let Some(ready) = self.ready.as_ref() else {
+                continue;
+            };
+            if let Ok(Ok(mut guard)) = tokio::time::timeout(MAX_SLEEP, ready.readable()).await {
+                // Drain the readiness events so the epoll set reads as idle again.
+                if let Err(e) = self.readiness.poll(&mut self.events, Some(Duration::ZERO)) {
+                    if e.kind() != std::io::ErrorKind::Interrupted {
+                        tracing::debug!("draining reader readiness: {e}");
+                    }
+                }
+                guard.clear_ready();
             }
         }
     }

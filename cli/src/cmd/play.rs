@@ -72,6 +72,15 @@ impl PlayArgs {
         let args = RosArgs::parse(ros_args)?;
         let env = RosEnv::from_env()?;
         let mut node = RosNode::new("ppt_play", &[], &args, &env)?;
+        // ros2-client's spinner runs on a one-worker runtime; the timed playback loop below
+        // stays on this thread.
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("ros-runtime")
+            .enable_all()
+            .build()
+            .context("starting the tokio runtime")?;
+        let spinner = node.spinner().map(|s| runtime.spawn(s));
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
@@ -129,6 +138,8 @@ impl PlayArgs {
         }
         node.log_diagnostics("");
         node.info(&format!("played {total} messages"));
+        drop((played, clock));
+        runtime.block_on(node.close(spinner));
         Ok(())
     }
 
