@@ -5,6 +5,7 @@
 //! `ppt` binary from a bag (`ppt run`, `ppt track BAG`). Around them:
 //! - [`config`]: every stage's parameters, defaults and docs, the one source of the nodes'
 //!   ROS parameters, the shipped params file and `ppt run --params-file`;
+//! - [`driver`]: the stages over a bag in one process (`ppt run`, `ppt track BAG`);
 //! - [`names`]: the topic and frame names every driver uses by default;
 //! - [`convert`]: domain types to and from the wire messages;
 //! - [`tf`]: the `map <- base_link` transform buffer the tracker stage places frames with;
@@ -17,6 +18,7 @@ pub mod config;
 pub mod convert;
 pub mod counters;
 pub mod detections;
+pub mod driver;
 pub mod forecaster;
 pub mod names;
 pub mod recorder;

@@ -1,5 +1,6 @@
 //! `ppt track BAG --out DIR` (bag mode): replays `/detections` and `/tf` of a bag in log-time
-//! order through the same `detections` and `tracker` stages as `ppt node`, and writes the
+//! order through the in-process driver with the `detections` and `tracker` stages (as `ppt
+//! run`, without the forecaster and the recorder), and writes the
 //! tracks as `/tracks` (autoware TrackedObjects in `map`) into a new bag. `--all BAGS...` runs
 //! bags in parallel, one output bag per input under `--out`. `--kitti-out DIR` also writes each
 //! bag's tracks in KITTI tracking result format, back in the camera frame of each frame, as
@@ -17,18 +18,15 @@ use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 use ppt_msgs::sensor_msgs::CameraInfo;
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
-use ppt_rosbag::{BagReader, WriterOptions};
+use ppt_pipeline::config::PipelineConfig;
+use ppt_pipeline::driver::{BagDriver, Output};
+use ppt_rosbag::BagReader;
 use ppt_tracking::TrackerConfig;
 use rayon::prelude::*;
 
 use ppt_pipeline::bagio::{decode, TypedBagWriter};
 use ppt_pipeline::convert::{pose_of_transform, projection_of, stamp_of, tracked_state_of};
-use ppt_pipeline::names::{
-    CAMERA_INFO_TOPIC, DEFAULT_DETECTOR, DETECTIONS_TOPIC, TF_STATIC_TOPIC, TF_TOPIC, TRACKS_TOPIC,
-};
-use ppt_pipeline::{
-    DetectionFrame, DetectionsConfig, DetectionsStage, TrackerStage, TrackerStageConfig,
-};
+use ppt_pipeline::names::{CAMERA_INFO_TOPIC, TF_STATIC_TOPIC};
 
 /// What one bag gave.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -154,7 +152,8 @@ fn sequence_of(bag: &Path) -> Result<u32> {
 }
 
 /// Tracks one bag into the bag directory `out`, and with `kitti_out` also into
-/// `kitti_out/NNNN.txt` (KITTI tracking results).
+/// `kitti_out/NNNN.txt` (KITTI tracking results): the in-process driver with the detections
+/// and tracker stages, as `ppt node` configures them by default.
 pub fn track_bag(
     bag: &Path,
     out: &Path,
@@ -162,81 +161,63 @@ pub fn track_bag(
     kitti_out: Option<&Path>,
 ) -> Result<TrackBagSummary> {
     let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
-    let stage_cfg = TrackerStageConfig::default();
+    let pipeline = PipelineConfig::default();
     let mut kitti = kitti_out
-        .map(|_| KittiResults::open(bag, &reader, &stage_cfg.base_frame))
+        .map(|_| KittiResults::open(bag, &reader, &pipeline.tracker.base_frame))
         .transpose()?;
-    let mut detections = DetectionsStage::new(DetectionsConfig::default());
-    let mut tracker = TrackerStage::new(cfg.clone(), stage_cfg)?;
-    let mut writer = TypedBagWriter::create(out, WriterOptions::default())?;
-    let mut summary = TrackBagSummary {
-        frames: 0,
-        boxes: 0,
-        counters: String::new(),
-    };
-    let mut write = |log_time: u64,
-                     tracks: Vec<TrackedObjects>,
-                     tracker: &TrackerStage,
-                     kitti: Option<&mut KittiResults>|
-     -> Result<()> {
-        let stamp = i64::try_from(log_time).context("log time overflows i64")?;
-        if let Some(k) = kitti {
-            for t in &tracks {
-                if let Some(pose) = tracker.map_from_base_at(stamp_of(&t.header.stamp)) {
-                    k.add(t, &pose);
-                }
-            }
+    if let Some(k) = kitti.as_mut() {
+        // KITTI frames are the bag's detection messages in order.
+        let topic = pipeline.detections.input_topics[0].as_str();
+        for raw in reader.messages(&[topic]) {
+            let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
+            k.frame_seen(stamp_of(&decode::<Detection3DArray>(&raw)?.header.stamp));
         }
-        for t in tracks {
-            summary.frames += 1;
-            summary.boxes += t.objects.len() as u64;
-            writer.write(TRACKS_TOPIC, stamp, &t)?;
-        }
-        Ok(())
-    };
-    let mut last_time = 0u64;
-    for raw in reader.messages(&[DETECTIONS_TOPIC, TF_TOPIC]) {
-        let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
-        last_time = raw.log_time_ns;
-        let out = if &*raw.topic == TF_TOPIC {
-            tracker.handle_tf(&decode::<TFMessage>(&raw)?)
-        } else {
-            let msg = decode::<Detection3DArray>(&raw)?;
-            if let Some(k) = kitti.as_mut() {
-                k.frame_seen(stamp_of(&msg.header.stamp));
+    }
+    let mut driver = BagDriver::new(&pipeline, cfg.clone(), None, None)?;
+    let mut writer = TypedBagWriter::create(out, super::run::offline_writer())?;
+    let (mut frames, mut boxes) = (0u64, 0u64);
+    let tracks_topic = pipeline.tracker.output_topic.as_str();
+    let topics: Vec<String> = driver.topics().iter().map(|t| t.to_string()).collect();
+    let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
+    {
+        let mut sink = |o: Output<'_>| -> Result<()> {
+            let Output::Tracks {
+                log_time_ns,
+                tracks,
+                map_from_base,
+            } = o
+            else {
+                return Ok(());
+            };
+            if let (Some(k), Some(pose)) = (kitti.as_mut(), map_from_base) {
+                k.add(tracks, &pose);
             }
-            let now = i64::try_from(raw.log_time_ns).ok();
-            // Through the normalised message, exactly as `ppt node detections` hands frames
-            // to `ppt node tracker`, so offline and live tracks agree bit for bit.
-            detections
-                .handle_detection_array(DEFAULT_DETECTOR, &msg, now)
-                .into_iter()
-                .flat_map(|f| {
-                    tracker.handle_detections(DetectionFrame::from_msg(&f.detector, &f.to_msg()).0)
-                })
-                .collect()
+            frames += 1;
+            boxes += tracks.objects.len() as u64;
+            let stamp = i64::try_from(log_time_ns).context("log time overflows i64")?;
+            writer.write(tracks_topic, stamp, tracks)
         };
-        for n in tracker.take_notices() {
-            tracing::warn!(bag = %bag.display(), "{n}");
+        for raw in reader.messages(&topics) {
+            let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
+            driver.handle(&raw, &mut sink)?;
         }
-        write(raw.log_time_ns, out, &tracker, kitti.as_mut())?;
+        let summary = driver.finish(&mut sink)?;
+        writer.finish()?;
+        let counters: Vec<String> = summary
+            .reports
+            .iter()
+            .map(|r| format!("{}: {}", r.name, r.counters))
+            .collect();
+        if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
+            let path = k.write(dir)?;
+            tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());
+        }
+        Ok(TrackBagSummary {
+            frames,
+            boxes,
+            counters: counters.join("; "),
+        })
     }
-    let rest = tracker.finish();
-    write(last_time, rest, &tracker, kitti.as_mut())?;
-    for n in tracker.take_notices() {
-        tracing::warn!(bag = %bag.display(), "{n}");
-    }
-    writer.finish()?;
-    if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
-        let path = k.write(dir)?;
-        tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());
-    }
-    summary.counters = format!(
-        "detections: {}; tracker: {}",
-        detections.counters(),
-        tracker.counters()
-    );
-    Ok(summary)
 }
 
 /// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`.
