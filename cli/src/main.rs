@@ -50,6 +50,9 @@ enum Command {
     /// Run one pipeline stage as a ROS 2 node (detections, tracker, forecaster, recorder; echo and
     /// probe for recording and timing) with --ros-args.
     Node(cmd::node::NodeArgs),
+    /// Start the four pipeline nodes as processes (optionally fed by a bag, recorded to a
+    /// bag) and stop them cleanly on SIGINT/SIGTERM.
+    Launch(cmd::launch::LaunchArgs),
     /// Publish a bag's topics on DDS with their original timing.
     Play(cmd::play::PlayArgs),
     /// Train (pretrain or finetune) the motion forecaster on trajectory datasets.
@@ -120,6 +123,7 @@ fn main() -> std::process::ExitCode {
         Command::Run(c) => c.run(),
         Command::Track(c) => c.run(),
         Command::Node(c) => c.run(),
+        Command::Launch(c) => c.run(),
         Command::Play(c) => c.run(),
         Command::Train(c) => cmd::train::run(c),
         Command::Dataset(c) => c.run(),

@@ -80,22 +80,6 @@ fn predictions(bag: &Path) -> BTreeMap<i64, PredictedObjects> {
         .collect()
 }
 
-/// The four stages plus an echo of `/tracks` and `/predictions`, recorder shards of 2 s. The
-/// forecaster forecasts every frame (`every_frame`), as `ppt run` does, even when a loaded
-/// machine delays it past the next frame.
-const PIPELINE: &str = r#"
-$PPT node echo --ros-args -p output:=$T/live -p idle_timeout_s:=4.0 -p diagnostics_period_s:=1.0 -p 'topics:=[/tracks, /predictions]' -p 'types:=[autoware_perception_msgs/msg/TrackedObjects, autoware_perception_msgs/msg/PredictedObjects]' >$T/echo.log 2>&1 &
-E=$!
-$PPT node recorder --ros-args -p output:=$T/live_dataset -p shard_seconds:=2.0 -p log:=sim -p diagnostics_period_s:=1.0 >$T/recorder.log 2>&1 &
-R=$!
-$PPT node forecaster --ros-args -p diagnostics_period_s:=1.0 -p every_frame:=true >$T/forecaster.log 2>&1 &
-F=$!
-$PPT node tracker --ros-args -p diagnostics_period_s:=1.0 >$T/tracker.log 2>&1 &
-TR=$!
-$PPT node detections --ros-args -p use_sim_time:=true -p diagnostics_period_s:=1.0 >$T/det.log 2>&1 &
-D=$!
-"#;
-
 #[test]
 fn dds_pipeline_gives_the_ppt_run_tracks_predictions_and_dataset() {
     let _serial = SERIAL.lock();
@@ -114,35 +98,24 @@ fn dds_pipeline_gives_the_ppt_run_tracks_predictions_and_dataset() {
         "--shard-seconds",
         "2",
     ]);
+    // The shipped launcher: `ppt launch` with the shipped params file, as a user starts it.
     let script = format!(
-        "{PIPELINE}
-$PPT play $T/sim --clock --rate 3 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1
-P=$?
-wait $E
-kill -TERM $TR $D $F $R
-wait $TR; TRC=$?
-wait $D; DC=$?
-wait $F; FC=$?
-wait $R; RC=$?
-echo play=$P tracker=$TRC detections=$DC forecaster=$FC recorder=$RC
-"
+        "{}/launch_scripts/pipeline.sh --bag $T/sim --rate 3 --dataset $T/live_dataset \
+         --record $T/live --param recorder.shard_seconds:=2.0 --param recorder.log:=sim \
+         --param forecaster.every_frame:=true
+echo launch=$?
+",
+        root().display()
     );
     let out = in_netns(&script, t, 150);
     let logs = format!(
-        "stdout: {}\nstderr: {}\nplay:\n{}\ndetections:\n{}\ntracker:\n{}\nforecaster:\n{}\nrecorder:\n{}\necho:\n{}",
+        "stdout: {}\nstderr: {}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr),
-        log(t, "play.log"),
-        log(t, "det.log"),
-        log(t, "tracker.log"),
-        log(t, "forecaster.log"),
-        log(t, "recorder.log"),
-        log(t, "echo.log"),
     );
     assert!(
-        String::from_utf8_lossy(&out.stdout)
-            .contains("play=0 tracker=0 detections=0 forecaster=0 recorder=0"),
-        "{logs}"
+        String::from_utf8_lossy(&out.stdout).contains("launch=0"),
+        "every node stopped cleanly\n{logs}"
     );
     let want = tracks(&offline.join("bag"));
     let got = tracks(&t.join("live"));

@@ -9,6 +9,7 @@
 mod detections;
 mod echo;
 mod forecaster;
+pub mod launch;
 mod probe;
 mod recorder;
 mod tracker;

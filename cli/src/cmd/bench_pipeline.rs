@@ -17,13 +17,14 @@
 //! refuses to start any node if it still sees another interface.
 
 use std::collections::BTreeMap;
-use std::fs::File;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use ppt_nodes::launch::{stop_in_order, stop_order, LaunchSpec, Process};
 
 /// Set in the environment of the re-executed benchmark, so it never re-executes twice.
 const NETNS_MARK: &str = "PPT_BENCH_PIPELINE_IN_NETNS";
@@ -75,22 +76,6 @@ pub struct BenchPipelineArgs {
 }
 
 /// One node process of a run.
-struct Proc {
-    name: &'static str,
-    child: Child,
-    log: PathBuf,
-}
-
-impl Drop for Proc {
-    /// A node still running when its run is abandoned (an error) is killed, not left behind.
-    fn drop(&mut self) {
-        if matches!(self.child.try_wait(), Ok(None)) {
-            self.child.kill().ok();
-            self.child.wait().ok();
-        }
-    }
-}
-
 /// What one run measured.
 struct RunResult {
     agents: usize,
@@ -105,7 +90,7 @@ struct RunResult {
     /// The forecaster node's own forecast time, p99.
     forecast_p99_ms: Option<f64>,
     /// Per node: percent of one core over the playback window.
-    cpu: Vec<(&'static str, f64)>,
+    cpu: Vec<(String, f64)>,
     /// Per link `publisher topic -> subscriber`: messages lost.
     drops: Vec<(String, u64)>,
     /// 1-minute load average right after the run (other work on the machine skews timings).
@@ -221,38 +206,47 @@ impl BenchPipelineArgs {
         forecaster.extend(self.forecaster_params.iter().cloned());
         let csv = dir.join("probe.csv");
         let dataset = dir.join("dataset");
-        let specs: Vec<(&'static str, Vec<String>)> = vec![
-            ("probe", vec![format!("output:={}", csv.display())]),
-            ("recorder", vec![format!("output:={}", dataset.display())]),
-            ("forecaster", forecaster),
-            ("tracker", vec![]),
-            ("detections", vec!["use_sim_time:=true".into()]),
-        ];
-        let mut procs = Vec::new();
-        for (name, params) in specs {
-            let log = dir.join(format!("{name}.log"));
-            let mut cmd = node_command(ppt, &log)?;
-            cmd.args(["node", name, "--ros-args", "-p", &depth]);
-            for p in params {
-                cmd.args(["-p", &p]);
-            }
-            let child = cmd
-                .spawn()
-                .with_context(|| format!("starting ppt node {name}"))?;
-            procs.push(Proc { name, child, log });
-        }
-        let play_log = dir.join("play.log");
-        let mut play = node_command(ppt, &play_log)?;
-        play.arg("play")
-            .arg(&bag)
-            .args(["--clock", "--topics", "/tf,/detections"])
-            .args(["--wait-subscribers", "1", "--start-delay", "3"])
-            .args(["--", "-p", &depth]);
-        let mut play = Proc {
-            name: "play",
-            child: play.spawn().context("starting ppt play")?,
-            log: play_log.clone(),
+        let spec = LaunchSpec {
+            ppt: ppt.to_path_buf(),
+            params_file: None,
+            params: vec![depth.clone()],
+            env: [
+                ("ROS_DOMAIN_ID", DOMAIN),
+                ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+                ("PPT_LOG", "info,rustdds=warn,ros2_client=warn"),
+                ("NO_COLOR", "1"),
+            ]
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+            log_dir: Some(dir.to_path_buf()),
         };
+        // The probe first, then the pipeline as the launch description starts it.
+        let mut procs = vec![spec.start_node("probe", &[format!("output:={}", csv.display())])?];
+        let mut per_node: Vec<(&str, String)> = vec![
+            ("recorder", format!("output:={}", dataset.display())),
+            ("detections", "use_sim_time:=true".into()),
+        ];
+        per_node.extend(forecaster.into_iter().map(|p| ("forecaster", p)));
+        procs.extend(spec.start_pipeline(&per_node)?);
+        let play_log = dir.join("play.log");
+        let mut play = spec.start(
+            "play",
+            &[
+                "play".into(),
+                bag.display().to_string(),
+                "--clock".into(),
+                "--topics".into(),
+                "/tf,/detections".into(),
+                "--wait-subscribers".into(),
+                "1".into(),
+                "--start-delay".into(),
+                "3".into(),
+                "--".into(),
+                "-p".into(),
+                depth.clone(),
+            ],
+        )?;
 
         // Sample the nodes' CPU time until playback ends.
         let pids: Vec<u32> = procs.iter().map(|p| p.child.id()).collect();
@@ -275,14 +269,12 @@ impl BenchPipelineArgs {
         };
         // Let the last frames through the pipeline, then stop the nodes upstream first.
         std::thread::sleep(Duration::from_millis(1500));
-        let mut stop_errors = Vec::new();
-        for name in ["detections", "tracker", "forecaster", "recorder", "probe"] {
-            if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
-                if let Err(e) = stop(p) {
-                    stop_errors.push(format!("{name}: {e:#}"));
-                }
-            }
-        }
+        let mut stopping: Vec<Process> = std::mem::take(&mut procs);
+        stop_order(&mut stopping);
+        let stop_errors = stop_in_order(&mut stopping, Duration::from_secs(15));
+        // Back in start order (the CPU samples follow it).
+        stopping.sort_by_key(|p| pids.iter().position(|&id| id == p.child.id()));
+        let procs = stopping;
         match play_status {
             Some(s) if s.success() => {}
             other => bail!(
@@ -298,7 +290,11 @@ impl BenchPipelineArgs {
         anyhow::ensure!(
             frames > 0,
             "the probe saw no /detections:\n{}",
-            procs.first().map(|p| tail(&p.log)).unwrap_or_default()
+            procs
+                .first()
+                .and_then(|p| p.log.as_deref())
+                .map(tail)
+                .unwrap_or_default()
         );
         let latencies = |from: &str, to: &str| -> Vec<f64> {
             let (Some(a), Some(b)) = (probe.get(from), probe.get(to)) else {
@@ -325,14 +321,21 @@ impl BenchPipelineArgs {
         let cpu = cpu_over(&samples, t_first, t_last)
             .into_iter()
             .zip(&procs)
-            .map(|(c, p)| (p.name, c))
+            .map(|(c, p)| (p.name.clone(), c))
             .collect();
 
         let diag =
             |log: &Path| parse_diagnostics(&std::fs::read_to_string(log).unwrap_or_default());
         let play_diag = diag(&play_log);
-        let node_diag: BTreeMap<&str, Diag> =
-            procs.iter().map(|p| (p.name, diag(&p.log))).collect();
+        let node_diag: BTreeMap<&str, Diag> = procs
+            .iter()
+            .map(|p| {
+                (
+                    p.name.as_str(),
+                    p.log.as_deref().map(diag).unwrap_or_default(),
+                )
+            })
+            .collect();
         let get = |name: &str| node_diag.get(name).cloned().unwrap_or_default();
         let (d, t, f) = (get("detections"), get("tracker"), get("forecaster"));
         let links: [(&Diag, &str, &str); 8] = [
@@ -517,43 +520,6 @@ fn bench_profile() -> String {
 }
 
 /// `ppt ARGS` with the benchmark's ROS environment, stdout and stderr to `log`.
-fn node_command(ppt: &Path, log: &Path) -> Result<Command> {
-    let file = File::create(log).with_context(|| format!("creating {}", log.display()))?;
-    let mut cmd = Command::new(ppt);
-    cmd.env("ROS_DOMAIN_ID", DOMAIN)
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .env("PPT_LOG", "info,rustdds=warn,ros2_client=warn")
-        .env("NO_COLOR", "1")
-        .stdin(Stdio::null())
-        .stdout(file.try_clone()?)
-        .stderr(file);
-    Ok(cmd)
-}
-
-/// SIGTERM to a node, then up to 15 s for it to finish its outputs (SIGKILL after that).
-fn stop(p: &mut Proc) -> Result<()> {
-    if p.child.try_wait()?.is_none() {
-        let status = Command::new("kill")
-            .args(["-TERM", &p.child.id().to_string()])
-            .status()
-            .context("running kill")?;
-        anyhow::ensure!(status.success(), "kill -TERM failed");
-    }
-    let deadline = Instant::now() + Duration::from_secs(15);
-    loop {
-        if let Some(s) = p.child.try_wait()? {
-            anyhow::ensure!(s.success(), "exited with {s}:\n{}", tail(&p.log));
-            return Ok(());
-        }
-        if Instant::now() > deadline {
-            p.child.kill().ok();
-            p.child.wait().ok();
-            bail!("did not stop within 15 s of SIGTERM:\n{}", tail(&p.log));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn tail(log: &Path) -> String {
     let text = std::fs::read_to_string(log).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();

@@ -15,6 +15,7 @@ pub mod eval_tracking;
 pub mod experiment;
 pub mod import;
 pub mod kitti_tracking;
+pub mod launch;
 pub mod node;
 pub mod play;
 pub mod run;
