@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{bail, Context};
+use crate::error::{PipelineError, Result};
 use ppt_geometry::StampNs;
 use ppt_msgs::{cdr, RosMessage};
 use ppt_rosbag::{BagSummary, BagWriter, RawMessage, TopicId, TopicInfo, WriterOptions};
@@ -26,9 +26,11 @@ pub struct TypedBagWriter {
 
 impl TypedBagWriter {
     /// Creates the bag directory `dir`.
-    pub fn create(dir: &Path, options: WriterOptions) -> anyhow::Result<Self> {
-        let inner = BagWriter::create(dir, options)
-            .with_context(|| format!("creating bag {}", dir.display()))?;
+    pub fn create(dir: &Path, options: WriterOptions) -> Result<Self> {
+        let inner = BagWriter::create(dir, options).map_err(|source| PipelineError::Bag {
+            what: format!("creating bag {}", dir.display()),
+            source,
+        })?;
         Ok(Self {
             inner,
             topics: BTreeMap::new(),
@@ -36,25 +38,17 @@ impl TypedBagWriter {
     }
 
     /// Registers `topic` for `M` with a custom offered QoS (YAML), before its first message.
-    pub fn add_topic_with_qos<M: RosMessage>(
-        &mut self,
-        topic: &str,
-        qos: &str,
-    ) -> anyhow::Result<()> {
+    pub fn add_topic_with_qos<M: RosMessage>(&mut self, topic: &str, qos: &str) -> Result<()> {
         self.register::<M>(topic, Some(qos.to_string())).map(|_| ())
     }
 
-    fn register<M: RosMessage>(
-        &mut self,
-        topic: &str,
-        qos: Option<String>,
-    ) -> anyhow::Result<TopicId> {
+    fn register<M: RosMessage>(&mut self, topic: &str, qos: Option<String>) -> Result<TopicId> {
         if let Some((id, ros_type)) = self.topics.get(topic) {
             if *ros_type != M::ROS_TYPE {
-                bail!(
+                return Err(PipelineError::Message(format!(
                     "topic {topic} is {ros_type}, cannot also write {}",
                     M::ROS_TYPE
-                );
+                )));
             }
             return Ok(*id);
         }
@@ -64,54 +58,59 @@ impl TypedBagWriter {
         let id = self
             .inner
             .add_topic(&info)
-            .with_context(|| format!("adding topic {topic}"))?;
+            .map_err(|source| PipelineError::Bag {
+                what: format!("adding topic {topic}"),
+                source,
+            })?;
         self.topics.insert(topic.to_string(), (id, M::ROS_TYPE));
         Ok(id)
     }
 
     /// Writes one message with log time `stamp` (ns since the epoch; must not be negative).
-    pub fn write<M: RosMessage>(
-        &mut self,
-        topic: &str,
-        stamp: StampNs,
-        msg: &M,
-    ) -> anyhow::Result<()> {
+    pub fn write<M: RosMessage>(&mut self, topic: &str, stamp: StampNs, msg: &M) -> Result<()> {
         let id = self.register::<M>(topic, None)?;
-        let time =
-            u64::try_from(stamp).with_context(|| format!("negative stamp {stamp} on {topic}"))?;
-        let bytes = cdr::to_bytes(msg)
-            .with_context(|| format!("serializing {} for {topic}", M::ROS_TYPE))?;
+        let time = u64::try_from(stamp)
+            .map_err(|_| PipelineError::Message(format!("negative stamp {stamp} on {topic}")))?;
+        let bytes = cdr::to_bytes(msg).map_err(|source| PipelineError::Cdr {
+            what: format!("serializing {} for {topic}", M::ROS_TYPE),
+            source,
+        })?;
         self.inner
             .write(id, time, &bytes)
-            .with_context(|| format!("writing {topic}"))?;
+            .map_err(|source| PipelineError::Bag {
+                what: format!("writing {topic}"),
+                source,
+            })?;
         Ok(())
     }
 
     /// Closes the files and writes `metadata.yaml`.
-    pub fn finish(self) -> anyhow::Result<BagSummary> {
+    pub fn finish(self) -> Result<BagSummary> {
         let dir = self.inner.dir().to_path_buf();
-        self.inner
-            .finish()
-            .with_context(|| format!("finishing bag {}", dir.display()))
+        self.inner.finish().map_err(|source| PipelineError::Bag {
+            what: format!("finishing bag {}", dir.display()),
+            source,
+        })
     }
 }
 
 /// Decodes a raw bag message as `M`, checking that the topic's type is `M`'s.
-pub fn decode<M: RosMessage>(raw: &RawMessage) -> anyhow::Result<M> {
+pub fn decode<M: RosMessage>(raw: &RawMessage) -> Result<M> {
     if &*raw.ros_type != M::ROS_TYPE {
-        bail!(
+        return Err(PipelineError::Message(format!(
             "topic {} holds {}, expected {}",
             raw.topic,
             raw.ros_type,
             M::ROS_TYPE
-        );
+        )));
     }
-    cdr::from_bytes(&raw.data).with_context(|| {
-        format!(
+    cdr::from_bytes(&raw.data).map_err(|source| PipelineError::Cdr {
+        what: format!(
             "decoding {} at {} ns on {}",
             M::ROS_TYPE,
             raw.log_time_ns,
             raw.topic
-        )
+        ),
+        source,
     })
 }

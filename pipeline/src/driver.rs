@@ -6,7 +6,6 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use ppt_geometry::Pose;
 use ppt_msgs::autoware_perception_msgs::{DetectedObjects, PredictedObjects, TrackedObjects};
 use ppt_msgs::tf2_msgs::TFMessage;
@@ -16,6 +15,7 @@ use ppt_rosbag::RawMessage;
 use crate::bagio::decode;
 use crate::config::{ConfigError, DetectionsParams, PipelineConfig, StageParams};
 use crate::convert::stamp_of;
+use crate::error::{PipelineError, Result};
 use crate::{
     DetectionFrame, DetectionsStage, ForecasterStage, InputFormat, RecorderStage, TrackerStage,
 };
@@ -135,13 +135,18 @@ impl BagDriver {
         tracker: ppt_tracking::TrackerConfig,
         forecaster: Option<ForecasterStage>,
         recorder: Option<RecorderStage>,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self> {
         Ok(Self {
             inputs: detection_inputs(&cfg.detections)?,
             tf_topic: cfg.tracker.tf_topic.clone(),
             tracked: cfg.tracker.detector.clone(),
             detections: DetectionsStage::new(cfg.detections.stage_config()?),
-            tracker: TrackerStage::new(tracker, cfg.tracker.stage_config())?,
+            tracker: TrackerStage::new(tracker, cfg.tracker.stage_config()).map_err(|source| {
+                PipelineError::Tracker {
+                    config: cfg.tracker.config.clone(),
+                    source,
+                }
+            })?,
             forecaster,
             recorder,
             busy: [(Duration::ZERO, 0); 3],
@@ -161,8 +166,8 @@ impl BagDriver {
     pub fn handle(
         &mut self,
         raw: &RawMessage,
-        sink: &mut dyn FnMut(Output<'_>) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
+        sink: &mut dyn FnMut(Output<'_>) -> Result<()>,
+    ) -> Result<()> {
         self.messages += 1;
         self.last_log_time = raw.log_time_ns;
         let tracks = if *raw.topic == *self.tf_topic {
@@ -173,7 +178,12 @@ impl BagDriver {
                 .inputs
                 .iter()
                 .position(|i| *i.topic == *raw.topic)
-                .context("a message of a topic that was not asked for")?;
+                .ok_or_else(|| {
+                    PipelineError::Message(format!(
+                        "a message on {}, which is no input of the driver",
+                        raw.topic
+                    ))
+                })?;
             let now = i64::try_from(raw.log_time_ns).ok();
             let frames = match self.inputs[input].format {
                 InputFormat::Vision => {
@@ -206,8 +216,8 @@ impl BagDriver {
     /// Places the frames still waiting for a transform and returns what ran.
     pub fn finish(
         mut self,
-        sink: &mut dyn FnMut(Output<'_>) -> anyhow::Result<()>,
-    ) -> anyhow::Result<DriverSummary> {
+        sink: &mut dyn FnMut(Output<'_>) -> Result<()>,
+    ) -> Result<DriverSummary> {
         let rest = self.tracker.finish();
         self.emit(self.last_log_time, rest, sink)?;
         let mut reports = vec![
@@ -253,8 +263,8 @@ impl BagDriver {
         &mut self,
         log_time_ns: u64,
         tracks: Vec<TrackedObjects>,
-        sink: &mut dyn FnMut(Output<'_>) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
+        sink: &mut dyn FnMut(Output<'_>) -> Result<()>,
+    ) -> Result<()> {
         for n in self.tracker.take_notices() {
             tracing::warn!("tracker: {n}");
         }

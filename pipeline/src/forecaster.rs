@@ -20,6 +20,7 @@ use ppt_msgs::builtin_interfaces::Duration;
 use ppt_msgs::geometry_msgs;
 
 use crate::convert;
+use crate::error::{PipelineError, Result};
 use crate::Counters;
 
 /// What forecasts.
@@ -59,25 +60,25 @@ impl ForecasterStage {
     }
 
     /// A stage around the model saved in `dir` (windows as it was trained).
-    pub fn from_model_dir(dir: &Path) -> anyhow::Result<Self> {
-        let (model, saved) = load_model(dir)?;
-        let mut stage = Self::new(
-            ForecastBackend::Model(Box::new(model.frozen()?)),
-            saved.sample,
-        );
+    pub fn from_model_dir(dir: &Path) -> Result<Self> {
+        let loading = |source| PipelineError::Forecast {
+            what: format!("loading model {}", dir.display()),
+            source,
+        };
+        let (model, saved) = load_model(dir).map_err(loading)?;
+        let frozen = model.frozen().map_err(loading)?;
+        let mut stage = Self::new(ForecastBackend::Model(Box::new(frozen)), saved.sample);
         stage.set_parallelism(LIVE_SCENES_PER_BATCH, 0)?;
         Ok(stage)
     }
 
     /// The stage the `forecaster` parameters describe: the model (or constant velocity), the
     /// output limits, the scene size and the parallelism.
-    pub fn from_params(p: &crate::config::ForecasterParams) -> anyhow::Result<Self> {
-        use anyhow::Context;
+    pub fn from_params(p: &crate::config::ForecasterParams) -> Result<Self> {
         let mut stage = if p.model.is_empty() {
             Self::constant_velocity()
         } else {
-            Self::from_model_dir(Path::new(&p.model))
-                .with_context(|| format!("loading model {}", p.model))?
+            Self::from_model_dir(Path::new(&p.model))?
         };
         let horizon_s = p.horizon()?;
         let horizon_steps =
@@ -129,16 +130,17 @@ impl ForecasterStage {
     /// Runs a model on `scenes_per_batch` scenes per forward pass, on `threads` threads counting
     /// the stage's own (0: every core), which also build the output messages. The forecasts
     /// depend on the batches only, not on the threads.
-    pub fn set_parallelism(
-        &mut self,
-        scenes_per_batch: usize,
-        threads: usize,
-    ) -> anyhow::Result<()> {
+    pub fn set_parallelism(&mut self, scenes_per_batch: usize, threads: usize) -> Result<()> {
         self.scenes_per_batch = scenes_per_batch.max(1);
         let threads = if threads == 0 { all_cores() } else { threads };
         // The stage's own thread is one of the `threads`.
         self.pool = match self.backend {
-            ForecastBackend::Model(_) => forecast_pool(threads)?,
+            ForecastBackend::Model(_) => {
+                forecast_pool(threads).map_err(|source| PipelineError::Forecast {
+                    what: format!("starting {threads} forecasting threads"),
+                    source,
+                })?
+            }
             ForecastBackend::ConstantVelocity => None,
         };
         Ok(())
@@ -151,19 +153,22 @@ impl ForecasterStage {
         &mut self,
         modes: Option<usize>,
         horizon_steps: Option<usize>,
-    ) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            modes != Some(0) && horizon_steps != Some(0),
-            "modes and horizon must be at least 1"
-        );
+    ) -> Result<()> {
+        if modes == Some(0) || horizon_steps == Some(0) {
+            return Err(PipelineError::Forecaster(
+                "modes and horizon must be at least 1".into(),
+            ));
+        }
         if let Some(steps) = horizon_steps {
             match self.backend {
                 ForecastBackend::ConstantVelocity => self.sample.future_steps = steps,
-                ForecastBackend::Model(_) => anyhow::ensure!(
-                    steps <= self.sample.future_steps,
-                    "the model forecasts {} steps, fewer than the {steps} asked for",
-                    self.sample.future_steps
-                ),
+                ForecastBackend::Model(_) if steps > self.sample.future_steps => {
+                    return Err(PipelineError::Forecaster(format!(
+                        "the model forecasts {} steps, fewer than the {steps} asked for",
+                        self.sample.future_steps
+                    )));
+                }
+                ForecastBackend::Model(_) => {}
             }
         }
         self.max_modes = modes;

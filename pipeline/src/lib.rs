@@ -19,6 +19,7 @@ pub mod convert;
 pub mod counters;
 pub mod detections;
 pub mod driver;
+mod error;
 pub mod forecaster;
 pub mod names;
 pub mod recorder;
@@ -30,6 +31,7 @@ use std::path::Path;
 pub use config::PipelineConfig;
 pub use counters::Counters;
 pub use detections::{DetectionFrame, DetectionsConfig, DetectionsStage, InputFormat};
+pub use error::{PipelineError, Result};
 pub use forecaster::ForecasterStage;
 pub use recorder::{RecorderConfig, RecorderStage};
 pub use tracker::{TrackerStage, TrackerStageConfig};
@@ -45,11 +47,17 @@ pub(crate) fn dataset_state(
 
 /// The tracker configuration from a TOML file, or the shipped detector-agnostic default
 /// (`configs/tracker/ab3dmot.toml`) when none is given.
-pub fn load_tracker_config(config: Option<&Path>) -> anyhow::Result<ppt_tracking::TrackerConfig> {
-    use anyhow::Context;
-    Ok(match config {
-        Some(p) => ppt_tracking::TrackerConfig::from_file(p)
-            .with_context(|| format!("loading tracker config {}", p.display()))?,
-        None => ppt_tracking::TrackerConfig::ab3dmot()?,
+pub fn load_tracker_config(config: Option<&Path>) -> Result<ppt_tracking::TrackerConfig> {
+    let named = config.map_or_else(
+        || "configs/tracker/ab3dmot.toml (shipped)".to_string(),
+        |p| p.display().to_string(),
+    );
+    match config {
+        Some(p) => ppt_tracking::TrackerConfig::from_file(p),
+        None => ppt_tracking::TrackerConfig::ab3dmot(),
+    }
+    .map_err(|source| PipelineError::Tracker {
+        config: named,
+        source,
     })
 }

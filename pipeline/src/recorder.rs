@@ -5,12 +5,12 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use anyhow::Context;
 use ppt_dataset::{Provenance, ShardWriter, Track, TrajectoryTable};
 use ppt_geometry::StampNs;
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 
 use crate::convert;
+use crate::error::{PipelineError, Result};
 use crate::Counters;
 
 /// Where and how the recorder writes.
@@ -36,7 +36,7 @@ impl RecorderConfig {
         p: &crate::config::RecorderParams,
         tracker: &ppt_tracking::TrackerConfig,
         source_bag: &str,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self> {
         Ok(Self {
             out,
             shard_ns: p.shard_ns()?,
@@ -65,9 +65,11 @@ pub struct RecorderStage {
 
 impl RecorderStage {
     /// Opens (or resumes) the dataset folder `cfg.out`.
-    pub fn open(cfg: RecorderConfig) -> anyhow::Result<Self> {
-        let shards = ShardWriter::open(&cfg.out)
-            .with_context(|| format!("opening the dataset folder {}", cfg.out.display()))?;
+    pub fn open(cfg: RecorderConfig) -> Result<Self> {
+        let shards = ShardWriter::open(&cfg.out).map_err(|source| PipelineError::Dataset {
+            path: cfg.out.clone(),
+            source,
+        })?;
         Ok(Self {
             cfg,
             tracks: BTreeMap::new(),
@@ -83,7 +85,7 @@ impl RecorderStage {
     }
 
     /// Records one frame; commits the open shard first when this frame starts a new span.
-    pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> anyhow::Result<()> {
+    pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> Result<()> {
         self.counters.inc("frames_in");
         let stamp = convert::stamp_of(&msg.header.stamp);
         match self.shard_start {
@@ -121,12 +123,12 @@ impl RecorderStage {
     }
 
     /// Commits the open shard (if it holds anything) and returns every committed shard.
-    pub fn finish(mut self) -> anyhow::Result<Vec<PathBuf>> {
+    pub fn finish(mut self) -> Result<Vec<PathBuf>> {
         self.commit()?;
         Ok(self.shards.into_committed())
     }
 
-    fn commit(&mut self) -> anyhow::Result<()> {
+    fn commit(&mut self) -> Result<()> {
         self.shard_start = None;
         let tracks: Vec<Track> = std::mem::take(&mut self.tracks)
             .into_values()
@@ -136,7 +138,10 @@ impl RecorderStage {
         if self
             .shards
             .commit(&table, self.cfg.provenance.clone())
-            .context("writing a shard")?
+            .map_err(|source| PipelineError::Dataset {
+                path: self.cfg.out.clone(),
+                source,
+            })?
             .is_some()
         {
             self.counters.inc("shards");

@@ -15,7 +15,7 @@ use ppt_pipeline::bagio::TypedBagWriter;
 use ppt_pipeline::config::PipelineConfig;
 use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::driver::{BagDriver, Output};
-use ppt_pipeline::{ForecasterStage, RecorderConfig, RecorderStage};
+use ppt_pipeline::{ForecasterStage, PipelineError, RecorderConfig, RecorderStage};
 use ppt_rosbag::{BagReader, WriterOptions};
 
 /// Arguments of `ppt run`.
@@ -150,7 +150,7 @@ impl RunArgs {
             })
         };
         let (mut tracks, mut forecasts) = (0u64, 0u64);
-        let mut sink = |o: Output<'_>| -> Result<()> {
+        let mut sink = |o: Output<'_>| -> ppt_pipeline::Result<()> {
             let m = match o {
                 Output::Tracks { tracks: t, .. } => {
                     tracks += t.objects.len() as u64;
@@ -161,7 +161,8 @@ impl RunArgs {
                     ToBag::Predictions(p.clone())
                 }
             };
-            tx.send(m).map_err(|_| anyhow!("the bag writer stopped"))
+            tx.send(m)
+                .map_err(|_| PipelineError::sink("the bag writer stopped"))
         };
         let topics: Vec<String> = driver.topics().iter().map(|t| t.to_string()).collect();
         let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
@@ -170,7 +171,7 @@ impl RunArgs {
                 let raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
                 driver.handle(&raw, &mut sink)?;
             }
-            driver.finish(&mut sink)
+            Ok(driver.finish(&mut sink)?)
         })();
         drop(tx);
         // The writer's own error, if it stopped, explains a failed send best.

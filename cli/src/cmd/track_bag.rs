@@ -20,6 +20,7 @@ use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_pipeline::config::PipelineConfig;
 use ppt_pipeline::driver::{BagDriver, Output};
+use ppt_pipeline::PipelineError;
 use ppt_rosbag::BagReader;
 use ppt_tracking::TrackerConfig;
 use rayon::prelude::*;
@@ -180,7 +181,7 @@ pub fn track_bag(
     let topics: Vec<String> = driver.topics().iter().map(|t| t.to_string()).collect();
     let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
     {
-        let mut sink = |o: Output<'_>| -> Result<()> {
+        let mut sink = |o: Output<'_>| -> ppt_pipeline::Result<()> {
             let Output::Tracks {
                 log_time_ns,
                 tracks,
@@ -194,7 +195,9 @@ pub fn track_bag(
             }
             frames += 1;
             boxes += tracks.objects.len() as u64;
-            let stamp = i64::try_from(log_time_ns).context("log time overflows i64")?;
+            let stamp = i64::try_from(log_time_ns).map_err(|_| {
+                PipelineError::sink(format!("log time {log_time_ns} overflows i64"))
+            })?;
             writer.write(tracks_topic, stamp, tracks)
         };
         for raw in reader.messages(&topics) {
