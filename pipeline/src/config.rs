@@ -466,15 +466,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn defaults_match_the_stage_defaults() {
-        let c = PipelineConfig::default();
+    fn default_durations_convert_to_the_stage_defaults() {
+        let d = PipelineConfig::default().detections.stage_config().unwrap();
         assert_eq!(
-            c.detections.stage_config().unwrap(),
-            crate::DetectionsConfig::default()
-        );
-        assert_eq!(
-            c.tracker.stage_config(),
-            crate::TrackerStageConfig::default()
+            (d.max_age_ns, d.max_future_ns),
+            (2_000_000_000, 500_000_000)
         );
     }
 

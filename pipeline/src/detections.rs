@@ -45,11 +45,13 @@ pub struct DetectionsConfig {
 }
 
 impl Default for DetectionsConfig {
+    /// The `detections` parameters' defaults (declared once, in [`crate::config`]).
     fn default() -> Self {
+        let p = crate::config::DetectionsParams::default();
         Self {
-            max_age_ns: 2_000_000_000,
-            max_future_ns: 500_000_000,
-            keep_unknown_class: false,
+            max_age_ns: (p.max_age_s * 1e9) as i64,
+            max_future_ns: (p.max_future_s * 1e9) as i64,
+            keep_unknown_class: p.keep_unknown_class,
         }
     }
 }

@@ -35,13 +35,9 @@ pub struct TrackerStageConfig {
 }
 
 impl Default for TrackerStageConfig {
+    /// The `tracker` parameters' defaults (declared once, in [`crate::config`]).
     fn default() -> Self {
-        Self {
-            map_frame: "map".into(),
-            base_frame: "base_link".into(),
-            max_pending: 10,
-            tf_buffer: 200,
-        }
+        crate::config::TrackerParams::default().stage_config()
     }
 }
 

@@ -7,9 +7,6 @@ use ppt_kitti::{KittiObject, Sequence};
 
 use crate::{fill_velocities, State, Track, TrajectoryTable};
 
-/// Nanoseconds between KITTI frames (the sequences are recorded at 10 Hz).
-const FRAME_NS: i64 = 100_000_000;
-
 /// Which tracks of a KITTI sequence to read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KittiTrackSource {
@@ -56,7 +53,7 @@ pub fn kitti_objects_to_tracks(
         };
         let b = seq.calib.cam_box_to_base(&o.cam).transformed(pose);
         let state = State::from_box(
-            i64::from(o.frame) * FRAME_NS,
+            i64::from(o.frame) * ppt_kitti::FRAME_PERIOD_NS,
             &b,
             (0.0, 0.0),
             o.score.unwrap_or(1.0),
