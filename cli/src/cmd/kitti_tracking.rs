@@ -39,6 +39,10 @@ pub struct TrackArgs {
     /// --kitti, whose detections are PointRCNN's.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Bag mode: the nodes' params file (`launch_scripts/params.yaml` layout), for the
+    /// detections and tracker stage parameters (input topics, frames, tracker config, ...).
+    #[arg(long, requires = "bags")]
+    pub params_file: Option<PathBuf>,
 }
 
 impl TrackArgs {
@@ -49,6 +53,7 @@ impl TrackArgs {
             return super::track_bag::run(
                 &self.bags,
                 out,
+                self.params_file.as_deref(),
                 self.config.as_deref(),
                 self.all,
                 self.kitti_out.as_deref(),

@@ -158,11 +158,11 @@ fn sequence_of(bag: &Path) -> Result<u32> {
 pub fn track_bag(
     bag: &Path,
     out: &Path,
+    pipeline: &PipelineConfig,
     cfg: &TrackerConfig,
     kitti_out: Option<&Path>,
 ) -> Result<TrackBagSummary> {
     let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
-    let pipeline = PipelineConfig::default();
     let mut kitti = kitti_out
         .map(|_| KittiResults::open(bag, &reader, &pipeline.tracker.base_frame))
         .transpose()?;
@@ -174,7 +174,7 @@ pub fn track_bag(
             k.frame_seen(stamp_of(&decode::<Detection3DArray>(&raw)?.header.stamp));
         }
     }
-    let mut driver = BagDriver::new(&pipeline, cfg.clone(), None, None)?;
+    let mut driver = BagDriver::new(pipeline, cfg.clone(), None, None)?;
     let mut writer = TypedBagWriter::create(out, super::run::offline_writer())?;
     let (mut frames, mut boxes) = (0u64, 0u64);
     let tracks_topic = pipeline.tracker.output_topic.as_str();
@@ -223,20 +223,28 @@ pub fn track_bag(
     }
 }
 
-/// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`.
+/// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`, with the stage parameters
+/// of `params_file` (the nodes' params file) and the tracker configuration `config` (else the
+/// params file's, else the shipped default).
 pub fn run(
     bags: &[PathBuf],
     out: &Path,
+    params_file: Option<&Path>,
     config: Option<&Path>,
     all: bool,
     kitti_out: Option<&Path>,
 ) -> Result<()> {
+    let mut pipeline = super::run::pipeline_config(params_file)?;
+    if let Some(c) = config {
+        pipeline.tracker.config = c.display().to_string();
+    }
+    let config = (!pipeline.tracker.config.is_empty()).then(|| Path::new(&pipeline.tracker.config));
     let cfg = ppt_pipeline::load_tracker_config(config)?;
     if !all {
         let [bag] = bags else {
             bail!("ppt track takes one BAG (use --all for several)");
         };
-        let s = track_bag(bag, out, &cfg, kitti_out)?;
+        let s = track_bag(bag, out, &pipeline, &cfg, kitti_out)?;
         println!(
             "{}: {} frames, {} track boxes -> {} ({})",
             bag.display(),
@@ -273,7 +281,7 @@ pub fn run(
                 .file_name()
                 .with_context(|| format!("{} has no file name", bag.display()))?;
             let dest = out.join(name);
-            let r = track_bag(bag, &dest, &cfg, kitti_out).map(|s| (dest, s));
+            let r = track_bag(bag, &dest, &pipeline, &cfg, kitti_out).map(|s| (dest, s));
             bar.inc(1);
             r
         })
