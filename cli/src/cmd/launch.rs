@@ -69,6 +69,12 @@ impl LaunchArgs {
         let spec = LaunchSpec {
             ppt: std::env::current_exe().context("locating the ppt binary")?,
             params_file,
+            // A played bag carries its own time (`ppt play --clock`), whatever the file says.
+            params: if self.bag.is_some() {
+                vec!["use_sim_time:=true".into()]
+            } else {
+                Vec::new()
+            },
             ..LaunchSpec::default()
         };
         let mut per_node: Vec<(&str, String)> = Vec::new();
