@@ -622,3 +622,39 @@ fn dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table() {
         );
     }
 }
+
+/// SIGTERM to `ppt launch` mid-playback: every node stops gracefully (on tokio's signal
+/// handling), the recorder commits its open shard, and the launch exits 143.
+#[test]
+fn dds_launch_stops_gracefully_on_sigterm() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_launch_stops_gracefully_on_sigterm") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    sim(t, "20");
+    let script = "$PPT launch --bag $T/sim --dataset $T/ds --param recorder.shard_seconds:=600 &
+L=$!
+sleep 8
+kill -TERM $L
+wait $L
+echo launch=$?
+sleep 1
+echo left=$(pgrep -f '[p]pt node' | wc -l)
+";
+    let out = in_netns(script, t, 60);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let logs = format!("{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("launch=143"), "{logs}");
+    assert!(stdout.contains("left=0"), "no node left running\n{logs}");
+    // One shard (600 s per shard), committed on the stop, with the rows seen so far.
+    let got = shards(&t.join("ds"));
+    assert_eq!(got.len(), 1, "{logs}");
+    let rows: usize = got
+        .values()
+        .flat_map(|table| &table.tracks)
+        .map(|track| track.states.len())
+        .sum();
+    assert!(rows > 0, "{logs}");
+}
