@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use ppt_msgs::autoware_perception_msgs::DetectedObjects;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_msgs::RosMessage;
@@ -11,7 +11,7 @@ use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, RosNode, SubId, TypedPublisher};
 
 use super::{node_err, stage_decls, stage_params, StageNode};
-use ppt_pipeline::config::DetectionsParams;
+use ppt_pipeline::config::{DetectionInput, DetectionsParams};
 use ppt_pipeline::{DetectionsStage, InputFormat};
 
 struct DetectionsInput {
@@ -36,31 +36,26 @@ impl StageNode for DetectionsNode {
 
     fn setup(node: &mut RosNode) -> Result<Self> {
         let p: DetectionsParams = stage_params(node.params())?;
-        let (topics, detectors, formats) = (&p.input_topics, &p.input_detectors, &p.input_formats);
-        if topics.len() != detectors.len() || topics.len() != formats.len() {
-            bail!(
-                "input_topics, input_detectors and input_formats must have the same length ({}, {}, {})",
-                topics.len(),
-                detectors.len(),
-                formats.len()
-            );
-        }
         let q = qos::reliable(node.depth());
         let prefix = p.output_prefix.trim_end_matches('/').to_string();
         let mut inputs = Vec::new();
-        for ((topic, detector), format) in topics.iter().zip(detectors).zip(formats) {
-            let format: InputFormat = format.parse().map_err(anyhow::Error::msg)?;
+        for DetectionInput {
+            topic,
+            detector,
+            format,
+        } in p.inputs()?
+        {
             let info = match format {
                 InputFormat::Vision => Detection3DArray::INFO,
                 InputFormat::Autoware => DetectedObjects::INFO,
             };
-            let sub = node.subscribe(topic, info, &q).map_err(node_err)?;
+            let sub = node.subscribe(&topic, info, &q).map_err(node_err)?;
             let output = node
                 .publisher::<Detection3DArray>(&format!("{prefix}/{detector}"), &q)
                 .map_err(node_err)?;
             inputs.push(DetectionsInput {
                 sub,
-                detector: detector.clone(),
+                detector,
                 format,
                 output,
             });

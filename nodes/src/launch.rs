@@ -157,7 +157,7 @@ fn stop(p: &mut Process, grace: Duration) -> Result<()> {
             bail!(
                 "did not stop within {} s of SIGTERM{}",
                 grace.as_secs(),
-                p.log.as_deref().map(tail).unwrap_or_default()
+                tail_of(p.log.as_deref())
             );
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -168,13 +168,17 @@ fn check(s: ExitStatus, log: Option<&Path>) -> Result<()> {
     if s.success() {
         return Ok(());
     }
-    bail!("exited with {s}{}", log.map(tail).unwrap_or_default())
+    bail!("exited with {s}{}", tail_of(log))
 }
 
-/// The last lines of a log file, after a newline (empty when unreadable).
+/// The last 20 lines of a log file (empty when unreadable).
 pub fn tail(log: &Path) -> String {
     let text = std::fs::read_to_string(log).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
-    let start = lines.len().saturating_sub(15);
-    format!(":\n{}", lines[start..].join("\n"))
+    lines[lines.len().saturating_sub(20)..].join("\n")
+}
+
+/// `:` and the log's tail on the next lines, for an error message (empty without a log).
+fn tail_of(log: Option<&Path>) -> String {
+    log.map(|l| format!(":\n{}", tail(l))).unwrap_or_default()
 }

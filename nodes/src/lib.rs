@@ -17,7 +17,7 @@ mod tracker;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use ppt_pipeline::config::{ParamValue, StageParams};
+use ppt_pipeline::config::{ParamValue, PipelineConfig, StageParams};
 use ppt_ros::{Incoming, ParamDecl, RosArgs, RosEnv, RosNode};
 
 /// Names `ppt node` accepts.
@@ -353,6 +353,41 @@ fn ros_value(v: ParamValue) -> ppt_ros::ParameterValue {
         ParamValue::String(s) => R::String(s),
         ParamValue::Strings(s) => R::StringArray(s),
     }
+}
+
+/// Parameters that only a node over DDS has (the `/**` section and transport settings), and
+/// the recorder's output and log column, which `ppt run` derives from `--out` and the bag.
+fn node_only(stage: &str, name: &str) -> bool {
+    const RECORDER: [&str; 5] = ["bag", "detections_topic", "idle_timeout_s", "output", "log"];
+    ppt_ros::node::builtin_params()
+        .iter()
+        .any(|d| d.name == name)
+        || (stage == "recorder" && RECORDER.contains(&name))
+}
+
+/// The pipeline configuration for the in-process commands (`ppt run`, `ppt track BAG`):
+/// defaults, then the stages' sections of the nodes' params file `params_file`, read as a
+/// node reads it (`/**` sections included).
+pub fn pipeline_config(params_file: Option<&std::path::Path>) -> Result<PipelineConfig> {
+    let mut cfg = PipelineConfig::default();
+    let Some(path) = params_file else {
+        return Ok(cfg);
+    };
+    for stage in PipelineConfig::STAGES {
+        let values = ppt_ros::params::params_from_file(path, &format!("/{stage}"))
+            .with_context(|| format!("reading {}", path.display()))?;
+        for (name, yaml) in values {
+            if node_only(stage, &name) {
+                continue;
+            }
+            let v = ppt_ros::params::value_of_yaml(&yaml)
+                .with_context(|| format!("{}: {stage}.{name}: unsupported value", path.display()))
+                .and_then(|v| param_value(&v))?;
+            cfg.set(stage, &name, &v)
+                .with_context(|| format!("{}", path.display()))?;
+        }
+    }
+    Ok(cfg)
 }
 
 /// A ROS parameter value as a pipeline one (the types the stages use).

@@ -18,6 +18,15 @@ pub fn latched_qos_yaml() -> String {
         .replace("durability: volatile", "durability: transient_local")
 }
 
+/// Bag options of the offline commands: chunks close by size only (no wall-clock interval), so
+/// the same input gives the same file however fast the machine is.
+pub fn offline_options() -> WriterOptions {
+    WriterOptions {
+        max_chunk_interval: None,
+        ..WriterOptions::default()
+    }
+}
+
 /// A bag writer that takes messages rather than bytes.
 pub struct TypedBagWriter {
     inner: BagWriter,

@@ -385,7 +385,59 @@ impl PipelineConfig {
     }
 }
 
+/// One detections input: topic, detector name and message type.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DetectionInput {
+    /// Topic the detections are read from.
+    pub topic: String,
+    /// Detector name the frames are tagged with.
+    pub detector: String,
+    /// Message type of the topic.
+    pub format: crate::InputFormat,
+}
+
 impl DetectionsParams {
+    /// The inputs these parameters list: `input_topics`, `input_detectors` and `input_formats`
+    /// of the same length, each format known.
+    pub fn inputs(&self) -> Result<Vec<DetectionInput>, ConfigError> {
+        let (topics, detectors, formats) = (
+            &self.input_topics,
+            &self.input_detectors,
+            &self.input_formats,
+        );
+        if topics.len() != detectors.len() || topics.len() != formats.len() {
+            return Err(ConfigError::Invalid {
+                stage: Self::STAGE,
+                name: "input_topics",
+                value: format!(
+                    "{} topics, {} detectors, {} formats",
+                    topics.len(),
+                    detectors.len(),
+                    formats.len()
+                ),
+                problem: "input_topics, input_detectors and input_formats must have the same \
+                          length",
+            });
+        }
+        topics
+            .iter()
+            .zip(detectors)
+            .zip(formats)
+            .map(|((topic, detector), format)| {
+                Ok(DetectionInput {
+                    topic: topic.clone(),
+                    detector: detector.clone(),
+                    format: format.parse().map_err(|_| ConfigError::Invalid {
+                        stage: Self::STAGE,
+                        name: "input_formats",
+                        value: format.clone(),
+                        problem: "unknown input format (vision or autoware)",
+                    })?,
+                })
+            })
+            .collect()
+    }
+
     /// The stage limits these parameters give.
     pub fn stage_config(&self) -> Result<crate::DetectionsConfig, ConfigError> {
         Ok(crate::DetectionsConfig {

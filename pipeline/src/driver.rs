@@ -13,69 +13,23 @@ use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_rosbag::RawMessage;
 
 use crate::bagio::decode;
-use crate::config::{ConfigError, DetectionsParams, PipelineConfig, StageParams};
+use crate::config::{ConfigError, DetectionInput, DetectionsParams, PipelineConfig, StageParams};
 use crate::convert::stamp_of;
 use crate::error::{PipelineError, Result};
 use crate::{
     DetectionFrame, DetectionsStage, ForecasterStage, InputFormat, RecorderStage, TrackerStage,
 };
 
-/// One detections input: topic, detector name and message type.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct DetectionInput {
-    /// Topic the detections are read from.
-    pub topic: String,
-    /// Detector name the frames are tagged with.
-    pub detector: String,
-    /// Message type of the topic.
-    pub format: InputFormat,
-}
-
-/// The `detections` stage's inputs, checked: three lists of the same, non-zero length.
-pub fn detection_inputs(p: &DetectionsParams) -> Result<Vec<DetectionInput>, ConfigError> {
-    let (topics, detectors, formats) = (&p.input_topics, &p.input_detectors, &p.input_formats);
-    if topics.len() != detectors.len() || topics.len() != formats.len() || topics.is_empty() {
-        return Err(ConfigError::Invalid {
-            stage: DetectionsParams::STAGE,
-            name: "input_topics",
-            value: format!(
-                "{} topics, {} detectors, {} formats",
-                topics.len(),
-                detectors.len(),
-                formats.len()
-            ),
-            problem: "input_topics, input_detectors and input_formats must have the same, \
-                      non-zero length",
-        });
-    }
-    topics
-        .iter()
-        .zip(detectors)
-        .zip(formats)
-        .map(|((topic, detector), format)| {
-            Ok(DetectionInput {
-                topic: topic.clone(),
-                detector: detector.clone(),
-                format: format.parse().map_err(|_| ConfigError::Invalid {
-                    stage: DetectionsParams::STAGE,
-                    name: "input_formats",
-                    value: format.clone(),
-                    problem: "unknown input format (vision or autoware)",
-                })?,
-            })
-        })
-        .collect()
-}
-
-/// What the driver hands its sink, in order: each frame of tracks, then its forecasts.
+/// What the driver hands its sink, in order: each frame of tracks, then its forecasts. The
+/// sink owns them: the recorder and the forecaster have had the tracks already.
 #[derive(Debug)]
-pub enum Output<'a> {
+pub enum Output {
     /// A frame of tracks, released by the message logged at `log_time_ns`.
     Tracks {
         /// Log time of the message that released the frame (the last message at the end).
         log_time_ns: u64,
         /// The tracks.
-        tracks: &'a TrackedObjects,
+        tracks: TrackedObjects,
         /// The `map <- base` pose the frame was tracked with, while it is known.
         map_from_base: Option<Pose>,
     },
@@ -84,7 +38,7 @@ pub enum Output<'a> {
         /// As the tracks'.
         log_time_ns: u64,
         /// The forecasts.
-        predictions: &'a PredictedObjects,
+        predictions: PredictedObjects,
     },
 }
 
@@ -101,6 +55,21 @@ pub struct StageReport {
     pub counters: String,
 }
 
+/// Time spent in one stage and the calls it took.
+#[derive(Debug, Clone, Copy, Default)]
+struct Busy {
+    time: Duration,
+    calls: u64,
+}
+
+impl Busy {
+    /// Counts one call that began at `start`.
+    fn add(&mut self, start: Instant) {
+        self.time += start.elapsed();
+        self.calls += 1;
+    }
+}
+
 /// The stages of one bag.
 pub struct BagDriver {
     inputs: Vec<DetectionInput>,
@@ -112,7 +81,7 @@ pub struct BagDriver {
     forecaster: Option<ForecasterStage>,
     recorder: Option<RecorderStage>,
     /// Busy time and calls of detections, tracker, forecaster.
-    busy: [(Duration, u64); 3],
+    busy: [Busy; 3],
     last_log_time: u64,
     messages: u64,
 }
@@ -137,7 +106,7 @@ impl BagDriver {
         recorder: Option<RecorderStage>,
     ) -> Result<Self> {
         Ok(Self {
-            inputs: detection_inputs(&cfg.detections)?,
+            inputs: nonempty_inputs(&cfg.detections)?,
             tf_topic: cfg.tracker.tf_topic.clone(),
             tracked: cfg.tracker.detector.clone(),
             detections: DetectionsStage::new(cfg.detections.stage_config()?),
@@ -149,16 +118,17 @@ impl BagDriver {
             })?,
             forecaster,
             recorder,
-            busy: [(Duration::ZERO, 0); 3],
+            busy: [Busy::default(); 3],
             last_log_time: 0,
             messages: 0,
         })
     }
 
     /// The topics to read from the bag: the transforms, then every detections input.
-    pub fn topics(&self) -> Vec<&str> {
-        std::iter::once(self.tf_topic.as_str())
-            .chain(self.inputs.iter().map(|i| i.topic.as_str()))
+    pub fn topics(&self) -> Vec<String> {
+        std::iter::once(&self.tf_topic)
+            .chain(self.inputs.iter().map(|i| &i.topic))
+            .cloned()
             .collect()
     }
 
@@ -166,13 +136,16 @@ impl BagDriver {
     pub fn handle(
         &mut self,
         raw: &RawMessage,
-        sink: &mut dyn FnMut(Output<'_>) -> Result<()>,
+        sink: &mut dyn FnMut(Output) -> Result<()>,
     ) -> Result<()> {
         self.messages += 1;
         self.last_log_time = raw.log_time_ns;
         let tracks = if *raw.topic == *self.tf_topic {
             let tf: TFMessage = decode(raw)?;
-            self.timed(1, |d| d.tracker.handle_tf(&tf))
+            let start = Instant::now();
+            let tracks = self.tracker.handle_tf(&tf);
+            self.busy[1].add(start);
+            tracks
         } else {
             let input = self
                 .inputs
@@ -185,28 +158,34 @@ impl BagDriver {
                     ))
                 })?;
             let now = i64::try_from(raw.log_time_ns).ok();
-            let frames = match self.inputs[input].format {
+            let input = &self.inputs[input];
+            let frames = match input.format {
                 InputFormat::Vision => {
                     let msg: Detection3DArray = decode(raw)?;
-                    let detector = self.inputs[input].detector.clone();
-                    self.timed(0, |d| {
-                        d.detections.handle_detection_array(&detector, &msg, now)
-                    })
+                    let start = Instant::now();
+                    let frames = self
+                        .detections
+                        .handle_detection_array(&input.detector, &msg, now);
+                    self.busy[0].add(start);
+                    frames
                 }
                 InputFormat::Autoware => {
                     let msg: DetectedObjects = decode(raw)?;
-                    let detector = self.inputs[input].detector.clone();
-                    self.timed(0, |d| {
-                        d.detections.handle_detected_objects(&detector, &msg, now)
-                    })
+                    let start = Instant::now();
+                    let frames =
+                        self.detections
+                            .handle_detected_objects(&input.detector, &msg, now);
+                    self.busy[0].add(start);
+                    frames
                 }
             };
             let mut tracks = Vec::new();
-            let tracked = self.tracked.clone();
-            for f in frames.into_iter().filter(|f| f.detector == tracked) {
+            for f in frames.into_iter().filter(|f| f.detector == self.tracked) {
                 // Through the normalised message, as the `detections` node publishes it.
-                let (frame, _) = DetectionFrame::from_msg(&tracked, &f.to_msg());
-                tracks.extend(self.timed(1, |d| d.tracker.handle_detections(frame)));
+                let (frame, _) = DetectionFrame::from_msg(&self.tracked, &f.to_msg());
+                let start = Instant::now();
+                tracks.extend(self.tracker.handle_detections(frame));
+                self.busy[1].add(start);
             }
             tracks
         };
@@ -214,31 +193,28 @@ impl BagDriver {
     }
 
     /// Places the frames still waiting for a transform and returns what ran.
-    pub fn finish(
-        mut self,
-        sink: &mut dyn FnMut(Output<'_>) -> Result<()>,
-    ) -> Result<DriverSummary> {
+    pub fn finish(mut self, sink: &mut dyn FnMut(Output) -> Result<()>) -> Result<DriverSummary> {
         let rest = self.tracker.finish();
         self.emit(self.last_log_time, rest, sink)?;
         let mut reports = vec![
             StageReport {
                 name: "detections",
-                busy: self.busy[0].0,
-                calls: self.busy[0].1,
+                busy: self.busy[0].time,
+                calls: self.busy[0].calls,
                 counters: self.detections.counters().to_string(),
             },
             StageReport {
                 name: "tracker",
-                busy: self.busy[1].0,
-                calls: self.busy[1].1,
+                busy: self.busy[1].time,
+                calls: self.busy[1].calls,
                 counters: self.tracker.counters().to_string(),
             },
         ];
         if let Some(f) = &self.forecaster {
             reports.push(StageReport {
                 name: "forecaster",
-                busy: self.busy[2].0,
-                calls: self.busy[2].1,
+                busy: self.busy[2].time,
+                calls: self.busy[2].calls,
                 counters: f.counters().to_string(),
             });
         }
@@ -249,46 +225,58 @@ impl BagDriver {
         })
     }
 
-    /// Runs `f` on the stages, adding its time to stage `i`'s busy time.
-    fn timed<T>(&mut self, i: usize, f: impl FnOnce(&mut Self) -> T) -> T {
-        let start = Instant::now();
-        let out = f(self);
-        self.busy[i].0 += start.elapsed();
-        self.busy[i].1 += 1;
-        out
-    }
-
-    /// Hands each frame of tracks to the sink, the recorder and the forecaster, in that order.
+    /// Hands each frame of tracks to the recorder and the forecaster, then the tracks and their
+    /// forecasts to the sink.
     fn emit(
         &mut self,
         log_time_ns: u64,
         tracks: Vec<TrackedObjects>,
-        sink: &mut dyn FnMut(Output<'_>) -> Result<()>,
+        sink: &mut dyn FnMut(Output) -> Result<()>,
     ) -> Result<()> {
         for n in self.tracker.take_notices() {
             tracing::warn!("tracker: {n}");
         }
         for t in tracks {
             let map_from_base = self.tracker.map_from_base_at(stamp_of(&t.header.stamp));
-            sink(Output::Tracks {
-                log_time_ns,
-                tracks: &t,
-                map_from_base,
-            })?;
             if let Some(r) = self.recorder.as_mut() {
                 r.handle_tracks(&t)?;
             }
-            if self.forecaster.is_some() {
-                let predictions =
-                    self.timed(2, |d| d.forecaster.as_mut().map(|f| f.handle_tracks(&t)));
-                for p in predictions.into_iter().flatten() {
-                    sink(Output::Predictions {
-                        log_time_ns,
-                        predictions: &p,
-                    })?;
+            let predictions = match self.forecaster.as_mut() {
+                Some(f) => {
+                    let start = Instant::now();
+                    let p = f.handle_tracks(&t);
+                    self.busy[2].add(start);
+                    p
                 }
+                None => Vec::new(),
+            };
+            sink(Output::Tracks {
+                log_time_ns,
+                tracks: t,
+                map_from_base,
+            })?;
+            for p in predictions {
+                sink(Output::Predictions {
+                    log_time_ns,
+                    predictions: p,
+                })?;
             }
         }
         Ok(())
     }
+}
+
+/// The detections inputs; the driver needs at least one.
+fn nonempty_inputs(p: &DetectionsParams) -> Result<Vec<DetectionInput>> {
+    let inputs = p.inputs()?;
+    if inputs.is_empty() {
+        return Err(ConfigError::Invalid {
+            stage: DetectionsParams::STAGE,
+            name: "input_topics",
+            value: "[]".into(),
+            problem: "the driver needs at least one detections topic",
+        }
+        .into());
+    }
+    Ok(inputs)
 }

@@ -24,7 +24,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use ppt_nodes::launch::{stop_in_order, stop_order, LaunchSpec, Process};
+use ppt_nodes::launch::{stop_in_order, stop_order, tail, LaunchSpec, Process};
 
 /// Set in the environment of the re-executed benchmark, so it never re-executes twice.
 const NETNS_MARK: &str = "PPT_BENCH_PIPELINE_IN_NETNS";
@@ -520,12 +520,6 @@ fn bench_profile() -> String {
 }
 
 /// `ppt ARGS` with the benchmark's ROS environment, stdout and stderr to `log`.
-fn tail(log: &Path) -> String {
-    let text = std::fs::read_to_string(log).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().collect();
-    lines[lines.len().saturating_sub(20)..].join("\n")
-}
-
 fn wall_ns() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)

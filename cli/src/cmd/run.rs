@@ -11,12 +11,11 @@ use std::time::Instant;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
-use ppt_pipeline::bagio::TypedBagWriter;
-use ppt_pipeline::config::PipelineConfig;
+use ppt_pipeline::bagio::{offline_options, TypedBagWriter};
 use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::driver::{BagDriver, Output};
 use ppt_pipeline::{ForecasterStage, PipelineError, RecorderConfig, RecorderStage};
-use ppt_rosbag::{BagReader, WriterOptions};
+use ppt_rosbag::BagReader;
 
 /// Arguments of `ppt run`.
 #[derive(Args)]
@@ -44,59 +43,17 @@ pub struct RunArgs {
     shard_seconds: Option<f64>,
 }
 
-/// Parameters that only a node over DDS has (the `/**` section and transport settings), and
-/// the recorder's output and log column, which `ppt run` derives from `--out` and the bag.
-fn node_only(stage: &str, name: &str) -> bool {
-    const RECORDER: [&str; 5] = ["bag", "detections_topic", "idle_timeout_s", "output", "log"];
-    ppt_ros::node::builtin_params()
-        .iter()
-        .any(|d| d.name == name)
-        || (stage == "recorder" && RECORDER.contains(&name))
-}
-
-/// The pipeline configuration: defaults, then the stages' sections of `params_file`.
-pub fn pipeline_config(params_file: Option<&Path>) -> Result<PipelineConfig> {
-    let mut cfg = PipelineConfig::default();
-    let Some(path) = params_file else {
-        return Ok(cfg);
-    };
-    for stage in PipelineConfig::STAGES {
-        let values = ppt_ros::params::params_from_file(path, &format!("/{stage}"))
-            .with_context(|| format!("reading {}", path.display()))?;
-        for (name, yaml) in values {
-            if node_only(stage, &name) {
-                continue;
-            }
-            let v = ppt_ros::params::value_of_yaml(&yaml)
-                .with_context(|| format!("{}: {stage}.{name}: unsupported value", path.display()))
-                .and_then(|v| ppt_nodes::param_value(&v))?;
-            cfg.set(stage, &name, &v)
-                .with_context(|| format!("{}", path.display()))?;
-        }
-    }
-    Ok(cfg)
-}
-
 /// A message for the bag-writing thread.
 enum ToBag {
     Tracks(TrackedObjects),
     Predictions(PredictedObjects),
 }
 
-/// Bag options of the offline commands: chunks close by size only (no wall-clock interval), so
-/// the same input gives the same file however fast the machine is.
-pub fn offline_writer() -> WriterOptions {
-    WriterOptions {
-        max_chunk_interval: None,
-        ..WriterOptions::default()
-    }
-}
-
 impl RunArgs {
     /// Runs the pipeline and prints a summary.
     pub fn run(self) -> Result<()> {
         let start = Instant::now();
-        let mut cfg = pipeline_config(self.params_file.as_deref())?;
+        let mut cfg = ppt_nodes::pipeline_config(self.params_file.as_deref())?;
         if let Some(m) = &self.model {
             cfg.forecaster.model = m.display().to_string();
         }
@@ -124,7 +81,7 @@ impl RunArgs {
             &self.bag.display().to_string(),
         )?)?;
         let mut driver = BagDriver::new(&cfg, tracker_cfg, Some(forecaster), Some(recorder))?;
-        let writer = TypedBagWriter::create(&self.out.join("bag"), offline_writer())?;
+        let writer = TypedBagWriter::create(&self.out.join("bag"), offline_options())?;
         let (tracks_topic, predictions_topic) = (
             cfg.tracker.output_topic.clone(),
             cfg.forecaster.output_topic.clone(),
@@ -150,21 +107,21 @@ impl RunArgs {
             })
         };
         let (mut tracks, mut forecasts) = (0u64, 0u64);
-        let mut sink = |o: Output<'_>| -> ppt_pipeline::Result<()> {
+        let mut sink = |o: Output| -> ppt_pipeline::Result<()> {
             let m = match o {
                 Output::Tracks { tracks: t, .. } => {
                     tracks += t.objects.len() as u64;
-                    ToBag::Tracks(t.clone())
+                    ToBag::Tracks(t)
                 }
                 Output::Predictions { predictions: p, .. } => {
                     forecasts += p.objects.len() as u64;
-                    ToBag::Predictions(p.clone())
+                    ToBag::Predictions(p)
                 }
             };
             tx.send(m)
                 .map_err(|_| PipelineError::sink("the bag writer stopped"))
         };
-        let topics: Vec<String> = driver.topics().iter().map(|t| t.to_string()).collect();
+        let topics = driver.topics();
         let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
         let driven: Result<_> = (|| {
             for raw in reader.messages(&topics) {

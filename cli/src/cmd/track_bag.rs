@@ -25,7 +25,7 @@ use ppt_rosbag::BagReader;
 use ppt_tracking::TrackerConfig;
 use rayon::prelude::*;
 
-use ppt_pipeline::bagio::{decode, TypedBagWriter};
+use ppt_pipeline::bagio::{decode, offline_options, TypedBagWriter};
 use ppt_pipeline::convert::{pose_of_transform, projection_of, stamp_of, tracked_state_of};
 use ppt_pipeline::names::{CAMERA_INFO_TOPIC, TF_STATIC_TOPIC};
 
@@ -166,61 +166,59 @@ pub fn track_bag(
     let mut kitti = kitti_out
         .map(|_| KittiResults::open(bag, &reader, &pipeline.tracker.base_frame))
         .transpose()?;
+    let mut driver = BagDriver::new(pipeline, cfg.clone(), None, None)?;
+    let topics = driver.topics();
     if let Some(k) = kitti.as_mut() {
-        // KITTI frames are the bag's detection messages in order.
-        let topic = pipeline.detections.input_topics[0].as_str();
-        for raw in reader.messages(&[topic]) {
+        // KITTI frames are the bag's detection messages in order (the driver's first input,
+        // after the transforms).
+        let detections = topics.get(1).map(String::as_str).unwrap_or_default();
+        for raw in reader.messages(&[detections]) {
             let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
             k.frame_seen(stamp_of(&decode::<Detection3DArray>(&raw)?.header.stamp));
         }
     }
-    let mut driver = BagDriver::new(pipeline, cfg.clone(), None, None)?;
-    let mut writer = TypedBagWriter::create(out, super::run::offline_writer())?;
+    let mut writer = TypedBagWriter::create(out, offline_options())?;
     let (mut frames, mut boxes) = (0u64, 0u64);
     let tracks_topic = pipeline.tracker.output_topic.as_str();
-    let topics: Vec<String> = driver.topics().iter().map(|t| t.to_string()).collect();
-    let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
-    {
-        let mut sink = |o: Output<'_>| -> ppt_pipeline::Result<()> {
-            let Output::Tracks {
-                log_time_ns,
-                tracks,
-                map_from_base,
-            } = o
-            else {
-                return Ok(());
-            };
-            if let (Some(k), Some(pose)) = (kitti.as_mut(), map_from_base) {
-                k.add(tracks, &pose);
-            }
-            frames += 1;
-            boxes += tracks.objects.len() as u64;
-            let stamp = i64::try_from(log_time_ns).map_err(|_| {
-                PipelineError::sink(format!("log time {log_time_ns} overflows i64"))
-            })?;
-            writer.write(tracks_topic, stamp, tracks)
+    let mut sink = |o: Output| -> ppt_pipeline::Result<()> {
+        let Output::Tracks {
+            log_time_ns,
+            tracks,
+            map_from_base,
+        } = o
+        else {
+            return Ok(());
         };
-        for raw in reader.messages(&topics) {
-            let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
-            driver.handle(&raw, &mut sink)?;
+        if let (Some(k), Some(pose)) = (kitti.as_mut(), map_from_base) {
+            k.add(&tracks, &pose);
         }
-        let summary = driver.finish(&mut sink)?;
-        writer.finish()?;
-        let counters: Vec<String> = summary
-            .reports
-            .iter()
-            .map(|r| format!("{}: {}", r.name, r.counters))
-            .collect();
-        if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
-            let path = k.write(dir)?;
-            tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());
-        }
-        Ok(TrackBagSummary {
-            frames,
-            boxes,
-            counters: counters.join("; "),
-        })
+        frames += 1;
+        boxes += tracks.objects.len() as u64;
+        let stamp = i64::try_from(log_time_ns)
+            .map_err(|_| PipelineError::sink(format!("log time {log_time_ns} overflows i64")))?;
+        writer.write(tracks_topic, stamp, &tracks)
+    };
+    let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
+    for raw in reader.messages(&topics) {
+        let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
+        driver.handle(&raw, &mut sink)?;
     }
+    let summary = driver.finish(&mut sink)?;
+    writer.finish()?;
+    let counters: Vec<String> = summary
+        .reports
+        .iter()
+        .map(|r| format!("{}: {}", r.name, r.counters))
+        .collect();
+    if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
+        let path = k.write(dir)?;
+        tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());
+    }
+    Ok(TrackBagSummary {
+        frames,
+        boxes,
+        counters: counters.join("; "),
+    })
 }
 
 /// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`, with the stage parameters
@@ -234,7 +232,7 @@ pub fn run(
     all: bool,
     kitti_out: Option<&Path>,
 ) -> Result<()> {
-    let mut pipeline = super::run::pipeline_config(params_file)?;
+    let mut pipeline = ppt_nodes::pipeline_config(params_file)?;
     if let Some(c) = config {
         pipeline.tracker.config = c.display().to_string();
     }
