@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 29900000000
+    nanoseconds: 19900000000
   starting_time:
     nanoseconds_since_epoch: 1767225600000000000
-  message_count: 2400
+  message_count: 1401
   topics_with_message_count:
   - topic_metadata:
       name: /tf_static
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
-    message_count: 300
+    message_count: 200
   - topic_metadata:
       name: /detections/lidar_good
       type: vision_msgs/msg/Detection3DArray
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
-    message_count: 300
+    message_count: 200
   - topic_metadata:
       name: /detections/lidar_medium
       type: vision_msgs/msg/Detection3DArray
@@ -94,51 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
-    message_count: 300
-  - topic_metadata:
-      name: /detections/radar_noisy
-      type: vision_msgs/msg/Detection3DArray
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 10
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
-    message_count: 300
-  - topic_metadata:
-      name: /detections/pointrcnn_kitti
-      type: vision_msgs/msg/Detection3DArray
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: keep_last
-        depth: 10
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
-    message_count: 300
+    message_count: 200
   - topic_metadata:
       name: /detections
       type: vision_msgs/msg/Detection3DArray
@@ -160,7 +116,29 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
-    message_count: 300
+    message_count: 200
+  - topic_metadata:
+      name: /detections/pointrcnn_kitti
+      type: vision_msgs/msg/Detection3DArray
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 10
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
+    message_count: 200
   - topic_metadata:
       name: /ground_truth
       type: autoware_perception_msgs/msg/TrackedObjects
@@ -182,10 +160,10 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_3559bd4e62ce8a4d96e32720c02bbe656cc090bb2b3f3f91f52a7c3ab095417a
-    message_count: 300
+    message_count: 200
   - topic_metadata:
-      name: /detections/camera_poor
-      type: vision_msgs/msg/Detection3DArray
+      name: /ground_truth/visibility
+      type: ppt_msgs/msg/GroundTruthVisibility
       serialization_format: cdr
       offered_qos_profiles:
       - history: keep_last
@@ -203,8 +181,8 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
-    message_count: 299
+      type_description_hash: RIHS01_bb311e13e767987da379e1e8c785ba411d8be63e6983feb201de48d1a9b372d6
+    message_count: 200
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -214,7 +192,7 @@ rosbag2_bagfile_information:
     starting_time:
       nanoseconds_since_epoch: 1767225600000000000
     duration:
-      nanoseconds: 29900000000
-    message_count: 2400
+      nanoseconds: 19900000000
+    message_count: 1401
   custom_data: null
   ros_distro: jazzy

@@ -68,6 +68,13 @@ fn run_is_deterministic_and_matches_offline_tracking() {
         summary.contains("track boxes") && summary.contains("forecasts"),
         "{summary}"
     );
+    // The sample has ground truth and visibility: the run scores itself as ppt eval tracking.
+    assert!(
+        summary.contains("scored: ground truth visible to the ego's sensor")
+            && summary.contains("car         sAMOTA")
+            && summary.contains("pedestrian  sAMOTA"),
+        "{summary}"
+    );
     common::ppt(&[
         "run",
         bag.to_str().unwrap(),
@@ -105,14 +112,14 @@ fn run_is_deterministic_and_matches_offline_tracking() {
     }
     assert!(forecast_objects > 100, "{forecast_objects}");
 
-    // 30 s at 10 s per shard: three committed shards, each a readable dataset.
+    // 20 s at 10 s per shard: two committed shards, each a readable dataset.
     let shards: Vec<_> = std::fs::read_dir(a.join("dataset"))
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
     assert_eq!(
         shards.iter().filter(|s| s.starts_with("shard_")).count(),
-        3,
+        2,
         "{shards:?}"
     );
     assert!(!shards.iter().any(|s| s.starts_with(".open-")));

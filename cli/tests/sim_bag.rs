@@ -53,6 +53,7 @@ fn same_seed_same_bytes_other_seed_other_bytes() {
         "/tf_static",
         "/detections",
         "/ground_truth",
+        "/ground_truth/visibility",
         "/detections/pointrcnn_kitti",
         "/detections/lidar_good",
     ] {
@@ -66,6 +67,10 @@ fn same_seed_same_bytes_other_seed_other_bytes() {
             v["total"].as_u64(),
             Some(reader.messages(&[]).count() as u64)
         );
+        // The visibility messages decode from the schema in the file alone.
+        let vis = &v["topics"]["/ground_truth/visibility"];
+        assert_eq!(vis["type"], "ppt_msgs/msg/GroundTruthVisibility");
+        assert_eq!(vis["count"].as_u64(), Some(50));
     }
 }
 
@@ -106,13 +111,17 @@ fn shipped_sample_is_what_the_documented_command_writes() {
     common::ppt(&[
         "sim",
         "--scenario",
-        "urban",
+        "intersection",
         "--seconds",
-        "30",
+        "20",
         "--seed",
         "1",
         "--agents",
-        "30",
+        "80",
+        "--detectors",
+        "lidar_good,lidar_medium,pointrcnn_kitti",
+        "--default-detector",
+        "lidar_medium",
         "--out",
         fresh.to_str().unwrap(),
     ]);

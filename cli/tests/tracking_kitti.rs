@@ -2,13 +2,15 @@
 //! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
 //! was measured with configs/tracker/ab3dmot_pointrcnn.toml, the `--kitti` default (Car sAMOTA 90.3,
 //! MOTA 83.1, MOTP 78.0; Pedestrian sAMOTA 94.4, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
-//! ground truth against itself, and against a copy perturbed in known ways.
+//! ground truth against itself, and against a copy perturbed in known ways; its
+//! `/ground_truth/visibility` read back, and ground truth the ego could not see left unscored.
 
 mod common;
 
 use std::path::Path;
 
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+use ppt_msgs::ppt_msgs::GroundTruthVisibility;
 use ppt_msgs::{cdr, RosMessage};
 use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
 
@@ -321,6 +323,8 @@ fn bag_ground_truth_against_itself_and_a_perturbed_copy() {
             bag_s,
             "--tracks-topic",
             "/ground_truth",
+            // Every object of this sparse world; few are in view.
+            "--whole-world",
         ],
         &json,
     );
@@ -336,8 +340,15 @@ fn bag_ground_truth_against_itself_and_a_perturbed_copy() {
     let tracks = dir.path().join("perturbed");
     let p = perturbed_copy(&bag, &tracks);
     assert!(p.moved > 0 && p.switched > 0, "{p:?}");
+    // The perturbation touches every car of the world, seen or not: score them all.
     let v = eval_json(
-        &["--gt", bag_s, "--tracks", tracks.to_str().unwrap()],
+        &[
+            "--gt",
+            bag_s,
+            "--tracks",
+            tracks.to_str().unwrap(),
+            "--whole-world",
+        ],
         &dir.path().join("perturbed.json"),
     );
     let (_, mota, _, fp, fn_, ids) = metrics(&v, "car");
@@ -348,4 +359,149 @@ fn bag_ground_truth_against_itself_and_a_perturbed_copy() {
     // Pedestrians were not touched.
     let (samota, mota, ..) = metrics(&v, "pedestrian");
     assert!((samota - 1.0).abs() < 1e-12 && (mota - 1.0).abs() < 1e-12);
+}
+
+/// Copies `/ground_truth` of `src` into a new bag `dst` on `topic`, keeping only the objects
+/// `keep(stamp, id)` says (all messages, possibly empty).
+fn filtered_copy(src: &Path, dst: &Path, topic: &str, keep: impl Fn(u64, u64) -> bool) {
+    let reader = BagReader::open(src).unwrap();
+    let mut writer = BagWriter::create(dst, WriterOptions::default()).unwrap();
+    let mut info = TopicInfo::new(
+        topic,
+        TrackedObjects::ROS_TYPE,
+        TrackedObjects::definition(),
+    );
+    info.type_hash = Some(TrackedObjects::type_hash().to_string());
+    let t = writer.add_topic(&info).unwrap();
+    for raw in reader.messages(&["/ground_truth"]) {
+        let raw = raw.unwrap();
+        let mut msg: TrackedObjects = cdr::from_bytes(&raw.data).unwrap();
+        msg.objects.retain(|o| {
+            keep(
+                raw.log_time_ns,
+                ppt_pipeline::convert::id_of_uuid(&o.object_id),
+            )
+        });
+        writer
+            .write(t, raw.log_time_ns, &cdr::to_bytes(&msg).unwrap())
+            .unwrap();
+    }
+    writer.finish().unwrap();
+}
+
+#[test]
+fn visibility_round_trips_and_invisible_ground_truth_is_dont_care() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("sim");
+    common::ppt(&[
+        "sim",
+        "--scenario",
+        "intersection",
+        "--seconds",
+        "5",
+        "--seed",
+        "3",
+        "--agents",
+        "40",
+        "--detectors",
+        "lidar_good",
+        "--out",
+        bag.to_str().unwrap(),
+    ]);
+    // One visibility message per ground-truth message, same stamps, same objects in order.
+    let reader = BagReader::open(&bag).unwrap();
+    let gt: Vec<TrackedObjects> = reader
+        .messages(&["/ground_truth"])
+        .map(|m| cdr::from_bytes(&m.unwrap().data).unwrap())
+        .collect();
+    let vis: Vec<(u64, GroundTruthVisibility)> = reader
+        .messages(&["/ground_truth/visibility"])
+        .map(|m| {
+            let m = m.unwrap();
+            (m.log_time_ns, cdr::from_bytes(&m.data).unwrap())
+        })
+        .collect();
+    assert_eq!(gt.len(), 50);
+    assert_eq!(vis.len(), gt.len());
+    let car = ppt_geometry::ObjectClass::Car.label();
+    let mut visible = std::collections::BTreeSet::new();
+    let (mut cars, mut visible_cars) = (0u64, 0u64);
+    for (g, (_, v)) in gt.iter().zip(&vis) {
+        assert_eq!(g.header.stamp, v.header.stamp);
+        assert_eq!(v.header.frame_id, "base_link");
+        assert_eq!(
+            (v.max_range_m, v.fov_deg, v.max_occluded_fraction),
+            (80.0, 360.0, 0.8)
+        );
+        assert_eq!(g.objects.len(), v.objects.len());
+        for (o, ov) in g.objects.iter().zip(&v.objects) {
+            assert_eq!(o.object_id, ov.object_id);
+            let expect = ov.range_m <= 80.0 && ov.in_fov && ov.occluded_fraction < 0.8;
+            assert_eq!(ov.visible, expect, "{ov:?}");
+            let is_car = o.classification.iter().any(|c| c.label == car);
+            cars += u64::from(is_car);
+            if ov.visible {
+                visible_cars += u64::from(is_car);
+                let stamp = ppt_pipeline::convert::stamp_of(&v.header.stamp) as u64;
+                visible.insert((stamp, ppt_pipeline::convert::id_of_uuid(&ov.object_id)));
+            }
+        }
+    }
+    assert!(
+        visible_cars > 20 && visible_cars < cars,
+        "{visible_cars} of {cars} car boxes visible"
+    );
+
+    // Against itself: only the visible cars count; with --whole-world every car does.
+    let bag_s = bag.to_str().unwrap();
+    let self_args = [
+        "--gt",
+        bag_s,
+        "--tracks",
+        bag_s,
+        "--tracks-topic",
+        "/ground_truth",
+    ];
+    let v = eval_json(&self_args, &dir.path().join("self.json"));
+    assert_eq!(v["car"]["clear"]["num_gt"].as_u64(), Some(visible_cars));
+    let (_, _, _, fp, fn_, ids) = metrics(&v, "car");
+    assert_eq!((fp, fn_, ids), (0, 0, 0));
+    let mut whole = self_args.to_vec();
+    whole.push("--whole-world");
+    let v = eval_json(&whole, &dir.path().join("whole.json"));
+    assert_eq!(v["car"]["clear"]["num_gt"].as_u64(), Some(cars));
+
+    // Tracks of only the invisible objects: no true positive, no false positive, every visible
+    // car missed.
+    let hidden = dir.path().join("hidden");
+    filtered_copy(&bag, &hidden, "/tracks", |t, id| {
+        !visible.contains(&(t, id))
+    });
+    let v = eval_json(
+        &["--gt", bag_s, "--tracks", hidden.to_str().unwrap()],
+        &dir.path().join("hidden.json"),
+    );
+    let c = &v["car"]["clear_all"];
+    assert_eq!(c["tp"].as_u64(), Some(0), "{c}");
+    assert_eq!(c["fp"].as_u64(), Some(0), "{c}");
+    assert_eq!(c["fn_"].as_u64(), Some(visible_cars), "{c}");
+
+    // A ground-truth bag without the visibility topic is scored whole-world, with a warning.
+    let old = dir.path().join("old");
+    filtered_copy(&bag, &old, "/ground_truth", |_, _| true);
+    let out = common::ppt(&[
+        "eval",
+        "tracking",
+        "--gt",
+        old.to_str().unwrap(),
+        "--tracks",
+        bag_s,
+        "--tracks-topic",
+        "/ground_truth",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("warning: the ground-truth bag has no /ground_truth/visibility"),
+        "{text}"
+    );
 }

@@ -13,13 +13,17 @@ use ppt_geometry::{ObjectClass, StampNs};
 use ppt_kitti::devkit::{kitti_frames, KittiClass};
 use ppt_kitti::{parse_tracking_file, KittiObject};
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
+use ppt_msgs::ppt_msgs::GroundTruthVisibility;
 use ppt_rosbag::BagReader;
 use ppt_tracking::eval::{
     evaluate, EvalConfig, EvalFrame, EvalGt, EvalSequence, EvalSummary, EvalTrack,
 };
 
 use ppt_pipeline::bagio::decode;
-use ppt_pipeline::convert::{stamp_of, tracked_state_of, TrackedState};
+use ppt_pipeline::convert::{id_of_uuid, stamp_of, tracked_state_of, TrackedState};
+use ppt_pipeline::names::GROUND_TRUTH_TOPIC;
+
+use super::sim::GROUND_TRUTH_VISIBILITY_TOPIC;
 
 /// Arguments of `ppt eval tracking`.
 #[derive(Args)]
@@ -36,6 +40,13 @@ pub struct EvalTrackingArgs {
     /// Ground-truth topic when `--gt` is a bag.
     #[arg(long, default_value = "/ground_truth")]
     pub gt_topic: String,
+    /// Visibility topic of a ground-truth bag (`ppt sim` writes it): ground truth the ego's
+    /// sensor could not see is don't-care. Without it in the bag, every object is scored.
+    #[arg(long, default_value = GROUND_TRUTH_VISIBILITY_TOPIC)]
+    pub visibility_topic: String,
+    /// Score every ground-truth object of a bag, visible to the ego's sensor or not.
+    #[arg(long)]
+    pub whole_world: bool,
     /// Tracks topic when `--tracks` is a bag.
     #[arg(long, default_value = "/tracks")]
     pub tracks_topic: String,
@@ -121,21 +132,72 @@ pub fn read_bag_tracks(path: &Path, topic: &str) -> Result<BagTracks> {
     Ok(out)
 }
 
+/// Visibility of ground-truth objects read from a bag's visibility topic
+/// (`ppt_msgs/GroundTruthVisibility`, written by `ppt sim`): per stamp, object id -> visible.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BagVisibility {
+    /// Visible flag of each object id, per header stamp.
+    pub frames: BTreeMap<StampNs, HashMap<u64, bool>>,
+    /// Ground-truth objects without a visibility entry at their stamp (scored as visible);
+    /// set by [`bag_frames`].
+    pub missing: usize,
+}
+
+/// Reads the visibility topic of the ground-truth bag; `None` when the bag has no such topic
+/// (an older simulated bag or a recorded one).
+pub fn read_bag_visibility(path: &Path, topic: &str) -> Result<Option<BagVisibility>> {
+    let reader =
+        BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
+    if !reader.topics().iter().any(|t| t.name == topic) {
+        return Ok(None);
+    }
+    let mut out = BagVisibility::default();
+    for raw in reader.messages(&[topic]) {
+        let raw = raw.with_context(|| format!("reading {topic} from {}", path.display()))?;
+        let msg: GroundTruthVisibility = decode(&raw)?;
+        let frame = out.frames.entry(stamp_of(&msg.header.stamp)).or_default();
+        for o in &msg.objects {
+            frame.insert(id_of_uuid(&o.object_id), o.visible);
+        }
+    }
+    Ok(Some(out))
+}
+
 /// Evaluation frames of one class from bag ground truth and tracks, one frame per ground-truth
-/// stamp; tracks are matched to frames by exact stamp. Nothing is ignored (no DontCare regions,
-/// no neighbouring classes in bags). Track messages at stamps without ground truth are left out.
-pub fn bag_frames(gt: &BagTracks, tracks: &BagTracks, class: ObjectClass) -> EvalSequence {
+/// stamp; tracks are matched to frames by exact stamp. With `visibility`, ground truth the ego's
+/// sensor could not see is don't-care (`EvalGt::ignore`, as the KITTI devkit treats its ignored
+/// labels); objects without a visibility entry are scored and counted in `visibility.missing`.
+/// There are no DontCare regions or neighbouring classes in bags. Track messages at stamps
+/// without ground truth are left out.
+pub fn bag_frames(
+    gt: &BagTracks,
+    tracks: &BagTracks,
+    class: ObjectClass,
+    mut visibility: Option<&mut BagVisibility>,
+) -> EvalSequence {
     gt.frames
         .iter()
         .map(|(stamp, objects)| EvalFrame {
             gt: objects
                 .iter()
                 .filter(|o| o.class == class)
-                .map(|o| EvalGt {
-                    id: o.id as i64,
-                    bbox: o.bbox,
-                    bbox2d: [0.0; 4],
-                    ignore: false,
+                .map(|o| {
+                    let ignore = match visibility.as_deref_mut() {
+                        None => false,
+                        Some(v) => match v.frames.get(stamp).and_then(|f| f.get(&o.id)) {
+                            Some(visible) => !visible,
+                            None => {
+                                v.missing += 1;
+                                false
+                            }
+                        },
+                    };
+                    EvalGt {
+                        id: o.id as i64,
+                        bbox: o.bbox,
+                        bbox2d: [0.0; 4],
+                        ignore,
+                    }
                 })
                 .collect(),
             tracks: tracks
@@ -154,6 +216,228 @@ pub fn bag_frames(gt: &BagTracks, tracks: &BagTracks, class: ObjectClass) -> Eva
             dont_care: Vec::new(),
         })
         .collect()
+}
+
+/// Distinct scored ground-truth and tracker identities of one class's frames.
+fn track_counts(frames: &EvalSequence) -> TrackCounts {
+    let gt: BTreeSet<i64> = frames
+        .iter()
+        .flat_map(|f| f.gt.iter().filter(|g| !g.ignore).map(|g| g.id))
+        .collect();
+    let tracker: BTreeSet<i64> = frames
+        .iter()
+        .flat_map(|f| f.tracks.iter().map(|t| t.id))
+        .collect();
+    TrackCounts {
+        gt_tracks: gt.len(),
+        tracker_tracks: tracker.len(),
+    }
+}
+
+/// What [`evaluate_bags`] reads and how it scores.
+#[derive(Debug, Clone)]
+pub struct BagEvalOptions {
+    /// Ground-truth topic (`TrackedObjects`).
+    pub gt_topic: String,
+    /// Visibility topic of the ground-truth bag (`ppt_msgs/GroundTruthVisibility`).
+    pub visibility_topic: String,
+    /// Tracks topic (`TrackedObjects`).
+    pub tracks_topic: String,
+    /// Minimum 3D IoU of a true positive.
+    pub iou: f64,
+    /// Score every ground-truth object, visible or not.
+    pub whole_world: bool,
+}
+
+impl Default for BagEvalOptions {
+    fn default() -> Self {
+        Self {
+            gt_topic: GROUND_TRUTH_TOPIC.into(),
+            visibility_topic: GROUND_TRUTH_VISIBILITY_TOPIC.into(),
+            tracks_topic: "/tracks".into(),
+            iou: 0.25,
+            whole_world: false,
+        }
+    }
+}
+
+/// Which ground truth a bag evaluation scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GtScope {
+    /// Objects visible to the ego's sensor; the rest are don't-care.
+    Visible,
+    /// Every object, because `--whole-world` asked.
+    WholeWorld,
+    /// Every object, because the ground-truth bag has no visibility topic.
+    WholeWorldNoVisibility,
+}
+
+/// Distinct identities on either side of a bag evaluation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrackCounts {
+    /// Ground-truth objects scored (not don't-care) in at least one frame.
+    pub gt_tracks: usize,
+    /// Tracker identities at ground-truth stamps.
+    pub tracker_tracks: usize,
+}
+
+impl TrackCounts {
+    /// Tracker identities per scored ground-truth object (NaN without ground truth).
+    pub fn tracks_per_gt(&self) -> f64 {
+        self.tracker_tracks as f64 / self.gt_tracks as f64
+    }
+}
+
+/// The result of [`evaluate_bags`].
+#[derive(Debug, Clone)]
+pub struct BagEvaluation {
+    /// Summary per class name.
+    pub results: BTreeMap<&'static str, EvalSummary>,
+    /// Identities per class name, and over all classes (`"all"`, every class of either bag).
+    pub counts: BTreeMap<&'static str, TrackCounts>,
+    /// Which ground truth was scored.
+    pub scope: GtScope,
+    /// Ground-truth frames.
+    pub frames: usize,
+    /// Frame id of the ground truth (and tracks).
+    pub frame_id: String,
+    /// Objects of either bag that could not be converted.
+    pub skipped_objects: usize,
+    /// Ground-truth objects of the evaluated classes without a visibility entry (scored).
+    pub missing_visibility: usize,
+}
+
+impl BagEvaluation {
+    /// One line saying what was scored, and a warning line when visibility was wanted but absent.
+    pub fn scope_lines(&self, visibility_topic: &str) -> String {
+        match self.scope {
+            GtScope::Visible => {
+                let mut s = format!(
+                    "scored: ground truth visible to the ego's sensor ({visibility_topic}); the rest is don't-care\n"
+                );
+                if self.missing_visibility > 0 {
+                    s.push_str(&format!(
+                        "warning: {} ground-truth objects have no {visibility_topic} entry; scored as visible\n",
+                        self.missing_visibility
+                    ));
+                }
+                s
+            }
+            GtScope::WholeWorld => "scored: every ground-truth object (--whole-world)\n".into(),
+            GtScope::WholeWorldNoVisibility => format!(
+                "warning: the ground-truth bag has no {visibility_topic}: scoring every ground-truth object (whole world)\n"
+            ),
+        }
+    }
+}
+
+impl BagEvaluation {
+    /// `identities: car 34 tracks / 20 GT (1.70), ...`: tracker identities per scored
+    /// ground-truth object, per class and over all classes.
+    pub fn counts_line(&self) -> String {
+        let parts: Vec<String> = self
+            .counts
+            .iter()
+            .map(|(class, c)| {
+                format!(
+                    "{class} {} tracks / {} GT ({:.2})",
+                    c.tracker_tracks,
+                    c.gt_tracks,
+                    c.tracks_per_gt()
+                )
+            })
+            .collect();
+        format!("identities: {}\n", parts.join(", "))
+    }
+}
+
+/// Bag against bag: the tracking evaluation of `tracks` against `gt` per class, on 3D boxes in
+/// the bags' frame, without image-based rules; ground truth the ego's sensor could not see is
+/// don't-care unless `whole_world` or the ground-truth bag has no visibility topic. Shared by
+/// `ppt eval tracking` and `ppt run`.
+pub fn evaluate_bags(
+    gt_path: &Path,
+    tracks_path: &Path,
+    classes: &[KittiClass],
+    opts: &BagEvalOptions,
+) -> Result<BagEvaluation> {
+    let gt = read_bag_tracks(gt_path, &opts.gt_topic)?;
+    let tracks = read_bag_tracks(tracks_path, &opts.tracks_topic)?;
+    if gt.frame_id != tracks.frame_id {
+        bail!(
+            "ground truth is in frame {:?} but tracks are in {:?}",
+            gt.frame_id,
+            tracks.frame_id
+        );
+    }
+    let (mut visibility, scope) = if opts.whole_world {
+        (None, GtScope::WholeWorld)
+    } else {
+        match read_bag_visibility(gt_path, &opts.visibility_topic)? {
+            Some(v) => (Some(v), GtScope::Visible),
+            None => (None, GtScope::WholeWorldNoVisibility),
+        }
+    };
+    // No image boxes in bags: no tracker box is ignored for its height.
+    let cfg = EvalConfig {
+        iou_threshold: opts.iou,
+        min_height_px: f64::NEG_INFINITY,
+        ..EvalConfig::default()
+    };
+    let mut results = BTreeMap::new();
+    let mut counts = BTreeMap::new();
+    for class in classes {
+        let frames = bag_frames(&gt, &tracks, class.object_class(), visibility.as_mut());
+        counts.insert(class.name(), track_counts(&frames));
+        results.insert(class.name(), evaluate(&[frames], &cfg));
+    }
+    let visible = |stamp: &StampNs, id: u64| {
+        visibility
+            .as_ref()
+            .and_then(|v| v.frames.get(stamp).and_then(|f| f.get(&id)))
+            .copied()
+            .unwrap_or(true)
+    };
+    let all = TrackCounts {
+        gt_tracks: gt
+            .frames
+            .iter()
+            .flat_map(|(stamp, objects)| {
+                objects
+                    .iter()
+                    .filter(move |o| visible(stamp, o.id))
+                    .map(|o| o.id)
+            })
+            .collect::<BTreeSet<u64>>()
+            .len(),
+        tracker_tracks: tracks
+            .frames
+            .iter()
+            .filter(|(stamp, _)| gt.frames.contains_key(stamp))
+            .flat_map(|(_, objects)| objects.iter().map(|o| o.id))
+            .collect::<BTreeSet<u64>>()
+            .len(),
+    };
+    counts.insert("all", all);
+    let unmatched_track_messages = tracks
+        .frames
+        .keys()
+        .filter(|s| !gt.frames.contains_key(s))
+        .count();
+    if unmatched_track_messages > 0 {
+        tracing::warn!(
+            "{unmatched_track_messages} track messages have a stamp without ground truth; left out"
+        );
+    }
+    Ok(BagEvaluation {
+        results,
+        counts,
+        scope,
+        frames: gt.frames.len(),
+        frame_id: gt.frame_id,
+        skipped_objects: gt.skipped_objects + tracks.skipped_objects,
+        missing_visibility: visibility.map_or(0, |v| v.missing),
+    })
 }
 
 fn seq_file(path: &Path, seq: u32) -> PathBuf {
@@ -239,38 +523,16 @@ impl EvalTrackingArgs {
         self.report(&results)
     }
 
-    /// Bag against bag: same protocol on 3D boxes in the bags' frame, without image-based rules.
+    /// Bag against bag ([`evaluate_bags`]).
     fn run_bags(&self, gt_path: &Path, classes: &[KittiClass]) -> Result<()> {
-        let gt = read_bag_tracks(gt_path, &self.gt_topic)?;
-        let tracks = read_bag_tracks(&self.tracks, &self.tracks_topic)?;
-        if gt.frame_id != tracks.frame_id {
-            bail!(
-                "ground truth is in frame {:?} but tracks are in {:?}",
-                gt.frame_id,
-                tracks.frame_id
-            );
-        }
-        // No image boxes in bags: no tracker box is ignored for its height.
-        let cfg = EvalConfig {
-            iou_threshold: self.iou,
-            min_height_px: f64::NEG_INFINITY,
-            ..EvalConfig::default()
+        let opts = BagEvalOptions {
+            gt_topic: self.gt_topic.clone(),
+            visibility_topic: self.visibility_topic.clone(),
+            tracks_topic: self.tracks_topic.clone(),
+            iou: self.iou,
+            whole_world: self.whole_world,
         };
-        let mut results: BTreeMap<&str, EvalSummary> = BTreeMap::new();
-        for class in classes {
-            let frames = bag_frames(&gt, &tracks, class.object_class());
-            results.insert(class.name(), evaluate(&[frames], &cfg));
-        }
-        let unmatched = tracks
-            .frames
-            .keys()
-            .filter(|s| !gt.frames.contains_key(s))
-            .count();
-        if unmatched > 0 {
-            tracing::warn!(
-                "{unmatched} track messages have a stamp without ground truth; left out"
-            );
-        }
+        let e = evaluate_bags(gt_path, &self.tracks, classes, &opts)?;
         println!(
             "3D MOT, 3D IoU >= {}, {} ({}) against {} ({}), {} frames in {:?}{}",
             self.iou,
@@ -278,18 +540,18 @@ impl EvalTrackingArgs {
             self.tracks_topic,
             gt_path.display(),
             self.gt_topic,
-            gt.frames.len(),
-            gt.frame_id,
-            if gt.skipped_objects + tracks.skipped_objects > 0 {
-                format!(
-                    ", {} objects skipped",
-                    gt.skipped_objects + tracks.skipped_objects
-                )
+            e.frames,
+            e.frame_id,
+            if e.skipped_objects > 0 {
+                format!(", {} objects skipped", e.skipped_objects)
             } else {
                 String::new()
             }
         );
-        self.report(&results)
+        print!("{}", e.scope_lines(&self.visibility_topic));
+        self.report(&e.results)?;
+        print!("{}", e.counts_line());
+        Ok(())
     }
 
     /// Prints the table and writes the JSON if asked.

@@ -10,12 +10,15 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
+use ppt_kitti::devkit::KittiClass;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
 use ppt_pipeline::bagio::{offline_options, TypedBagWriter};
 use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::driver::{BagDriver, Output};
 use ppt_pipeline::{ForecasterStage, PipelineError, RecorderConfig, RecorderStage};
 use ppt_rosbag::BagReader;
+
+use super::eval_tracking::{evaluate_bags, BagEvalOptions};
 
 /// Arguments of `ppt run`.
 #[derive(Args)]
@@ -166,6 +169,55 @@ impl RunArgs {
             "  wall time:             {:.1} ms",
             elapsed.as_secs_f64() * 1e3
         );
+        print_tracking_quality(&self.bag, &self.out.join("bag"), &tracks_topic);
+        // Hook: forecast quality (minADE6/minFDE6 of /predictions against /ground_truth) belongs
+        // here, beside the tracking quality.
         Ok(())
+    }
+}
+
+/// When the input bag has ground truth (a simulated drive), the tracking quality of the run:
+/// `ppt eval tracking`'s bag evaluation ([`evaluate_bags`]) of the tracks just written, per
+/// class. Nothing when there is no ground truth; a line saying why when the evaluation fails.
+fn print_tracking_quality(input: &Path, output: &Path, tracks_topic: &str) {
+    let opts = BagEvalOptions {
+        tracks_topic: tracks_topic.to_string(),
+        ..BagEvalOptions::default()
+    };
+    let has_gt =
+        BagReader::open(input).is_ok_and(|r| r.topics().iter().any(|t| t.name == opts.gt_topic));
+    if !has_gt {
+        return;
+    }
+    let start = Instant::now();
+    match evaluate_bags(
+        input,
+        output,
+        &[KittiClass::Car, KittiClass::Pedestrian],
+        &opts,
+    ) {
+        Ok(e) => {
+            println!(
+                "  tracking quality against {} (3D IoU >= {}, as ppt eval tracking), {:.1} ms:",
+                opts.gt_topic,
+                opts.iou,
+                start.elapsed().as_secs_f64() * 1e3
+            );
+            for line in e.scope_lines(&opts.visibility_topic).lines() {
+                println!("    {line}");
+            }
+            for (class, r) in &e.results {
+                println!(
+                    "    {class:<11} sAMOTA {:.3}  MOTA {:.3}  IDS {}  (GT boxes {}, recall {:.3}, precision {:.3})",
+                    r.samota,
+                    r.clear.mota(),
+                    r.clear.id_switches,
+                    r.clear.num_gt,
+                    r.clear.recall(),
+                    r.clear.precision(),
+                );
+            }
+        }
+        Err(e) => println!("  tracking quality: not evaluated: {e:#}"),
     }
 }

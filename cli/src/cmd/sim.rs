@@ -7,15 +7,16 @@ use anyhow::Context;
 use clap::Args;
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use ppt_geometry::{Pose, StampNs};
+use ppt_msgs::ppt_msgs::{GroundTruthVisibility, ObjectVisibility};
 use ppt_msgs::tf2_msgs::TFMessage;
-use ppt_rosbag::WriterOptions;
 use ppt_sim::{
-    builtin_names, DetectorProfile, GtObject, Scenario, ScenarioConfig, Simulation, FRAME_NS,
+    builtin_names, DetectorProfile, GtObject, Scenario, ScenarioConfig, SimFrame, Simulation,
+    VisibilityRule, FRAME_NS,
 };
 
-use ppt_pipeline::bagio::{latched_qos_yaml, TypedBagWriter};
+use ppt_pipeline::bagio::{latched_qos_yaml, offline_options, TypedBagWriter};
 use ppt_pipeline::convert::{
-    detection_array_msg, tracked_objects_msg, transform_msg, TrackedState,
+    detection_array_msg, header, tracked_objects_msg, transform_msg, uuid_of_id, TrackedState,
 };
 use ppt_pipeline::names::{
     BASE_FRAME, CAMERA_FRAME, DETECTIONS_TOPIC, GROUND_TRUTH_TOPIC, MAP_FRAME, TF_STATIC_TOPIC,
@@ -24,6 +25,10 @@ use ppt_pipeline::names::{
 
 /// First stamp of every simulated bag: 2026-01-01T00:00:00Z.
 pub const SIM_EPOCH_NS: StampNs = 1_767_225_600 * 1_000_000_000;
+
+/// Visibility of each ground-truth object to the ego's ideal sensor
+/// ([`VisibilityRule::IDEAL`]), one [`GroundTruthVisibility`] per `/ground_truth` message.
+pub const GROUND_TRUTH_VISIBILITY_TOPIC: &str = "/ground_truth/visibility";
 
 /// Detector whose output is also published on `/detections` unless `--default-detector` says.
 const DEFAULT_DETECTOR: &str = "pointrcnn_kitti";
@@ -107,7 +112,9 @@ impl SimArgs {
         };
         let mut sim = Simulation::new(config, detectors)?;
         let frames = (self.seconds * 1e9 / FRAME_NS as f64).round() as usize;
-        let mut bag = TypedBagWriter::create(&self.out, WriterOptions::default())?;
+        // Whole 1 MiB chunks (no 1 s chunk interval, which only matters while recording live)
+        // compress the repetitive ground truth several times better.
+        let mut bag = TypedBagWriter::create(&self.out, offline_options())?;
         bag.add_topic_with_qos::<TFMessage>(TF_STATIC_TOPIC, &latched_qos_yaml())?;
         bag.write(
             TF_STATIC_TOPIC,
@@ -121,7 +128,7 @@ impl SimArgs {
                 )],
             },
         )?;
-        let (mut n_gt, mut n_det) = (0usize, 0usize);
+        let (mut n_gt, mut n_det, mut n_visible, mut max_visible) = (0usize, 0usize, 0usize, 0);
         for _ in 0..frames {
             let out = sim.step();
             let stamp = out.frame.stamp_ns;
@@ -152,18 +159,48 @@ impl SimArgs {
                 stamp,
                 &tracked_objects_msg(stamp, MAP_FRAME, &states),
             )?;
+            let visibility = visibility_msg(&out.frame, &VisibilityRule::IDEAL);
+            let visible = visibility.objects.iter().filter(|o| o.visible).count();
+            n_visible += visible;
+            max_visible = max_visible.max(visible);
+            bag.write(GROUND_TRUTH_VISIBILITY_TOPIC, stamp, &visibility)?;
         }
         let summary = bag.finish()?;
         println!(
-            "{}: {} s of {} (seed {}), {} agents, {frames} frames, {n_gt} ground-truth boxes, {n_det} detections on /detections ({default}), {} messages",
+            "{}: {} s of {} (seed {}), {} agents, {frames} frames, {n_gt} ground-truth boxes ({:.1} visible per frame, at most {max_visible}), {n_det} detections on /detections ({default}), {} messages",
             self.out.display(),
             self.seconds,
             scenario.name(),
             self.seed,
             sim.world().agent_count(),
+            n_visible as f64 / frames.max(1) as f64,
             summary.metadata.message_count,
         );
         Ok(())
+    }
+}
+
+/// The visibility of each ground-truth object of `frame` under `rule`, in `/ground_truth` order.
+fn visibility_msg(frame: &SimFrame, rule: &VisibilityRule) -> GroundTruthVisibility {
+    let objects = frame
+        .ground_truth
+        .iter()
+        .zip(rule.assess_frame(frame))
+        .map(|(o, v)| ObjectVisibility {
+            object_id: uuid_of_id(o.id),
+            range_m: v.range_m as f32,
+            bearing_rad: v.bearing_rad as f32,
+            in_fov: v.in_fov,
+            occluded_fraction: v.occluded_fraction as f32,
+            visible: v.visible,
+        })
+        .collect();
+    GroundTruthVisibility {
+        header: header(frame.stamp_ns, BASE_FRAME),
+        max_range_m: rule.max_range_m as f32,
+        fov_deg: rule.fov_deg as f32,
+        max_occluded_fraction: rule.max_occluded_fraction as f32,
+        objects,
     }
 }
 

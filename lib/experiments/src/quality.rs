@@ -4,11 +4,11 @@
 //! future (minADE, minFDE, miss rate). Tracking metrics of the same tracks come from
 //! ppt-tracking's evaluation ([`tracking_metrics`]).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 use nalgebra::{Point3, Vector3};
 use ppt_dataset::{State, Track, TrajectoryTable};
-use ppt_geometry::Box3;
+use ppt_geometry::{Box3, StampNs};
 use ppt_tracking::assignment::CostMatrix;
 use ppt_tracking::eval::{self, EvalConfig, EvalFrame, EvalGt, EvalTrack, MotAccumulator};
 use serde::{Deserialize, Serialize};
@@ -208,10 +208,24 @@ fn state_box(s: &State) -> Box3 {
     )
 }
 
+/// Labelled ground-truth states the ego's sensor could not see (by log: track id and stamp),
+/// don't-care for [`tracking_metrics`]; empty for real labels, which annotators made from what
+/// the sensors saw. Simulated logs fill it with `ppt_sim::VisibilityRule::IDEAL`.
+pub type HiddenStates = BTreeMap<String, BTreeSet<(i64, StampNs)>>;
+
 type Frames<'a> = BTreeMap<(&'a str, i64), (Vec<(i64, &'a State)>, Vec<(i64, &'a State)>)>;
 
 /// CLEAR (2 m), sAMOTA/AMOTA and HOTA (IoU 0.25) of `pseudo` against `gt`, frame by frame.
-pub fn tracking_metrics(gt: &TrajectoryTable, pseudo: &TrajectoryTable) -> TrackingRow {
+///
+/// States in `hidden` are don't-care: in the IoU evaluation they are ignored ground truth (not a
+/// miss when unmatched, a tracker box matched to one is no false positive, as the KITTI devkit
+/// treats its ignored labels); for the 2 m CLEAR counts they are left out, and so is every
+/// tracker box whose nearest ground truth within 2 m is a hidden one.
+pub fn tracking_metrics(
+    gt: &TrajectoryTable,
+    pseudo: &TrajectoryTable,
+    hidden: &HiddenStates,
+) -> TrackingRow {
     let mut frames: Frames<'_> = BTreeMap::new();
     for t in &gt.tracks {
         for s in &t.states {
@@ -232,19 +246,36 @@ pub fn tracking_metrics(gt: &TrajectoryTable, pseudo: &TrajectoryTable) -> Track
     let mut acc = MotAccumulator::new();
     let mut seqs: BTreeMap<&str, Vec<EvalFrame>> = BTreeMap::new();
     let full_image = [0.0, 0.0, 1e4, 1e4];
-    for ((log, _), (g, p)) in &frames {
-        let oids: Vec<i64> = g.iter().map(|(id, _)| *id).collect();
-        let hids: Vec<i64> = p.iter().map(|(id, _)| *id).collect();
-        let d = CostMatrix::from_fn(g.len(), p.len(), |i, j| match (g.get(i), p.get(j)) {
-            (Some((_, a)), Some((_, b))) => {
-                let d = distance([a.x, a.y], [b.x, b.y]);
-                if d <= 2.0 {
-                    d
-                } else {
-                    f64::NAN
+    for ((log, stamp), (g, p)) in &frames {
+        let hidden_in_log = hidden.get(*log);
+        let is_hidden = |id: i64| hidden_in_log.is_some_and(|h| h.contains(&(id, *stamp)));
+        // 2 m CLEAR: hidden ground truth and the tracker boxes nearest to it are left out.
+        let seen: Vec<&(i64, &State)> = g.iter().filter(|(id, _)| !is_hidden(*id)).collect();
+        let kept: Vec<&(i64, &State)> = p
+            .iter()
+            .filter(|(_, b)| {
+                let nearest = g
+                    .iter()
+                    .map(|(id, a)| (distance([a.x, a.y], [b.x, b.y]), *id))
+                    .filter(|(d, _)| *d <= 2.0)
+                    .min_by(|x, y| x.0.total_cmp(&y.0));
+                !nearest.is_some_and(|(_, id)| is_hidden(id))
+            })
+            .collect();
+        let oids: Vec<i64> = seen.iter().map(|(id, _)| *id).collect();
+        let hids: Vec<i64> = kept.iter().map(|(id, _)| *id).collect();
+        let d = CostMatrix::from_fn(seen.len(), kept.len(), |i, j| {
+            match (seen.get(i), kept.get(j)) {
+                (Some((_, a)), Some((_, b))) => {
+                    let d = distance([a.x, a.y], [b.x, b.y]);
+                    if d <= 2.0 {
+                        d
+                    } else {
+                        f64::NAN
+                    }
                 }
+                _ => f64::NAN,
             }
-            _ => f64::NAN,
         });
         acc.update(&oids, &hids, &d);
         seqs.entry(log).or_default().push(EvalFrame {
@@ -254,7 +285,7 @@ pub fn tracking_metrics(gt: &TrajectoryTable, pseudo: &TrajectoryTable) -> Track
                     id: *id,
                     bbox: state_box(s),
                     bbox2d: full_image,
-                    ignore: false,
+                    ignore: is_hidden(*id),
                 })
                 .collect(),
             tracks: p
@@ -377,7 +408,8 @@ mod tests {
                 track(2, 10, |k| [k as f64, 10.0]),
             ],
         };
-        let r = tracking_metrics(&gt, &gt);
+        let none = HiddenStates::new();
+        let r = tracking_metrics(&gt, &gt, &none);
         assert!((r.mota_2m - 1.0).abs() < 1e-12 && r.motp_2m.abs() < 1e-12);
         assert_eq!(r.id_switches, 0);
         assert!((r.hota - 1.0).abs() < 1e-9, "{r:?}");
@@ -387,8 +419,35 @@ mod tests {
         for k in 5..10 {
             std::mem::swap(&mut a[0].states[k], &mut b[0].states[k]);
         }
-        let r = tracking_metrics(&gt, &swapped);
+        let r = tracking_metrics(&gt, &swapped, &none);
         assert_eq!(r.id_switches, 2);
         assert!(r.mota_2m < 1.0);
+        // With object 2 hidden from frame 5 on, its swapped half is don't-care: no switch of 2,
+        // and the box object 1's half went to is matched to hidden ground truth, not a false
+        // positive. Object 1 still switches (from track 1 to track 2).
+        let hidden: HiddenStates = [(
+            "log".to_string(),
+            (5..10).map(|k| (2, k as i64 * 100_000_000)).collect(),
+        )]
+        .into();
+        let r = tracking_metrics(&gt, &swapped, &hidden);
+        assert_eq!(r.id_switches, 1, "{r:?}");
+        // Hiding everything a tracker misses restores a perfect score.
+        let half = TrajectoryTable {
+            tracks: vec![gt.tracks[0].clone()],
+        };
+        let all_of_2: HiddenStates = [(
+            "log".to_string(),
+            (0..10).map(|k| (2, k as i64 * 100_000_000)).collect(),
+        )]
+        .into();
+        let r = tracking_metrics(&gt, &half, &all_of_2);
+        // The same as a perfect tracker on a world with object 1 only.
+        let alone = tracking_metrics(&half, &half, &none);
+        assert!((r.mota_2m - 1.0).abs() < 1e-12, "{r:?}");
+        assert!(
+            (r.samota - alone.samota).abs() < 1e-12 && (r.hota - alone.hota).abs() < 1e-12,
+            "{r:?} vs {alone:?}"
+        );
     }
 }

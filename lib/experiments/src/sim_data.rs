@@ -1,14 +1,16 @@
 //! Pseudo-labels and labels from simulated worlds: each world is observed by a suite of
 //! simulated detectors, each detector's output is tracked by each of our trackers, and every
 //! (detector, tracker) pair becomes one pseudo-label source. The "human labels" are the exact
-//! states of the objects within the labelling range of the ego.
+//! states of the objects within the labelling range of the ego; those the ego's sensor could not
+//! see ([`ppt_sim::VisibilityRule::IDEAL`], the rule `ppt sim` records in its bags) are listed
+//! in [`SimLog::hidden`] and are don't-care when tracking is scored.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 use ppt_dataset::{State, Track, TrajectoryTable};
 use ppt_geometry::{Pose, StampNs};
-use ppt_sim::{ScenarioConfig, Simulation};
 use ppt_tracking::{TrackOutput, Tracker, TrackerConfig};
+use ppt_sim::{ScenarioConfig, Simulation, VisibilityRule};
 
 use crate::ExperimentError;
 
@@ -24,6 +26,8 @@ pub struct SimLog {
     pub pseudo: BTreeMap<String, TrajectoryTable>,
     /// Ego position at every stamp.
     pub ego: BTreeMap<StampNs, [f64; 2]>,
+    /// Labelled states (track id, stamp) the ego's sensor could not see.
+    pub hidden: BTreeSet<(i64, StampNs)>,
 }
 
 /// How a simulated log is made.
@@ -75,18 +79,23 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
     let mut pseudo: BTreeMap<String, BTreeMap<i64, Track>> = BTreeMap::new();
     let mut poses: HashMap<StampNs, Pose> = HashMap::new();
     let mut ego = BTreeMap::new();
+    let mut hidden = BTreeSet::new();
     for _ in 0..spec.frames {
         let out = sim.step();
         let pose = out.frame.ego_pose;
         let ego_xy = [pose.translation.vector.x, pose.translation.vector.y];
         ego.insert(out.frame.stamp_ns, ego_xy);
         poses.insert(out.frame.stamp_ns, pose);
-        for o in &out.frame.ground_truth {
+        let visibility = VisibilityRule::IDEAL.assess_frame(&out.frame);
+        for (o, vis) in out.frame.ground_truth.iter().zip(&visibility) {
             let (x, y) = (o.bbox.center.x, o.bbox.center.y);
             if (x - ego_xy[0]).hypot(y - ego_xy[1]) > spec.label_range_m {
                 continue;
             }
             let id = i64::try_from(o.id).unwrap_or(i64::MAX);
+            if !vis.visible {
+                hidden.insert((id, out.frame.stamp_ns));
+            }
             let template = Track {
                 source: GT_SOURCE.into(),
                 log: spec.log.clone(),
@@ -154,6 +163,7 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
             })
             .collect(),
         ego,
+        hidden,
     })
 }
 
@@ -178,6 +188,13 @@ mod tests {
         let log = simulate_log(&spec).unwrap();
         assert_eq!(log.ego.len(), 150);
         assert!(!log.gt.tracks.is_empty());
+        // Some labelled states are hidden from the sensor, most are not.
+        let states: usize = log.gt.tracks.iter().map(|t| t.states.len()).sum();
+        assert!(
+            !log.hidden.is_empty() && log.hidden.len() < states,
+            "{} of {states}",
+            log.hidden.len()
+        );
         let pl = log.pseudo.get("lidar_good+ab3dmot").unwrap();
         assert!(!pl.tracks.is_empty());
         let q = crate::quality::pseudo_label_quality(

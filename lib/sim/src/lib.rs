@@ -5,7 +5,9 @@
 //! following, pure-pursuit bicycle-model vehicles and social-force pedestrians), detectors
 //! defined by error profiles ([`DetectorProfile`], [`Detector`]), a [`Simulation`] that ties them
 //! together frame by frame, and the detector statistics ([`detector_stats`]) used both to
-//! measure a real detector and to check that a simulated one reproduces it.
+//! measure a real detector and to check that a simulated one reproduces it. [`VisibilityRule`]
+//! says which ground-truth objects the ego's sensor could see: the one rule behind both the bag
+//! writer (`ppt sim`'s `/ground_truth/visibility`) and the simulated studies' tracking scores.
 
 #![deny(missing_docs)]
 
@@ -23,6 +25,7 @@ mod scenario;
 mod simulation;
 mod stats;
 mod vehicle;
+mod visibility;
 mod world;
 
 pub use classes::{motion_limits, MotionLimits};
@@ -33,10 +36,11 @@ pub use rng::derive_seed;
 pub use scenario::{Scenario, ScenarioConfig};
 pub use simulation::{
     kitti_like_configs, measure_throughput, simulate_detector_stats, stats_frame, SimOutput,
-    SimThroughput, Simulation, KITTI_LABEL_MAX_OCCLUSION,
+    SimThroughput, Simulation,
 };
 pub use stats::{
     compare_stats, detector_stats, format_table, match_radius, ClassStats, DetectorStats,
     FigureComparison, RangeBin, StatsConfig, StatsFrame, Summary,
 };
+pub use visibility::{Visibility, VisibilityRule, KITTI_LABEL_MAX_OCCLUSION};
 pub use world::{GtObject, SimFrame, World, FRAME_DT, FRAME_NS};

@@ -111,10 +111,6 @@ pub fn kitti_like_configs(seed: u64) -> Vec<ScenarioConfig> {
     vec![urban, junction, highway]
 }
 
-/// Occluded fraction above which KITTI annotators did not label an object (they labelled what
-/// they could see in the camera image).
-pub const KITTI_LABEL_MAX_OCCLUSION: f64 = 0.8;
-
 /// Runs each config for `frames` frames with one detector and measures it (ground truth
 /// filtered as in [`stats_frame`]): the simulated counterpart of `ppt eval detections`.
 pub fn simulate_detector_stats(

@@ -9,6 +9,7 @@ use ppt_sim::{Scenario, ScenarioConfig};
 use ppt_tracking::{ConfigError, TrackerConfig};
 
 use crate::e2e_tables::EgoPositions;
+use crate::quality::HiddenStates;
 use crate::sim_data::{simulate_log, SimLogSpec};
 use crate::study::config::SimData;
 use crate::ExperimentError;
@@ -26,6 +27,8 @@ pub struct SeedData {
     pub val_tracks: BTreeMap<String, TrajectoryTable>,
     /// Ego positions of every log.
     pub ego: EgoPositions,
+    /// Labelled states of every log that the ego's sensor could not see (simulated logs only).
+    pub hidden: HiddenStates,
 }
 
 /// A tracker configuration by name.
@@ -70,6 +73,7 @@ pub fn build_sim(sim: &SimData, seed: u64) -> Result<SeedData, ExperimentError> 
                     trackers: trackers.clone(),
                     label_range_m: sim.label_range_m,
                 })?;
+                data.hidden.insert(log.clone(), out.hidden);
                 data.ego.insert(log, out.ego);
                 let (gt, pseudo) = if split == "train" {
                     (&mut data.train_gt, &mut data.pseudo)
