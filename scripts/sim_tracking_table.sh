@@ -16,7 +16,7 @@
 #   PROFILES   detector profiles (default: every profiles/detectors/*.toml)
 #   SEEDS      seeds (default "1 2 3")
 #   SCENARIOS  scenarios (default "highway intersection urban")
-#   SECONDS    simulated seconds per drive (default 30)
+#   SIM_SECONDS simulated seconds per drive (default 30)
 #   AGENTS     agents per world (default: each scenario's own)
 #   TRACK_ARGS extra arguments of `ppt track` (e.g. "--config configs/tracker/x.toml")
 #   JOBS       runs in parallel (default 2)
@@ -31,13 +31,14 @@ OUT=${OUT:-out/sim_tracking_table}
 PROFILES=${PROFILES:-$(ls profiles/detectors/*.toml | xargs -n1 basename | sed 's/\.toml$//' | tr '\n' ' ')}
 SEEDS=${SEEDS:-1 2 3}
 SCENARIOS=${SCENARIOS:-highway intersection urban}
-SECONDS_=${SECONDS:-30}
+SECONDS_=${SIM_SECONDS:-30}
 AGENTS=${AGENTS:-}
 TRACK_ARGS=${TRACK_ARGS:-}
 JOBS=${JOBS:-2}
 mkdir -p "$OUT"
 
 one() {
+    set -e
     local p=$1 seed=$2 sc=$3
     local name="${p}_${sc}_s${seed}"
     local bag="$OUT/$name/sim" tracks="$OUT/$name/tracks"
