@@ -1,9 +1,11 @@
 //! `ppt track --kitti` then `ppt eval tracking` on KITTI train sequences 0000, 0005 (Car) and
-//! 0017 (Pedestrian) with PointRCNN detections: the metrics stay above floors a little below what
-//! was measured with configs/tracker/ab3dmot_pointrcnn.toml, the `--kitti` default (Car sAMOTA 90.3,
-//! MOTA 83.1, MOTP 78.0; Pedestrian sAMOTA 94.4, MOTA 88.9, MOTP 51.9). Also `ppt eval tracking` on bags: a `ppt sim`
+//! 0017 (Pedestrian) with PointRCNN detections: the metrics (strict evaluation rules) stay above
+//! floors a little below what the default configuration with the pointrcnn_kitti profile gives
+//! (the `--kitti` defaults). Also `ppt eval tracking` on bags: a `ppt sim`
 //! ground truth against itself, and against a copy perturbed in known ways; its
 //! `/ground_truth/visibility` read back, and ground truth the ego could not see left unscored.
+//! And `ppt eval tracking` on the fixed result files of `reference_eval/` against what AB3DMOT's
+//! own `evaluate.py` printed on them.
 
 mod common;
 
@@ -68,6 +70,10 @@ fn ab3dmot_on_kitti_train_sequences_keeps_its_quality() {
             tracks.to_str().unwrap(),
             "--seqs",
             seqs,
+            // The floors were measured under the strict rules (AB3DMOT's evaluate.py, the
+            // reference default, is not what they were set against).
+            "--rules",
+            "strict",
         ],
         &out.path().join("eval.json"),
     );
@@ -158,8 +164,7 @@ fn bag_mode_kitti_out_gives_the_kitti_mode_results() {
         "--out",
         &path("bags"),
     ]);
-    let config = common::workspace_root().join("configs/tracker/ab3dmot_pointrcnn.toml");
-    let config = config.to_str().unwrap();
+    // The imported bags carry PointRCNN's raw logits: the same detector profile as --kitti.
     common::ppt(&[
         "track",
         "--all",
@@ -169,8 +174,8 @@ fn bag_mode_kitti_out_gives_the_kitti_mode_results() {
         &path("tracked"),
         "--kitti-out",
         &path("from_bags"),
-        "--config",
-        config,
+        "--detector",
+        "pointrcnn_kitti",
     ]);
     common::ppt(&[
         "track",
@@ -503,5 +508,100 @@ fn visibility_round_trips_and_invisible_ground_truth_is_dont_care() {
     assert!(
         text.contains("warning: the ground-truth bag has no /ground_truth/visibility"),
         "{text}"
+    );
+}
+
+/// `ppt eval tracking` on the files of `reference_eval/` (data folder README): by default (the
+/// reference rules) the figures AB3DMOT's own `evaluate.py` printed on them, to 0.01 in every
+/// column of `expected.json`; `--rules strict` keeps the figures of the earlier evaluator. (The
+/// kitti crate's `real_data` test also checks every recall point.)
+#[test]
+fn eval_tracking_reproduces_ab3dmot_evaluate_py_on_kitti_files() {
+    let Some(data) = common::kitti_data() else {
+        return;
+    };
+    let dir = data.join("reference_eval");
+    let Ok(text) = std::fs::read_to_string(dir.join("expected.json")) else {
+        eprintln!("SKIP: {} not found", dir.join("expected.json").display());
+        return;
+    };
+    let expected: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let labels = data.join("labels");
+    let sets = [
+        ("pc3t", data.join("tracks/pc3t/Car"), "car"),
+        ("ours", dir.join("results/ours"), "car,pedestrian"),
+    ];
+    for (set, tracks, classes) in &sets {
+        let args = |rules: Option<&'static str>| {
+            let mut a = vec![
+                "--gt".to_string(),
+                labels.to_str().unwrap().to_string(),
+                "--tracks".to_string(),
+                tracks.to_str().unwrap().to_string(),
+                "--classes".to_string(),
+                classes.to_string(),
+            ];
+            if let Some(r) = rules {
+                a.extend(["--rules".to_string(), r.to_string()]);
+            }
+            a
+        };
+        let json = out.path().join(format!("{set}.json"));
+        let a = args(None);
+        let v = eval_json(&a.iter().map(String::as_str).collect::<Vec<_>>(), &json);
+        for class in classes.split(',') {
+            let r = &v[class];
+            let c = &r["clear"];
+            assert_eq!(r["rules"], "reference");
+            let n = |k: &str| c[k].as_f64().unwrap();
+            let trajectories = n("mostly_tracked") + n("partially_tracked") + n("mostly_lost");
+            let ours = [
+                ("sAMOTA", 100.0 * r["samota"].as_f64().unwrap()),
+                ("AMOTA", 100.0 * r["amota"].as_f64().unwrap()),
+                ("AMOTP", 100.0 * r["amotp"].as_f64().unwrap()),
+                (
+                    "MOTA",
+                    100.0 * (1.0 - (n("fn_") + n("fp") + n("id_switches")) / n("num_gt")),
+                ),
+                ("MOTP", 100.0 * n("similarity_sum") / n("tp")),
+                ("TP", n("tp")),
+                ("FP", n("fp")),
+                ("FN", n("fn_")),
+                ("IDS", n("id_switches")),
+                ("FRAG", n("fragments")),
+                ("MT", 100.0 * n("mostly_tracked") / trajectories),
+                ("ML", 100.0 * n("mostly_lost") / trajectories),
+            ];
+            for (key, got) in ours {
+                let want = expected[set][class][key].as_f64().unwrap();
+                assert!(
+                    (got - want).abs() <= 0.005 + 1e-9,
+                    "{set} {class} {key}: {got:.4}, evaluate.py {want}"
+                );
+            }
+        }
+    }
+    // Strict rules: pc3t car as the evaluator printed before (sAMOTA 90.30, MOTA 86.94).
+    let (set, tracks, _) = &sets[0];
+    let json = out.path().join(format!("{set}_strict.json"));
+    let v = eval_json(
+        &[
+            "--gt",
+            labels.to_str().unwrap(),
+            "--tracks",
+            tracks.to_str().unwrap(),
+            "--classes",
+            "car",
+            "--rules",
+            "strict",
+        ],
+        &json,
+    );
+    assert_eq!(v["car"]["rules"], "strict");
+    let (samota, mota, _, fp, fn_, _) = metrics(&v, "car");
+    assert_eq!(
+        ((samota * 1e4).round(), (mota * 1e4).round(), fp, fn_),
+        (9030.0, 8694.0, 806, 1243)
     );
 }

@@ -3,20 +3,26 @@
 //! HOTA) of KITTI tracking result files against KITTI labels, or of `TrackedObjects` in a bag
 //! against ground truth in a bag. Frames come from `ppt_kitti::devkit::kitti_frames` or [`bag_frames`], the only
 //! places that know the input formats.
+//!
+//! `--rules reference` (the default on KITTI files) reproduces AB3DMOT's
+//! `scripts/KITTI/evaluate.py` exactly, quirks included, so the figures compare with published
+//! ones; `--rules strict` (the default on bags, so that their figures stay what they were)
+//! applies the devkit's ignore rules consistently. The four differences are listed in
+//! `ppt_tracking::eval` and in `--help`.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use ppt_geometry::{ObjectClass, StampNs};
-use ppt_kitti::devkit::{kitti_frames, KittiClass};
+use ppt_kitti::devkit::{kitti_frames, KittiClass, KittiFrames};
 use ppt_kitti::{parse_tracking_file, KittiObject};
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 use ppt_msgs::ppt_msgs::GroundTruthVisibility;
 use ppt_rosbag::BagReader;
 use ppt_tracking::eval::{
-    evaluate, EvalConfig, EvalFrame, EvalGt, EvalSequence, EvalSummary, EvalTrack,
+    evaluate, EvalConfig, EvalFrame, EvalGt, EvalRules, EvalSequence, EvalSummary, EvalTrack,
 };
 
 use ppt_pipeline::bagio::decode;
@@ -62,6 +68,28 @@ pub struct EvalTrackingArgs {
     /// Minimum 3D IoU of a true positive.
     #[arg(long, default_value_t = 0.25)]
     pub iou: f64,
+    /// Evaluation rules: `reference` or `strict`; default `reference` on KITTI files, `strict`
+    /// on bags.
+    ///
+    /// `reference` reproduces AB3DMOT's `scripts/KITTI/evaluate.py` (the script behind published
+    /// KITTI 3D MOT sAMOTA figures) exactly; `strict` applies the devkit's ignore rules
+    /// consistently. They differ in four ways:
+    /// (1) reference samples the 40 recall thresholds from the scores of all matches, matches to
+    /// ignored ground truth (Van, Person_sitting, truncated or heavily occluded labels)
+    /// included, and counts those matches in the ground-truth total of the recalls; strict uses
+    /// matches to scored ground truth only.
+    /// (2) reference replaces each box's score by its track's mean after every pass and averages
+    /// those means again in the next one (as the script does to its objects), so a track whose
+    /// mean is itself a threshold can fall one floating-point step below it and be dropped; a
+    /// box matched in one pass is also never again ignored for its height or a DontCare region.
+    /// Strict averages the boxes' own scores in every pass.
+    /// (3) reference does not load `Person` labels (neither Pedestrian nor Person_sitting), so
+    /// tracker boxes on them are false positives; strict ignores them like Person_sitting.
+    /// (4) reference counts matches to ignored ground truth in TP, recall, precision, MOTP and
+    /// AMOTP; strict does not.
+    /// MOTA, FP, FN, IDS, FRAG, MT and ML count scored ground truth only under both.
+    #[arg(long, verbatim_doc_comment)]
+    pub rules: Option<EvalRules>,
     /// Also write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -247,6 +275,10 @@ pub struct BagEvalOptions {
     pub iou: f64,
     /// Score every ground-truth object, visible or not.
     pub whole_world: bool,
+    /// Evaluation rules (default strict, what bags were always scored with; bags have no Van,
+    /// `Person` or DontCare, so the reference rules differ there by the re-averaged track
+    /// scores and, with don't-care ground truth, by counting its matches).
+    pub rules: EvalRules,
 }
 
 impl Default for BagEvalOptions {
@@ -257,6 +289,7 @@ impl Default for BagEvalOptions {
             tracks_topic: "/tracks".into(),
             iou: 0.25,
             whole_world: false,
+            rules: EvalRules::Strict,
         }
     }
 }
@@ -382,6 +415,7 @@ pub fn evaluate_bags(
     let cfg = EvalConfig {
         iou_threshold: opts.iou,
         min_height_px: f64::NEG_INFINITY,
+        rules: opts.rules,
         ..EvalConfig::default()
     };
     let mut results = BTreeMap::new();
@@ -502,22 +536,37 @@ impl EvalTrackingArgs {
                 load(&seq_file(&self.tracks, s))?,
             ));
         }
+        let rules = self.rules.unwrap_or(EvalRules::Reference);
         let cfg = EvalConfig {
             iou_threshold: self.iou,
+            rules,
             ..EvalConfig::default()
         };
         let mut results: BTreeMap<&str, EvalSummary> = BTreeMap::new();
         for class in &classes {
-            let frames: Vec<EvalSequence> = loaded
-                .iter()
-                .map(|(g, t)| kitti_frames(g, t, *class))
-                .collect();
+            let mut frames: Vec<EvalSequence> = Vec::with_capacity(loaded.len());
+            for (&seq, (g, t)) in seqs.iter().zip(&loaded) {
+                let KittiFrames {
+                    frames: f,
+                    dropped_tracks,
+                } = kitti_frames(g, t, *class, rules);
+                if dropped_tracks > 0 {
+                    tracing::warn!(
+                        "{seq:04} {}: {dropped_tracks} tracker boxes after the last labelled \
+                         frame are not scored (evaluate.py would still average their scores \
+                         into their tracks' means)",
+                        class.name()
+                    );
+                }
+                frames.push(f);
+            }
             results.insert(class.name(), evaluate(&frames, &cfg));
         }
         let seq_list: Vec<String> = seqs.iter().map(|s| format!("{s:04}")).collect();
         println!(
-            "KITTI 3D MOT, 3D IoU >= {}, sequences {}",
+            "KITTI 3D MOT, 3D IoU >= {}, {} rules, sequences {}",
             self.iou,
+            rules,
             seq_list.join(" ")
         );
         self.report(&results)
@@ -531,6 +580,7 @@ impl EvalTrackingArgs {
             tracks_topic: self.tracks_topic.clone(),
             iou: self.iou,
             whole_world: self.whole_world,
+            rules: self.rules.unwrap_or(EvalRules::Strict),
         };
         let e = evaluate_bags(gt_path, &self.tracks, classes, &opts)?;
         println!(
@@ -565,17 +615,18 @@ impl EvalTrackingArgs {
     }
 }
 
-/// The results table, percentages as AB3DMOT prints them.
+/// The results table, percentages as AB3DMOT prints them (MT and ML as shares of the
+/// ground-truth trajectories).
 pub fn format_table(results: &BTreeMap<&str, EvalSummary>) -> String {
     let mut s = format!(
-        "{:<11}{:>7}{:>7}{:>7}{:>7}{:>7}{:>6}{:>6}{:>7}{:>7}{:>7}{:>7}{:>6}{:>6}{:>7}{:>7}{:>7}{:>8}\n",
-        "class", "sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN", "Rec",
-        "Prec", "MT", "ML", "HOTA", "DetA", "AssA", "thresh"
+        "{:<11}{:>7}{:>7}{:>7}{:>7}{:>7}{:>6}{:>6}{:>7}{:>7}{:>7}{:>7}{:>7}{:>7}{:>7}{:>7}{:>7}{:>7}{:>8}\n",
+        "class", "sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "TP", "FP", "FN",
+        "Rec", "Prec", "MT", "ML", "HOTA", "DetA", "AssA", "thresh"
     );
     for (name, r) in results {
         let c = &r.clear;
         s.push_str(&format!(
-            "{:<11}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>6}{:>6}{:>7}{:>7}{:>7.2}{:>7.2}{:>6}{:>6}{:>7.2}{:>7.2}{:>7.2}{:>8.3}\n",
+            "{:<11}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>6}{:>6}{:>7}{:>7}{:>7}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>7.2}{:>8.3}\n",
             name,
             100.0 * r.samota,
             100.0 * r.amota,
@@ -584,12 +635,13 @@ pub fn format_table(results: &BTreeMap<&str, EvalSummary>) -> String {
             100.0 * c.motp(),
             c.id_switches,
             c.fragments,
+            c.tp,
             c.fp,
             c.fn_,
             100.0 * c.recall(),
             100.0 * c.precision(),
-            c.mostly_tracked,
-            c.mostly_lost,
+            100.0 * c.mostly_tracked_ratio(),
+            100.0 * c.mostly_lost_ratio(),
             100.0 * r.hota.hota,
             100.0 * r.hota.deta,
             100.0 * r.hota.assa,

@@ -17,8 +17,12 @@ pub enum KittiType {
     Truck,
     /// `Pedestrian`: a standing or walking person.
     Pedestrian,
-    /// `Person_sitting` (also read from `Person`); the pipeline treats it as a pedestrian.
+    /// `Person_sitting`; the pipeline treats it as a pedestrian.
     PersonSitting,
+    /// `Person` (676 labels in the validation sequences, none in the train ones); the pipeline
+    /// treats it as a pedestrian. The KITTI evaluation scores it neither as `Pedestrian` nor
+    /// as the ignored `Person_sitting` (see `crate::devkit`).
+    Person,
     /// `Cyclist`: a bicycle with its rider.
     Cyclist,
     /// `Tram`; the pipeline treats it as a bus (and writes buses as trams).
@@ -38,7 +42,8 @@ impl KittiType {
             "Van" => Self::Van,
             "Truck" => Self::Truck,
             "Pedestrian" => Self::Pedestrian,
-            "Person_sitting" | "Person" => Self::PersonSitting,
+            "Person_sitting" => Self::PersonSitting,
+            "Person" => Self::Person,
             "Cyclist" => Self::Cyclist,
             "Tram" => Self::Tram,
             "Misc" => Self::Misc,
@@ -55,6 +60,7 @@ impl KittiType {
             Self::Truck => "Truck",
             Self::Pedestrian => "Pedestrian",
             Self::PersonSitting => "Person_sitting",
+            Self::Person => "Person",
             Self::Cyclist => "Cyclist",
             Self::Tram => "Tram",
             Self::Misc => "Misc",
@@ -68,7 +74,7 @@ impl KittiType {
             Self::Car | Self::Van => ObjectClass::Car,
             Self::Truck => ObjectClass::Truck,
             Self::Tram => ObjectClass::Bus,
-            Self::Pedestrian | Self::PersonSitting => ObjectClass::Pedestrian,
+            Self::Pedestrian | Self::PersonSitting | Self::Person => ObjectClass::Pedestrian,
             Self::Cyclist => ObjectClass::Bicycle,
             Self::Misc => ObjectClass::Unknown,
             Self::DontCare => return None,
@@ -277,7 +283,9 @@ pub fn parse_tracking_file(path: &Path) -> Result<Parsed<KittiObject>, KittiErro
 }
 
 /// Writes objects in the KITTI tracking result format (label columns plus score), the input of
-/// the KITTI and AB3DMOT evaluation scripts.
+/// the KITTI and AB3DMOT evaluation scripts. Scores are written in full (shortest round-trip
+/// form): probabilities near 1 differ beyond the sixth decimal, and the evaluation ranks tracks
+/// by them.
 pub fn write_tracking_results(objects: &[KittiObject]) -> String {
     let mut s = String::new();
     for o in objects {
@@ -285,7 +293,7 @@ pub fn write_tracking_results(objects: &[KittiObject]) -> String {
         let [x1, y1, x2, y2] = o.bbox2d;
         let _ = writeln!(
             s,
-            "{} {} {} {} {} {:.6} {:.4} {:.4} {:.4} {:.4} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6}",
+            "{} {} {} {} {} {:.6} {:.4} {:.4} {:.4} {:.4} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {}",
             o.frame,
             o.track_id.unwrap_or(-1),
             o.kind.name(),

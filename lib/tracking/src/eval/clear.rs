@@ -7,8 +7,14 @@ use serde::{Deserialize, Serialize};
 pub struct ClearMetrics {
     /// Ground-truth objects that count (ignored ones excluded).
     pub num_gt: u64,
-    /// Matched, non-ignored pairs.
+    /// Matched pairs: to scored ground truth only under the strict rules; under the reference
+    /// rules matches to ignored ground truth too, as `evaluate.py` counts its TP (so
+    /// `tp + fn_` is its ground-truth total of the recall thresholds, and recall, precision and
+    /// MOTP include them).
     pub tp: u64,
+    /// Matches to ignored ground truth (in `tp` under the reference rules only).
+    #[serde(default)]
+    pub ignored_matches: u64,
     /// Tracker objects neither matched nor ignored.
     pub fp: u64,
     /// Ground-truth objects neither matched nor ignored.
@@ -23,7 +29,7 @@ pub struct ClearMetrics {
     pub partially_tracked: u64,
     /// Mostly lost trajectories (< 20% of frames).
     pub mostly_lost: u64,
-    /// Sum of the similarity (IoU) over true positives.
+    /// Sum of the similarity (IoU) over the matches counted in `tp`.
     pub similarity_sum: f64,
 }
 
@@ -36,12 +42,32 @@ impl ClearMetrics {
         1.0 - (self.fn_ + self.fp + self.id_switches) as f64 / self.num_gt as f64
     }
 
-    /// MOTP: mean similarity (IoU) of the true positives.
+    /// MOTP: mean similarity (IoU) of the matches counted in `tp`.
     pub fn motp(&self) -> f64 {
         if self.tp == 0 {
             0.0
         } else {
             self.similarity_sum / self.tp as f64
+        }
+    }
+
+    /// Mostly tracked share of the ground-truth trajectories that count (those not ignored in
+    /// every frame), as AB3DMOT prints MT.
+    pub fn mostly_tracked_ratio(&self) -> f64 {
+        self.trajectory_share(self.mostly_tracked)
+    }
+
+    /// Mostly lost share of the ground-truth trajectories that count, as AB3DMOT prints ML.
+    pub fn mostly_lost_ratio(&self) -> f64 {
+        self.trajectory_share(self.mostly_lost)
+    }
+
+    fn trajectory_share(&self, n: u64) -> f64 {
+        let total = self.mostly_tracked + self.partially_tracked + self.mostly_lost;
+        if total == 0 {
+            0.0
+        } else {
+            n as f64 / total as f64
         }
     }
 
