@@ -41,6 +41,10 @@ tracker:
     output_topic: "/tracks"
     # Tracker TOML (empty: the shipped configs/tracker/ab3dmot.toml).
     config: ""
+    # Detector profile whose `[calibration]` turns the input's scores into probabilities: a
+    # shipped name (profiles/detectors/NAME.toml) or a TOML file. Empty: the scores are taken as
+    # probabilities already, with a warning.
+    detector_profile: ""
     # World frame of the tracks.
     map_frame: "map"
     # Vehicle frame of the detections.

@@ -47,6 +47,8 @@ enum Command {
     Run(cmd::run::RunArgs),
     /// Track detections (KITTI mode: --kitti DATA --kitti-out DIR).
     Track(cmd::kitti_tracking::TrackArgs),
+    /// Fit a detector's score calibration from labelled data into its profile.
+    Calibrate(cmd::calibrate::CalibrateArgs),
     /// Run one pipeline stage as a ROS 2 node (detections, tracker, forecaster, recorder; echo and
     /// probe for recording and timing) with --ros-args.
     Node(cmd::node::NodeArgs),
@@ -122,6 +124,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(c) => c.run(),
         Command::Run(c) => c.run(),
         Command::Track(c) => c.run(),
+        Command::Calibrate(c) => c.run(),
         Command::Node(c) => c.run(),
         Command::Launch(c) => c.run(),
         Command::Play(c) => c.run(),

@@ -53,7 +53,11 @@ impl StageNode for TrackerNode {
             .publisher::<TrackedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
         Ok(Self {
-            stage: TrackerStage::new(cfg, stage_cfg)?,
+            stage: TrackerStage::new(
+                cfg,
+                ppt_pipeline::load_calibration(&p.detector_profile)?,
+                stage_cfg,
+            )?,
             detector: p.detector.clone(),
             detections,
             tf,

@@ -277,6 +277,10 @@ stage_params! {
         output_topic: String = crate::names::TRACKS_TOPIC.into(),
         /// Tracker TOML (empty: the shipped configs/tracker/ab3dmot.toml).
         config: String = String::new(),
+        /// Detector profile whose `[calibration]` turns the input's scores into probabilities:
+        /// a shipped name (profiles/detectors/NAME.toml) or a TOML file. Empty: the scores are
+        /// taken as probabilities already, with a warning.
+        detector_profile: String = String::new(),
         /// World frame of the tracks.
         map_frame: String = crate::names::MAP_FRAME.into(),
         /// Vehicle frame of the detections.

@@ -110,11 +110,14 @@ impl BagDriver {
             tf_topic: cfg.tracker.tf_topic.clone(),
             tracked: cfg.tracker.detector.clone(),
             detections: DetectionsStage::new(cfg.detections.stage_config()?),
-            tracker: TrackerStage::new(tracker, cfg.tracker.stage_config()).map_err(|source| {
-                PipelineError::Tracker {
-                    config: cfg.tracker.config.clone(),
-                    source,
-                }
+            tracker: TrackerStage::new(
+                tracker,
+                crate::load_calibration(&cfg.tracker.detector_profile)?,
+                cfg.tracker.stage_config(),
+            )
+            .map_err(|source| PipelineError::Tracker {
+                config: cfg.tracker.config.clone(),
+                source,
             })?,
             forecaster,
             recorder,

@@ -39,6 +39,15 @@ pub enum PipelineError {
         #[source]
         source: ppt_tracking::ConfigError,
     },
+    /// The detector profile cannot be used.
+    #[error("detector profile {profile}")]
+    Calibration {
+        /// The name or file given.
+        profile: String,
+        /// The tracking crate's error.
+        #[source]
+        source: ppt_tracking::CalibrationError,
+    },
     /// The dataset (shards) cannot be written.
     #[error("dataset {}", path.display())]
     Dataset {

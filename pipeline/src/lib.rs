@@ -45,6 +45,25 @@ pub(crate) fn dataset_state(
     ppt_dataset::State::from_box(stamp, &s.bbox, (s.velocity.x, s.velocity.y), s.score)
 }
 
+/// The detector calibration a tracker stage uses: the profile `profile` names (shipped name or
+/// file), or, when it is empty, the documented default that takes scores as probabilities,
+/// with a warning (never a silent assumption about score units).
+pub fn load_calibration(profile: &str) -> Result<ppt_tracking::DetectorCalibration> {
+    if profile.is_empty() {
+        tracing::warn!(
+            "no detector profile given (--detector NAME|FILE, or the tracker's detector_profile \
+             parameter): detection scores are taken as probabilities in [0, 1]"
+        );
+        return Ok(ppt_tracking::DetectorCalibration::assume_probabilities());
+    }
+    ppt_tracking::DetectorCalibration::resolve(profile).map_err(|source| {
+        PipelineError::Calibration {
+            profile: profile.to_string(),
+            source,
+        }
+    })
+}
+
 /// The tracker configuration from a TOML file, or the shipped detector-agnostic default
 /// (`configs/tracker/ab3dmot.toml`) when none is given.
 pub fn load_tracker_config(config: Option<&Path>) -> Result<ppt_tracking::TrackerConfig> {

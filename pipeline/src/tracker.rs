@@ -56,10 +56,11 @@ impl TrackerStage {
     /// A stage around a tracker built from `tracker_cfg`.
     pub fn new(
         tracker_cfg: TrackerConfig,
+        calibration: ppt_tracking::DetectorCalibration,
         cfg: TrackerStageConfig,
     ) -> Result<Self, ppt_tracking::ConfigError> {
         Ok(Self {
-            tracker: Tracker::new(tracker_cfg)?,
+            tracker: Tracker::new(tracker_cfg, calibration)?,
             tf: TfBuffer::new(cfg.tf_buffer),
             cfg,
             pending: VecDeque::new(),
@@ -253,6 +254,7 @@ mod tests {
     fn stage(max_pending: usize) -> TrackerStage {
         TrackerStage::new(
             TrackerConfig::ab3dmot().unwrap(),
+            ppt_tracking::DetectorCalibration::assume_probabilities(),
             TrackerStageConfig {
                 max_pending,
                 ..Default::default()

@@ -10,7 +10,7 @@ use clap::Args;
 use nalgebra::{Point3, Vector3};
 use ppt_geometry::{Box3, Detection, ObjectClass, StampNs};
 use ppt_kitti::KittiRoot;
-use ppt_tracking::{Tracker, TrackerConfig};
+use ppt_tracking::{DetectorCalibration, Tracker, TrackerConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -46,13 +46,19 @@ struct Row {
     p99_us: f64,
 }
 
-fn run_scenes(name: &str, cfg: &TrackerConfig, scenes: &Scenes, repeats: usize) -> Result<Row> {
+fn run_scenes(
+    name: &str,
+    cfg: &TrackerConfig,
+    calibration: &DetectorCalibration,
+    scenes: &Scenes,
+    repeats: usize,
+) -> Result<Row> {
     let mut lat = Vec::new();
     let mut objects = 0usize;
     let mut total = 0.0;
     for _ in 0..repeats.max(1) {
         for scene in scenes {
-            let mut tracker = Tracker::new(cfg.clone())?;
+            let mut tracker = Tracker::new(cfg.clone(), calibration.clone())?;
             for (f, dets) in scene.iter().enumerate() {
                 let t0 = Instant::now();
                 let out = tracker.step(f as StampNs * FRAME_NS, dets);
@@ -148,6 +154,8 @@ impl BenchTrackerArgs {
             Some(p) => TrackerConfig::from_file(p)?,
             None => TrackerConfig::ab3dmot()?,
         };
+        // Both the KITTI and the synthetic scenes carry PointRCNN-like logit scores.
+        let calibration = DetectorCalibration::resolve(ppt_kitti::DETECTOR_PROFILE)?;
         let mut rows = Vec::new();
         if self.kitti.join("oxts").is_dir() {
             let root = KittiRoot::new(&self.kitti);
@@ -156,7 +164,7 @@ impl BenchTrackerArgs {
                 ("kitti pedestrian", ObjectClass::Pedestrian),
             ] {
                 let scenes = kitti_scenes(&root, class)?;
-                rows.push(run_scenes(name, &cfg, &scenes, self.repeats)?);
+                rows.push(run_scenes(name, &cfg, &calibration, &scenes, self.repeats)?);
             }
         } else {
             println!(
@@ -166,7 +174,13 @@ impl BenchTrackerArgs {
         }
         for n in [100, 500] {
             let scenes = synthetic_scene(n, self.synthetic_frames, 42);
-            rows.push(run_scenes(&format!("synthetic {n}"), &cfg, &scenes, 1)?);
+            rows.push(run_scenes(
+                &format!("synthetic {n}"),
+                &cfg,
+                &calibration,
+                &scenes,
+                1,
+            )?);
         }
         println!(
             "tracker benchmark, config {} ({}), single thread",

@@ -9,7 +9,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
 use ppt_kitti::{write_tracking_results, KittiObject, KittiRoot, Sequence};
-use ppt_tracking::{Tracker, TrackerConfig};
+use ppt_tracking::{DetectorCalibration, Tracker, TrackerConfig};
 use rayon::prelude::*;
 
 /// Arguments of `ppt track` in KITTI mode.
@@ -34,11 +34,16 @@ pub struct TrackArgs {
     /// bag, NNNN from the bag's name, projected with its /camera_info and /tf_static.
     #[arg(long, required_unless_present = "bags")]
     pub kitti_out: Option<PathBuf>,
-    /// Tracker configuration TOML; default: configs/tracker/ab3dmot.toml for bags, and
-    /// configs/tracker/ab3dmot_pointrcnn.toml (its settings in PointRCNN's logit units) for
-    /// --kitti, whose detections are PointRCNN's.
+    /// Tracker configuration TOML; default: the shipped configs/tracker/ab3dmot.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Detector profile whose `[calibration]` turns the detection scores into probabilities: a
+    /// shipped name (profiles/detectors/NAME.toml: lidar_good, pointrcnn_kitti, ...) or a TOML
+    /// file. Default: pointrcnn_kitti with --kitti (the data's detections are PointRCNN's);
+    /// for bags the params file's `detector_profile`, else scores are taken as probabilities
+    /// (with a warning).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub detector: Option<String>,
     /// Bag mode: the nodes' params file (`launch_scripts/params.yaml` layout), for the
     /// detections and tracker stage parameters (input topics, frames, tracker config, ...).
     #[arg(long, requires = "bags")]
@@ -55,6 +60,7 @@ impl TrackArgs {
                 out,
                 self.params_file.as_deref(),
                 self.config.as_deref(),
+                self.detector.as_deref(),
                 self.all,
                 self.kitti_out.as_deref(),
             );
@@ -65,8 +71,14 @@ impl TrackArgs {
             .context("--kitti needs --kitti-out DIR")?;
         let cfg = match &self.config {
             Some(p) => TrackerConfig::from_file(p)?,
-            None => TrackerConfig::ab3dmot_pointrcnn()?,
+            None => TrackerConfig::ab3dmot()?,
         };
+        let detector = self
+            .detector
+            .as_deref()
+            .unwrap_or(ppt_kitti::DETECTOR_PROFILE);
+        let calibration = DetectorCalibration::resolve(detector)
+            .with_context(|| format!("detector profile {detector}"))?;
         let root = KittiRoot::new(kitti);
         let seqs = if self.seqs.is_empty() {
             root.sequences()
@@ -76,7 +88,7 @@ impl TrackArgs {
         };
         std::fs::create_dir_all(kitti_out)
             .with_context(|| format!("creating {}", kitti_out.display()))?;
-        tracing::info!(config = %cfg.name, hash = %cfg.stable_hash(), "tracking {} sequences", seqs.len());
+        tracing::info!(config = %cfg.name, hash = %cfg.stable_hash(), detector = %calibration.name, "tracking {} sequences", seqs.len());
         let bar = ProgressBar::new(seqs.len() as u64);
         bar.set_style(
             ProgressStyle::with_template("{bar:40} {pos}/{len} sequences {elapsed}")
@@ -85,7 +97,7 @@ impl TrackArgs {
         let results: Vec<Result<(u32, usize)>> = seqs
             .par_iter()
             .map(|&seq| {
-                let r = track_one(&root, seq, &cfg, kitti_out);
+                let r = track_one(&root, seq, &cfg, &calibration, kitti_out);
                 bar.inc(1);
                 r.map(|n| (seq, n))
             })
@@ -99,14 +111,20 @@ impl TrackArgs {
     }
 }
 
-fn track_one(root: &KittiRoot, seq: u32, cfg: &TrackerConfig, out: &Path) -> Result<usize> {
+fn track_one(
+    root: &KittiRoot,
+    seq: u32,
+    cfg: &TrackerConfig,
+    calibration: &DetectorCalibration,
+    out: &Path,
+) -> Result<usize> {
     let sequence = root
         .load_sequence(seq)
         .with_context(|| format!("loading KITTI sequence {seq:04}"))?;
     for s in &sequence.skipped {
         tracing::warn!("skipped {s}");
     }
-    let objects = track_sequence(&sequence, cfg)?;
+    let objects = track_sequence(&sequence, cfg, calibration)?;
     let path = out.join(format!("{seq:04}.txt"));
     std::fs::write(&path, write_tracking_results(&objects))
         .with_context(|| format!("writing {}", path.display()))?;
@@ -117,8 +135,12 @@ fn track_one(root: &KittiRoot, seq: u32, cfg: &TrackerConfig, out: &Path) -> Res
 ///
 /// Track boxes that do not project into image 2 are left out: KITTI scores only what the
 /// camera sees.
-pub fn track_sequence(seq: &Sequence, cfg: &TrackerConfig) -> Result<Vec<KittiObject>> {
-    let mut tracker = Tracker::new(cfg.clone())?;
+pub fn track_sequence(
+    seq: &Sequence,
+    cfg: &TrackerConfig,
+    calibration: &DetectorCalibration,
+) -> Result<Vec<KittiObject>> {
+    let mut tracker = Tracker::new(cfg.clone(), calibration.clone())?;
     let mut out = Vec::new();
     for f in seq.map_frames() {
         let sensor = Point3::from(f.pose.translation.vector);

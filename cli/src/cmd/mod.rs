@@ -7,6 +7,7 @@ pub mod bench_forecaster;
 pub mod bench_pipeline;
 pub mod bench_sim;
 pub mod bench_tracker;
+pub mod calibrate;
 pub mod dataset;
 pub mod eval;
 pub mod eval_detections;

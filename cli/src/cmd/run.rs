@@ -41,6 +41,11 @@ pub struct RunArgs {
     /// Tracker configuration TOML; default: the shipped AB3DMOT one.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Detector profile whose `[calibration]` turns the detection scores into probabilities (a
+    /// shipped name in profiles/detectors, or a TOML file); default: the params file's
+    /// `detector_profile`, else scores are taken as probabilities (with a warning).
+    #[arg(long, value_name = "NAME|FILE")]
+    detector: Option<String>,
     /// Seconds of stamps per committed dataset shard (default 60).
     #[arg(long)]
     shard_seconds: Option<f64>,
@@ -62,6 +67,9 @@ impl RunArgs {
         }
         if let Some(c) = &self.config {
             cfg.tracker.config = c.display().to_string();
+        }
+        if let Some(d) = &self.detector {
+            cfg.tracker.detector_profile = d.clone();
         }
         if let Some(s) = self.shard_seconds {
             cfg.recorder.shard_seconds = s;

@@ -222,19 +222,24 @@ pub fn track_bag(
 }
 
 /// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`, with the stage parameters
-/// of `params_file` (the nodes' params file) and the tracker configuration `config` (else the
-/// params file's, else the shipped default).
+/// of `params_file` (the nodes' params file), the tracker configuration `config` (else the
+/// params file's, else the shipped default) and the detector profile `detector` (else the
+/// params file's `detector_profile`).
 pub fn run(
     bags: &[PathBuf],
     out: &Path,
     params_file: Option<&Path>,
     config: Option<&Path>,
+    detector: Option<&str>,
     all: bool,
     kitti_out: Option<&Path>,
 ) -> Result<()> {
     let mut pipeline = ppt_nodes::pipeline_config(params_file)?;
     if let Some(c) = config {
         pipeline.tracker.config = c.display().to_string();
+    }
+    if let Some(d) = detector {
+        pipeline.tracker.detector_profile = d.to_string();
     }
     let config = (!pipeline.tracker.config.is_empty()).then(|| Path::new(&pipeline.tracker.config));
     let cfg = ppt_pipeline::load_tracker_config(config)?;

@@ -9,8 +9,8 @@ use std::path::Path;
 use nalgebra::Point3;
 use ppt_dataset::{kitti_objects_to_tracks, KittiTrackSource, Track, TrajectoryTable};
 use ppt_geometry::StampNs;
-use ppt_kitti::{KittiRoot, Sequence, FRAME_PERIOD_NS};
-use ppt_tracking::{Tracker, TrackerConfig};
+use ppt_kitti::{KittiRoot, Sequence, DETECTOR_PROFILE as POINTRCNN_PROFILE, FRAME_PERIOD_NS};
+use ppt_tracking::{DetectorCalibration, Tracker, TrackerConfig};
 
 use crate::sim_data::output_state;
 use crate::study::data::SeedData;
@@ -28,10 +28,16 @@ pub fn track_pointrcnn(
     source: &str,
     cfg: &TrackerConfig,
 ) -> Result<TrajectoryTable, ExperimentError> {
-    let mut tracker = Tracker::new(cfg.clone()).map_err(|e| ExperimentError::Setup {
-        what: format!("tracker for {source}"),
-        detail: e.to_string(),
-    })?;
+    let calibration =
+        DetectorCalibration::resolve(POINTRCNN_PROFILE).map_err(|e| ExperimentError::Setup {
+            what: format!("calibration of {POINTRCNN_PROFILE}"),
+            detail: e.to_string(),
+        })?;
+    let mut tracker =
+        Tracker::new(cfg.clone(), calibration).map_err(|e| ExperimentError::Setup {
+            what: format!("tracker for {source}"),
+            detail: e.to_string(),
+        })?;
     let mut tracks: BTreeMap<u64, Track> = BTreeMap::new();
     for f in seq.map_frames() {
         let sensor = Point3::from(f.pose.translation.vector);

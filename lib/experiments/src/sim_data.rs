@@ -9,8 +9,8 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 use ppt_dataset::{State, Track, TrajectoryTable};
 use ppt_geometry::{Pose, StampNs};
-use ppt_tracking::{TrackOutput, Tracker, TrackerConfig};
 use ppt_sim::{ScenarioConfig, Simulation, VisibilityRule};
+use ppt_tracking::{DetectorCalibration, TrackOutput, Tracker, TrackerConfig};
 
 use crate::ExperimentError;
 
@@ -68,10 +68,17 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
     let mut trackers: Vec<(String, String, Tracker)> = Vec::new();
     for d in &spec.detectors {
         for (tn, cfg) in &spec.trackers {
-            let tracker = Tracker::new(cfg.clone()).map_err(|e| ExperimentError::Setup {
-                what: format!("tracker {tn}"),
-                detail: e.to_string(),
-            })?;
+            // Each simulated detector's scores are calibrated with its own profile.
+            let calibration =
+                DetectorCalibration::resolve(d).map_err(|e| ExperimentError::Setup {
+                    what: format!("calibration of detector {d}"),
+                    detail: e.to_string(),
+                })?;
+            let tracker =
+                Tracker::new(cfg.clone(), calibration).map_err(|e| ExperimentError::Setup {
+                    what: format!("tracker {tn}"),
+                    detail: e.to_string(),
+                })?;
             trackers.push((d.clone(), format!("{d}+{tn}"), tracker));
         }
     }
@@ -178,7 +185,7 @@ mod tests {
             log: "t".into(),
             world: ScenarioConfig {
                 agents: Some(30),
-                ..ScenarioConfig::new(Scenario::Urban, 3)
+                ..ScenarioConfig::new(Scenario::Intersection, 3)
             },
             frames: 150,
             detectors: vec!["lidar_good".into()],

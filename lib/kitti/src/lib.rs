@@ -29,3 +29,7 @@ pub use sequence::{KittiRoot, MapFrame, Sequence, LABELED_SEQUENCES};
 
 /// Frame interval of KITTI recordings (10 Hz), in nanoseconds.
 pub const FRAME_PERIOD_NS: i64 = 100_000_000;
+
+/// The detector profile (profiles/detectors/NAME.toml) of the detections this crate reads: the
+/// PointRCNN files of the AB3DMOT release, whose scores are raw logits.
+pub const DETECTOR_PROFILE: &str = "pointrcnn_kitti";

@@ -114,6 +114,13 @@ pub struct DetectorProfile {
     pub classes: BTreeMap<ObjectClass, ClassProfile>,
     /// Clutter false positives.
     pub clutter: ClutterProfile,
+    /// The detector's score calibration (`[calibration.CLASS]` tables), read by the tracker
+    /// (`ppt_tracking::DetectorCalibration`), not by the simulator: kept here as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<toml::Table>,
+    /// The detector's tracking adjustments (`[tracking.CLASS]`), read by the tracker as well.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<toml::Table>,
 }
 
 fn check(

@@ -9,8 +9,6 @@ use ppt_geometry::ObjectClass;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::track::TrackOutput;
-
 /// Why a configuration could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -98,21 +96,6 @@ pub enum MotionModel {
     Velocity,
 }
 
-/// How the causal track score is formed from matched detection scores.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind")]
-pub enum ScoreMode {
-    /// Running mean of all matched detection scores so far.
-    Mean,
-    /// Exponential moving average: `s = alpha * det + (1 - alpha) * s`.
-    Ema {
-        /// Weight of the newest score, in (0, 1].
-        alpha: f64,
-    },
-    /// The latest matched detection's score (AB3DMOT's output).
-    Last,
-}
-
 /// Settings for one object class.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -127,8 +110,6 @@ pub struct ClassConfig {
     pub min_hits: u32,
     /// A track is deleted after this many consecutive frames without a match.
     pub max_age: u32,
-    /// Detections with a lower score are not used (PointRCNN scores are logits).
-    pub min_score: f64,
     /// Frames a track may go unmatched and still be output with its predicted box
     /// (0 = only tracks updated this frame; AB3DMOT v1 and v2 output every live track, i.e.
     /// `max_age - 1`).
@@ -145,11 +126,6 @@ pub struct ClassConfig {
     /// ([`crate::Tracker::step_with_sensor`]); 0 (the default) turns it off.
     #[serde(default)]
     pub coast_min_range_m: f64,
-    /// Added to a detection's score per metre of horizontal range from the sensor before it
-    /// enters the track score: PointRCNN logits fall with range (fewer points) although far
-    /// objects are no less real. Needs the sensor position; 0 (the default) turns it off.
-    #[serde(default)]
-    pub range_score_gain: f64,
     /// Second association stage: tracks and detections the first stage left unmatched are paired
     /// by horizontal centre distance up to this many metres (greedy, closest first). Overlap
     /// gates fail on far objects whose position noise is comparable to their size (long-range
@@ -157,46 +133,27 @@ pub struct ClassConfig {
     /// one. 0 (the default) turns it off.
     #[serde(default)]
     pub second_stage_distance_m: f64,
-    /// A track is output only once one of its matched detections scored at least this (after
-    /// the range gain). Tracks built only from low-scoring detections still associate, so they
-    /// keep those detections from birthing other tracks, but they are never reported: on KITTI
-    /// they are nearly all false positives, and they are what fills the bottom of the score
-    /// ranking that sAMOTA integrates over. Default: no limit.
-    #[serde(default = "neg_inf")]
-    pub confirm_min_score: f64,
     /// Prediction model.
     pub motion: MotionModel,
-    /// Track score.
-    pub score: ScoreMode,
-    /// Confirmation bonus: added to the reported score once per hit, for at most
-    /// `hit_score_cap` hits (causal: only the hits so far count). A track that many detections
-    /// agree on is more likely a real object than one with the same detection scores and a
-    /// single hit. 0 (the default) turns it off.
+    /// Confirmation bonus in log-odds per hit, for at most `hit_cap` hits
+    /// ([`crate::score::hit_bonus`]). 0 (the default) turns it off.
     #[serde(default)]
-    pub hit_score_gain: f64,
+    pub hit_log_odds: f64,
     /// Hits beyond this many no longer raise the score.
     #[serde(default)]
-    pub hit_score_cap: u32,
-    /// Subtracted from the reported score per consecutive frame without a match, so coasting
-    /// boxes count for less than measured ones. 0 (the default) turns it off.
-    #[serde(default)]
-    pub miss_score_penalty: f64,
+    pub hit_cap: u32,
+    /// The track's evidence (log-odds) is divided by this before the logistic that makes it the
+    /// reported score ([`crate::score::reported_score`]); 1 (the default) reports the evidence
+    /// as a probability unchanged.
+    #[serde(default = "one")]
+    pub score_temperature: f64,
     /// Score prior on the track's speed; none by default.
     #[serde(default)]
     pub speed_prior: Option<SpeedPrior>,
 }
 
-/// Hits a track needs before its estimated speed counts for [`SpeedPrior`]: with three matched
-/// positions the constant-velocity filter's velocity is no longer a single pair of noisy
-/// detections.
-pub const SPEED_MIN_HITS: u32 = 3;
-
-/// A class's typical speeds, as a bonus or penalty on the reported score of tracks with
-/// [`SPEED_MIN_HITS`] hits or more (horizontal speed from the motion model, in m/s).
-///
-/// Why: PointRCNN calls poles, tree trunks and signs pedestrians, with the same logits as real
-/// ones, and calls cyclists pedestrians too. A track that moves at walking speed is more likely
-/// a pedestrian than a static one, and one faster than any walker is not a pedestrian.
+/// A class's plausible speeds as evidence on the track score, in log-odds
+/// ([`crate::score::speed_prior`]; horizontal speed from the motion model, in m/s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpeedPrior {
@@ -204,32 +161,19 @@ pub struct SpeedPrior {
     pub moving_mps: f64,
     /// Tracks faster than this are implausible for the class.
     pub max_mps: f64,
-    /// Added to the score of moving tracks.
-    pub moving_bonus: f64,
-    /// Subtracted from the score of implausibly fast tracks.
-    pub overspeed_penalty: f64,
+    /// Log-odds added for moving tracks.
+    pub moving_log_odds: f64,
+    /// Log-odds subtracted for implausibly fast tracks.
+    pub overspeed_log_odds: f64,
 }
 
 impl SpeedPrior {
-    /// The score change for a track with `hits` hits moving at `speed` m/s.
-    pub fn adjustment(&self, hits: u32, speed: f64) -> f64 {
-        if hits < SPEED_MIN_HITS {
-            0.0
-        } else if speed > self.max_mps {
-            -self.overspeed_penalty
-        } else if speed > self.moving_mps {
-            self.moving_bonus
-        } else {
-            0.0
-        }
-    }
-
     fn validate(&self) -> Result<(), String> {
         if !finite_non_negative(&[
             self.moving_mps,
             self.max_mps,
-            self.moving_bonus,
-            self.overspeed_penalty,
+            self.moving_log_odds,
+            self.overspeed_log_odds,
         ]) {
             return Err("speed_prior values must be finite and >= 0".into());
         }
@@ -240,26 +184,13 @@ impl SpeedPrior {
     }
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 /// True when every value is finite and at least 0 (gains, penalties, ranges).
 fn finite_non_negative(values: &[f64]) -> bool {
     values.iter().all(|v| v.is_finite() && *v >= 0.0)
-}
-
-fn neg_inf() -> f64 {
-    f64::NEG_INFINITY
-}
-
-impl ClassConfig {
-    /// The score reported for track `t`, whose `score` field holds its detection-based score:
-    /// plus the hit bonus, minus the miss penalty, plus the speed prior's adjustment.
-    pub fn reported_score(&self, t: &TrackOutput) -> f64 {
-        let speed = self
-            .speed_prior
-            .map_or(0.0, |p| p.adjustment(t.hits, t.velocity.xy().norm()));
-        t.score + self.hit_score_gain * f64::from(t.hits.min(self.hit_score_cap))
-            - self.miss_score_penalty * f64::from(t.time_since_update)
-            + speed
-    }
 }
 
 /// Noise settings of the constant-velocity Kalman filter, per step of `nominal_dt_s`.
@@ -313,18 +244,9 @@ pub struct TrackerConfig {
 pub const AB3DMOT_TOML: &str = include_str!("../../../configs/tracker/ab3dmot.toml");
 /// The shipped CenterPoint-style configuration (`configs/tracker/centerpoint.toml`).
 pub const CENTERPOINT_TOML: &str = include_str!("../../../configs/tracker/centerpoint.toml");
-/// The shipped configuration for PointRCNN detections
-/// (`configs/tracker/ab3dmot_pointrcnn.toml`): the AB3DMOT default plus the settings that are in
-/// PointRCNN's logit units.
-pub const AB3DMOT_POINTRCNN_TOML: &str =
-    include_str!("../../../configs/tracker/ab3dmot_pointrcnn.toml");
-
 /// The shipped configurations by name (usable as a file's `base`), with their TOML text.
-pub const BUILTINS: [(&str, &str); 3] = [
-    ("ab3dmot", AB3DMOT_TOML),
-    ("centerpoint", CENTERPOINT_TOML),
-    ("ab3dmot_pointrcnn", AB3DMOT_POINTRCNN_TOML),
-];
+pub const BUILTINS: [(&str, &str); 2] =
+    [("ab3dmot", AB3DMOT_TOML), ("centerpoint", CENTERPOINT_TOML)];
 
 /// The TOML text of a shipped configuration.
 fn builtin_toml(name: &str) -> Option<&'static str> {
@@ -428,11 +350,6 @@ impl TrackerConfig {
         Self::builtin("centerpoint")
     }
 
-    /// The configuration shipped for PointRCNN detections (KITTI).
-    pub fn ab3dmot_pointrcnn() -> Result<Self, ConfigError> {
-        Self::builtin("ab3dmot_pointrcnn")
-    }
-
     /// Settings that apply to `class`.
     pub fn class(&self, class: ObjectClass) -> &ClassConfig {
         self.classes.get(&class).unwrap_or(&self.default)
@@ -456,10 +373,10 @@ impl TrackerConfig {
             if c.min_hits == 0 {
                 return Err(bad(&name, "min_hits must be at least 1".into()));
             }
-            if c.min_score.is_nan() || c.confirm_min_score.is_nan() {
+            if !(c.score_temperature.is_finite() && c.score_temperature > 0.0) {
                 return Err(bad(
                     &name,
-                    "min_score and confirm_min_score must not be NaN".into(),
+                    "score_temperature must be finite and > 0".into(),
                 ));
             }
             if let Some(p) = &c.speed_prior {
@@ -469,22 +386,16 @@ impl TrackerConfig {
                 return Err(bad(&name, "max_coast_output must be below max_age".into()));
             }
             if !finite_non_negative(&[
-                c.hit_score_gain,
-                c.miss_score_penalty,
-                c.range_score_gain,
+                c.hit_log_odds,
                 c.coast_min_range_m,
+                c.second_stage_distance_m,
             ]) {
                 return Err(bad(
                     &name,
-                    "hit_score_gain, miss_score_penalty, range_score_gain and coast_min_range_m \
-                     must be finite and >= 0"
+                    "hit_log_odds, coast_min_range_m and second_stage_distance_m must be finite \
+                     and >= 0"
                         .into(),
                 ));
-            }
-            if let ScoreMode::Ema { alpha } = c.score {
-                if !(alpha > 0.0 && alpha <= 1.0) {
-                    return Err(bad(&name, "score ema alpha must be in (0, 1]".into()));
-                }
             }
         }
         let k = &self.kalman;
@@ -533,34 +444,30 @@ mod tests {
     use super::*;
 
     #[test]
-    fn shipped_configs_parse_with_paper_values() {
+    fn shipped_configs_parse_with_their_values() {
         let ab = TrackerConfig::ab3dmot().unwrap();
         let car = ab.class(ObjectClass::Car);
         assert_eq!(car.matcher, Matcher::Hungarian);
         assert_eq!(car.metric, Metric::Giou3d);
         assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 5));
-        assert_eq!((car.max_coast_output, car.score), (4, ScoreMode::Last));
-        assert_eq!((car.hit_score_gain, car.hit_score_cap), (1.0, 5));
-        assert_eq!((car.range_score_gain, car.coast_min_range_m), (0.1, 20.0));
+        assert_eq!(car.max_coast_output, 4);
+        assert_eq!((car.hit_log_odds, car.hit_cap), (1.0, 5));
+        assert_eq!((car.score_temperature, car.coast_min_range_m), (4.0, 20.0));
         let ped = ab.class(ObjectClass::Pedestrian);
         assert_eq!(ped.matcher, Matcher::Greedy);
         assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 6));
         assert_eq!((ped.max_coast_output, ped.coast_min_hits), (5, 2));
-        assert_eq!((ped.hit_score_gain, ped.hit_score_cap), (1.0, 4));
-        assert_eq!(car.confirm_min_score, f64::NEG_INFINITY);
-        assert!(ped.speed_prior.is_none());
+        assert_eq!((ped.hit_log_odds, ped.hit_cap), (1.3, 4));
+        assert!(ped.speed_prior.is_some());
         let cp = TrackerConfig::centerpoint().unwrap();
         assert_eq!(cp.class(ObjectClass::Car).motion, MotionModel::Velocity);
-        // Files without the score-shaping keys get them switched off.
+        // Files without the score rules' keys get them switched off.
         let cpc = cp.class(ObjectClass::Car);
         assert_eq!(
-            (
-                cpc.hit_score_gain,
-                cpc.miss_score_penalty,
-                cpc.coast_min_hits
-            ),
-            (0.0, 0.0, 0)
+            (cpc.hit_log_odds, cpc.score_temperature, cpc.coast_min_hits),
+            (0.0, 1.0, 0)
         );
+        assert!(cpc.speed_prior.is_none());
         assert_ne!(ab.stable_hash(), cp.stable_hash());
     }
 
@@ -586,15 +493,15 @@ mod tests {
         text = AB3DMOT_TOML.replace("max_age = 5", "max_agee = 5");
         let err = TrackerConfig::from_toml_str(&text, "t").unwrap_err();
         assert!(err.to_string().contains("line"), "{err}");
-        text = AB3DMOT_TOML.replace("hit_score_gain = 1.0", "hit_score_gain = -1.0");
-        assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         for (from, to) in [
+            ("hit_log_odds = 1.0", "hit_log_odds = -1.0"),
             ("moving_mps = 0.6", "moving_mps = 3.0"),
-            ("overspeed_penalty = 5.0", "overspeed_penalty = nan"),
-            ("confirm_min_score = 6.0", "confirm_min_score = nan"),
+            ("overspeed_log_odds = 6.5", "overspeed_log_odds = nan"),
+            ("score_temperature = 4.0", "score_temperature = 0.0"),
+            ("score_temperature = 4.0", "score_temperature = inf"),
         ] {
-            assert!(AB3DMOT_POINTRCNN_TOML.contains(from));
-            let text = AB3DMOT_POINTRCNN_TOML.replace(from, to);
+            assert!(AB3DMOT_TOML.contains(from), "{from}");
+            let text = AB3DMOT_TOML.replacen(from, to, 2);
             assert!(TrackerConfig::from_toml_str(&text, "t").is_err(), "{to}");
         }
     }
@@ -614,61 +521,34 @@ mod tests {
         assert_eq!((ped.matcher, ped.metric), (Matcher::Greedy, Metric::Giou3d));
         assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 4));
         for c in [car, ped] {
-            // Every live track output (v2), no score shaping, no second stage.
+            // Every live track output (v2), no score rules, no second stage.
             assert_eq!(c.max_coast_output, c.max_age - 1);
-            assert_eq!((c.hit_score_gain, c.range_score_gain), (0.0, 0.0));
+            assert_eq!((c.hit_log_odds, c.score_temperature), (0.0, 1.0));
             assert_eq!((c.second_stage_distance_m, c.coast_min_hits), (0.0, 0));
-            assert_eq!(c.score, ScoreMode::Last);
+            assert_eq!(c.coast_min_range_m, 0.0);
+            assert!(c.speed_prior.is_none());
         }
     }
 
     #[test]
     fn a_base_is_overridden_only_where_the_file_says() {
         let ab = TrackerConfig::ab3dmot().unwrap();
-        let rcnn = TrackerConfig::ab3dmot_pointrcnn().unwrap();
-        // The PointRCNN file changes exactly its three keys (and the name).
-        let mut expected = ab.clone();
-        expected.name = "ab3dmot_pointrcnn".into();
-        expected.default.confirm_min_score = 6.0;
-        let car = expected.classes.get_mut(&ObjectClass::Car).unwrap();
-        car.confirm_min_score = 6.0;
-        let ped = expected.classes.get_mut(&ObjectClass::Pedestrian).unwrap();
-        ped.speed_prior = Some(SpeedPrior {
-            moving_mps: 0.6,
-            max_mps: 3.0,
-            moving_bonus: 2.0,
-            overspeed_penalty: 5.0,
-        });
-        assert_eq!(rcnn, expected);
-        // Bases stack, and a user file may set one nested key.
-        let text = "base = \"ab3dmot_pointrcnn\"\n[classes.car]\nmax_age = 7\n";
+        let text = "base = \"ab3dmot\"\nname = \"mine\"\n[classes.car]\nmax_age = 7\n";
         let mine = TrackerConfig::from_toml_str(text, "mine").unwrap();
-        assert_eq!(mine.class(ObjectClass::Car).max_age, 7);
-        assert_eq!(mine.class(ObjectClass::Car).confirm_min_score, 6.0);
-        assert_eq!(mine.kalman, ab.kalman);
+        let mut expected = ab.clone();
+        expected.name = "mine".into();
+        if let Some(c) = expected.classes.get_mut(&ObjectClass::Car) {
+            c.max_age = 7;
+        }
+        assert_eq!(mine, expected);
         // Unknown bases and unknown keys are errors, not silently ignored.
         let err = TrackerConfig::from_toml_str("base = \"nope\"", "t").unwrap_err();
         assert!(
             err.to_string().contains("unknown tracker config \"nope\""),
             "{err}"
         );
-        assert_eq!(TrackerConfig::builtin("ab3dmot_pointrcnn").unwrap(), rcnn);
         assert!(TrackerConfig::builtin("nope").is_err());
         let text = "base = \"ab3dmot\"\n[classes.car]\nmax_agee = 7\n";
         assert!(TrackerConfig::from_toml_str(text, "t").is_err());
-    }
-
-    #[test]
-    fn speed_prior_needs_three_hits() {
-        let p = SpeedPrior {
-            moving_mps: 0.6,
-            max_mps: 3.0,
-            moving_bonus: 2.0,
-            overspeed_penalty: 5.0,
-        };
-        let adj = |hits, speed| p.adjustment(hits, speed);
-        assert_eq!((adj(3, 0.0), adj(3, 0.6), adj(3, 1.5)), (0.0, 0.0, 2.0));
-        assert_eq!((adj(3, 3.0), adj(3, 3.1), adj(9, 20.0)), (2.0, -5.0, -5.0));
-        assert_eq!((adj(2, 1.5), adj(1, 20.0)), (0.0, 0.0));
     }
 }

@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use ppt_geometry::{Box3, ObjectClass};
 
-use crate::config::{KalmanConfig, MotionModel, ScoreMode, VelocityConfig};
+use crate::config::{KalmanConfig, MotionModel, VelocityConfig};
 use crate::kalman::{flip_toward, KalmanFilter};
 
 /// A track as the tracker reports it for one frame.
@@ -22,8 +22,8 @@ pub struct TrackOutput {
     pub pose_covariance: Matrix4<f64>,
     /// Covariance of (vx, vy, vz).
     pub velocity_covariance: Matrix3<f64>,
-    /// Causal score: from the matched detection scores so far, plus the class's hit bonus, minus
-    /// its miss penalty, plus its speed prior (see [`crate::ClassConfig::reported_score`]).
+    /// Causal score, a probability in [0, 1]: the last matched detection's calibrated
+    /// probability with the class's hit bonus and speed prior ([`crate::score::reported_score`]).
     pub score: f64,
     /// Frames since the track was born (0 in its birth frame).
     pub age: u32,
@@ -54,10 +54,10 @@ pub(crate) struct Track {
     pub hits: u32,
     pub age: u32,
     pub time_since_update: u32,
-    score: f64,
-    n_scores: u32,
-    /// Highest matched detection score so far.
-    pub best_det_score: f64,
+    /// Log-odds of the last matched detection.
+    log_odds: f64,
+    /// Highest log-odds of a matched detection so far.
+    pub best_log_odds: f64,
 }
 
 impl Track {
@@ -66,7 +66,7 @@ impl Track {
         id: u64,
         class: ObjectClass,
         bbox: &Box3,
-        score: f64,
+        log_odds: f64,
         model: MotionModel,
         kalman: &KalmanConfig,
     ) -> Self {
@@ -86,9 +86,8 @@ impl Track {
             hits: 1,
             age: 0,
             time_since_update: 0,
-            score,
-            n_scores: 1,
-            best_det_score: score,
+            log_odds,
+            best_log_odds: log_odds,
         }
     }
 
@@ -116,8 +115,7 @@ impl Track {
     pub fn update(
         &mut self,
         det: &Box3,
-        det_score: f64,
-        score_mode: ScoreMode,
+        det_log_odds: f64,
         kalman: &KalmanConfig,
         vel_cfg: &VelocityConfig,
     ) {
@@ -144,13 +142,8 @@ impl Track {
         }
         self.hits = self.hits.saturating_add(1);
         self.time_since_update = 0;
-        self.n_scores = self.n_scores.saturating_add(1);
-        self.best_det_score = self.best_det_score.max(det_score);
-        self.score = match score_mode {
-            ScoreMode::Mean => self.score + (det_score - self.score) / f64::from(self.n_scores),
-            ScoreMode::Ema { alpha } => alpha * det_score + (1.0 - alpha) * self.score,
-            ScoreMode::Last => det_score,
-        };
+        self.best_log_odds = self.best_log_odds.max(det_log_odds);
+        self.log_odds = det_log_odds;
     }
 
     /// Current (predicted or updated) box.
@@ -169,7 +162,8 @@ impl Track {
         }
     }
 
-    /// The report of this track.
+    /// The report of this track, its `score` still the last detection's log-odds (the tracker
+    /// turns it into the reported probability).
     pub fn output(&self, vel_cfg: &VelocityConfig) -> TrackOutput {
         let (velocity, pose_covariance, velocity_covariance) = match &self.motion {
             Motion::Kalman(kf) => {
@@ -198,7 +192,7 @@ impl Track {
             velocity,
             pose_covariance,
             velocity_covariance,
-            score: self.score,
+            score: self.log_odds,
             age: self.age,
             hits: self.hits,
             time_since_update: self.time_since_update,

@@ -1,5 +1,7 @@
 //! The multi-object tracker: tracking-by-detection in the `map` frame with AB3DMOT's birth and
-//! death rules, per-class association, input validation and time-jump handling.
+//! death rules, per-class association, input validation and time-jump handling. Detection scores
+//! are calibrated into probabilities on the way in ([`DetectorCalibration`]); the score rules are
+//! in [`crate::score`].
 
 use std::collections::BTreeSet;
 
@@ -7,7 +9,9 @@ use nalgebra::Point3;
 use ppt_geometry::{Detection, ObjectClass, Pose, StampNs};
 
 use crate::associate::associate;
+use crate::calibration::{Calibration, DetectorCalibration};
 use crate::config::{ConfigError, TrackerConfig};
+use crate::score;
 use crate::track::{Track, TrackOutput};
 
 /// Horizontal (x, y) distance between two map-frame points.
@@ -22,8 +26,8 @@ pub struct TrackerStats {
     pub frames: u64,
     /// Detections dropped for non-finite fields or non-positive sizes.
     pub dropped_invalid: u64,
-    /// Detections dropped for scoring below their class's `min_score`.
-    pub dropped_low_score: u64,
+    /// Detections dropped because the detector's calibration has no entry for their class.
+    pub dropped_uncalibrated: u64,
     /// Times the tracker reset itself because a timestamp repeated or went backwards.
     pub time_resets: u64,
     /// Tracks created.
@@ -58,10 +62,19 @@ pub enum TrackError {
     NonFinitePose(StampNs),
 }
 
+/// A valid detection with its calibrated log-odds.
+struct Scored<'a> {
+    det: &'a Detection,
+    log_odds: f64,
+}
+
 /// Tracking-by-detection over frames of detections in the `map` frame.
 #[derive(Debug, Clone)]
 pub struct Tracker {
     cfg: TrackerConfig,
+    calibration: DetectorCalibration,
+    /// Set once a score outside [0, 1] was seen under the scores-as-probabilities assumption.
+    warned_out_of_range: bool,
     tracks: Vec<Track>,
     next_id: u64,
     frame_count: u64,
@@ -70,11 +83,14 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    /// A tracker with a validated configuration.
-    pub fn new(cfg: TrackerConfig) -> Result<Self, ConfigError> {
+    /// A tracker with a validated configuration, for detections whose scores `calibration`
+    /// turns into probabilities.
+    pub fn new(cfg: TrackerConfig, calibration: DetectorCalibration) -> Result<Self, ConfigError> {
         cfg.validate()?;
         Ok(Self {
             cfg,
+            calibration,
+            warned_out_of_range: false,
             tracks: Vec::new(),
             next_id: 1,
             frame_count: 0,
@@ -86,6 +102,11 @@ impl Tracker {
     /// The configuration in use.
     pub fn config(&self) -> &TrackerConfig {
         &self.cfg
+    }
+
+    /// The detector calibration in use.
+    pub fn calibration(&self) -> &DetectorCalibration {
+        &self.calibration
     }
 
     /// Counters since construction.
@@ -136,16 +157,16 @@ impl Tracker {
     }
 
     /// Tracks one frame of detections already in the `map` frame, without knowing where the
-    /// sensor is: the range-dependent class settings (`range_score_gain`, `coast_min_range_m`)
-    /// do not apply. Use [`Tracker::step_with_sensor`] or [`Tracker::step_base_link`] for them.
+    /// sensor is: a calibration's range term and `coast_min_range_m` do not apply. Use
+    /// [`Tracker::step_with_sensor`] or [`Tracker::step_base_link`] for them.
     pub fn step(&mut self, stamp: StampNs, detections: &[Detection]) -> StepOutcome {
         self.step_with_sensor(stamp, None, detections)
     }
 
     /// Tracks one frame of detections in the `map` frame, seen from a sensor at `sensor` (in
-    /// `map`, e.g. the ego pose's translation). With a sensor position, detection scores get
-    /// their class's `range_score_gain` per metre of horizontal range, and unmatched tracks
-    /// closer than `coast_min_range_m` are not output; with `None` this is [`Tracker::step`].
+    /// `map`, e.g. the ego pose's translation). With a sensor position, the calibration sees each
+    /// detection's horizontal range, and unmatched tracks closer than `coast_min_range_m` are
+    /// not output; with `None` this is [`Tracker::step`].
     pub fn step_with_sensor(
         &mut self,
         stamp: StampNs,
@@ -177,15 +198,46 @@ impl Tracker {
         self.stats.frames += 1;
 
         let mut dropped_invalid = 0usize;
-        let mut valid: Vec<&Detection> = Vec::with_capacity(detections.len());
+        let mut valid: Vec<Scored> = Vec::with_capacity(detections.len());
         for d in detections {
             if d.bbox.validate().is_err() || !d.score.is_finite() {
                 dropped_invalid += 1;
-            } else if d.score < self.cfg.class(d.class).min_score {
-                self.stats.dropped_low_score += 1;
-            } else {
-                valid.push(d);
+                continue;
             }
+            let Some(cal) = self.calibration.for_class(d.class) else {
+                if self.stats.dropped_uncalibrated == 0 {
+                    tracing::warn!(
+                        detector = %self.calibration.name,
+                        class = d.class.name(),
+                        "the detector calibration has no entry for this class (and no default); \
+                         its detections are dropped and counted"
+                    );
+                }
+                self.stats.dropped_uncalibrated += 1;
+                continue;
+            };
+            if matches!(cal, Calibration::Identity)
+                && !(0.0..=1.0).contains(&d.score)
+                && !self.warned_out_of_range
+            {
+                self.warned_out_of_range = true;
+                tracing::warn!(
+                    detector = %self.calibration.name,
+                    score = d.score,
+                    "a detection score outside [0, 1] is taken as a probability (clamped): give \
+                     the detector's profile (--detector NAME|FILE) so its scores are calibrated"
+                );
+            }
+            let range = sensor.map(|p| bev_range(&d.bbox.center, &p));
+            let adjustment = self.calibration.tracking_for(d.class);
+            valid.push(Scored {
+                det: d,
+                log_odds: score::detection_evidence(
+                    cal.probability(d.score, range),
+                    &adjustment,
+                    range,
+                ),
+            });
         }
         self.stats.dropped_invalid += dropped_invalid as u64;
 
@@ -195,11 +247,11 @@ impl Tracker {
 
         let classes: BTreeSet<ObjectClass> = valid
             .iter()
-            .map(|d| d.class)
+            .map(|d| d.det.class)
             .chain(self.tracks.iter().map(|t| t.class))
             .collect();
         for class in classes {
-            self.step_class(class, &valid, sensor.as_ref());
+            self.step_class(class, &valid);
         }
 
         let mut tracks: Vec<TrackOutput> = self
@@ -210,7 +262,7 @@ impl Tracker {
                 let coasting = t.time_since_update > 0;
                 t.time_since_update <= c.max_coast_output
                     && !(coasting && t.hits < c.coast_min_hits)
-                    && t.best_det_score >= c.confirm_min_score
+                    && score::confirmed(&self.calibration.tracking_for(t.class), t.best_log_odds)
                     && !(coasting
                         && sensor
                             .is_some_and(|p| bev_range(&t.bbox().center, &p) < c.coast_min_range_m))
@@ -218,7 +270,7 @@ impl Tracker {
             })
             .map(|t| {
                 let mut o = t.output(&self.cfg.velocity);
-                o.score = self.cfg.class(t.class).reported_score(&o);
+                o.score = score::reported_score(self.cfg.class(t.class), &o);
                 o
             })
             .collect();
@@ -276,20 +328,10 @@ impl Tracker {
     }
 
     /// Associates, updates and creates the tracks of one class.
-    fn step_class(
-        &mut self,
-        class: ObjectClass,
-        valid: &[&Detection],
-        sensor: Option<&Point3<f64>>,
-    ) {
+    fn step_class(&mut self, class: ObjectClass, valid: &[Scored]) {
         let cfg = self.cfg.class(class).clone();
-        let dets: Vec<&Detection> = valid.iter().copied().filter(|d| d.class == class).collect();
-        // Scores as the track sees them: raised with range when the sensor position is known.
-        let det_score = |d: &Detection| match sensor {
-            Some(p) => d.score + cfg.range_score_gain * bev_range(&d.bbox.center, p),
-            None => d.score,
-        };
-        let boxes: Vec<_> = dets.iter().map(|d| d.bbox).collect();
+        let dets: Vec<&Scored> = valid.iter().filter(|d| d.det.class == class).collect();
+        let boxes: Vec<_> = dets.iter().map(|d| d.det.bbox).collect();
         let track_idx: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks.get(i).is_some_and(|t| t.class == class))
             .collect();
@@ -303,9 +345,8 @@ impl Tracker {
                 continue;
             };
             track.update(
-                &det.bbox,
-                det_score(det),
-                cfg.score,
+                &det.det.bbox,
+                det.log_odds,
                 &self.cfg.kalman,
                 &self.cfg.velocity,
             );
@@ -318,8 +359,8 @@ impl Tracker {
                 self.tracks.push(Track::new(
                     self.next_id,
                     class,
-                    &d.bbox,
-                    det_score(d),
+                    &d.det.bbox,
+                    d.log_odds,
                     cfg.motion,
                     &self.cfg.kalman,
                 ));
@@ -342,12 +383,21 @@ mod tests {
         Detection {
             bbox: Box3::new(Point3::new(x, y, 0.8), Vector3::new(4.0, 1.8, 1.6), 0.0),
             class: ObjectClass::Car,
-            score: 5.0,
+            score: 0.8,
         }
     }
 
+    /// A tracker whose detection scores are probabilities already.
+    fn tracker(cfg: TrackerConfig) -> Tracker {
+        Tracker::new(cfg, DetectorCalibration::assume_probabilities()).unwrap()
+    }
+
     fn ab() -> Tracker {
-        Tracker::new(TrackerConfig::ab3dmot().unwrap()).unwrap()
+        tracker(TrackerConfig::ab3dmot().unwrap())
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-9
     }
 
     /// AB3DMOT's original Car rule: 3 hits before output, max age 2, only updated tracks output.
@@ -358,7 +408,7 @@ mod tests {
             c.max_age = 2;
             c.max_coast_output = 0;
         }
-        Tracker::new(cfg).unwrap()
+        tracker(cfg)
     }
 
     /// The shipped config with Car coasting limited to AB3DMOT v2's max age 2 (one coasting
@@ -369,7 +419,7 @@ mod tests {
             c.max_age = 2;
             c.max_coast_output = 1;
         }
-        Tracker::new(cfg).unwrap()
+        tracker(cfg)
     }
 
     #[test]
@@ -423,7 +473,7 @@ mod tests {
         for c in cfg.classes.values_mut() {
             c.second_stage_distance_m = 0.0;
         }
-        let mut without = Tracker::new(cfg).unwrap();
+        let mut without = tracker(cfg);
         without.step(0, std::slice::from_ref(&first));
         let out = without.step(DT, std::slice::from_ref(&second));
         let ids: Vec<(u64, u32)> = out.tracks.iter().map(|o| (o.id, o.hits)).collect();
@@ -497,7 +547,7 @@ mod tests {
 
     #[test]
     fn centerpoint_config_tracks_with_velocity() {
-        let mut t = Tracker::new(TrackerConfig::centerpoint().unwrap()).unwrap();
+        let mut t = tracker(TrackerConfig::centerpoint().unwrap());
         for k in 0..5 {
             // 15 m/s: 1.5 m per frame is inside the 2 m gate only after prediction kicks in.
             let out = t.step(k * DT, &[car(1.5 * k as f64, 0.0)]);
@@ -506,28 +556,34 @@ mod tests {
         }
         let out = t.step(5 * DT, &[car(7.5, 0.0)]);
         assert!((out.tracks[0].velocity.x - 15.0).abs() < 1e-6);
-        // Scores are the latest detection's under this config.
-        assert_eq!(out.tracks[0].score, 5.0);
+        // Scores are the latest detection's probability under this config (no score rules).
+        assert!(close(out.tracks[0].score, 0.8));
     }
 
     #[test]
-    fn reported_score_has_the_hit_bonus_and_miss_penalty() {
+    fn reported_score_has_the_hit_bonus() {
         let mut cfg = TrackerConfig::ab3dmot().unwrap();
         let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
-        (c.hit_score_gain, c.hit_score_cap, c.miss_score_penalty) = (1.0, 3, 0.5);
+        (c.hit_log_odds, c.hit_cap, c.score_temperature) = (1.0, 3, 1.0);
         (c.max_age, c.max_coast_output, c.coast_min_hits) = (3, 2, 0);
-        c.score = crate::config::ScoreMode::Last;
-        let mut t = Tracker::new(cfg).unwrap();
-        // Detection score 5; bonus 1 per hit up to 3 hits.
-        let scores: Vec<f64> = (0..5)
-            .map(|k| t.step(k * DT, &[car(k as f64, 0.0)]).tracks[0].score)
-            .collect();
-        assert_eq!(scores, vec![6.0, 7.0, 8.0, 8.0, 8.0]);
-        // Coasting: 0.5 off per missed frame, hits unchanged.
+        let mut t = tracker(cfg);
+        // Detection probability 0.8; one log-odds per hit up to 3 hits.
+        let l = score::detection_log_odds(0.8);
+        for k in 0..5 {
+            let got = t.step(k * DT, &[car(k as f64, 0.0)]).tracks[0].score;
+            let hits = (k + 1).min(3) as f64;
+            assert!(
+                close(got, crate::calibration::sigmoid(l + hits)),
+                "frame {k}: {got}"
+            );
+        }
+        // Coasting: hits unchanged, so is the score; it stays a probability.
         let out = t.step(5 * DT, &[]);
-        assert_eq!(out.tracks[0].score, 7.5);
-        let out = t.step(6 * DT, &[]);
-        assert_eq!(out.tracks[0].score, 7.0);
+        assert!(close(
+            out.tracks[0].score,
+            crate::calibration::sigmoid(l + 3.0)
+        ));
+        assert!((0.0..=1.0).contains(&out.tracks[0].score));
     }
 
     #[test]
@@ -535,7 +591,7 @@ mod tests {
         let mut cfg = TrackerConfig::ab3dmot().unwrap();
         let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
         (c.max_age, c.max_coast_output, c.coast_min_hits) = (4, 3, 2);
-        let mut t = Tracker::new(cfg).unwrap();
+        let mut t = tracker(cfg);
         // Track 1 seen twice, track 2 once; both then missed.
         t.step(0, &[car(0.0, 0.0)]);
         let out = t.step(DT, &[car(1.0, 0.0), car(0.0, 30.0)]);
@@ -556,23 +612,41 @@ mod tests {
     }
 
     #[test]
-    fn range_settings_apply_only_with_a_sensor_position() {
+    fn range_terms_apply_only_with_a_sensor_position() {
         let mut cfg = TrackerConfig::ab3dmot().unwrap();
         let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
-        (c.hit_score_gain, c.range_score_gain, c.coast_min_range_m) = (0.0, 0.1, 20.0);
+        (c.hit_log_odds, c.coast_min_range_m, c.score_temperature) = (0.0, 20.0, 1.0);
         (c.max_age, c.max_coast_output, c.coast_min_hits) = (3, 2, 0);
-        c.score = crate::config::ScoreMode::Last;
+        // A logit detector whose scores fall 0.1 per metre: p = sigmoid(score + 0.1 range).
+        let cal = DetectorCalibration {
+            name: "test".into(),
+            classes: [(
+                ObjectClass::Car,
+                Calibration::Logistic {
+                    score_weight: 1.0,
+                    range_weight_per_m: 0.1,
+                    bias: 0.0,
+                },
+            )]
+            .into(),
+            default: None,
+            tracking: Default::default(),
+        };
         let sensor = Some(Point3::new(0.0, 0.0, 5.0));
-        let mut with = Tracker::new(cfg.clone()).unwrap();
-        let mut without = Tracker::new(cfg).unwrap();
-        // A near car (10 m) and a far one (30 m, 40 m): scores 5 + 0.1 * range.
-        let dets = [car(6.0, 8.0), car(30.0, 40.0)];
+        let mut with = Tracker::new(cfg.clone(), cal.clone()).unwrap();
+        let mut without = Tracker::new(cfg, cal.clone()).unwrap();
+        // A near car (10 m) and a far one (50 m), raw score 0.
+        let raw = |x, y| Detection {
+            score: 0.0,
+            ..car(x, y)
+        };
+        let dets = [raw(6.0, 8.0), raw(30.0, 40.0)];
         let out = with.step_with_sensor(0, sensor, &dets);
-        let scores: Vec<f64> = out.tracks.iter().map(|o| o.score).collect();
-        assert!((scores[0] - 6.0).abs() < 1e-9 && (scores[1] - 10.0).abs() < 1e-9);
+        let sig = crate::calibration::sigmoid;
+        assert!(close(out.tracks[0].score, sig(1.0)) && close(out.tracks[1].score, sig(5.0)));
         let out = without.step(0, &dets);
-        assert!(out.tracks.iter().all(|o| o.score == 5.0));
-        // Both missed: only the far one (50 m) coasts with a sensor; both coast without.
+        assert!(out.tracks.iter().all(|o| close(o.score, 0.5)));
+        // Both missed: only the far one coasts with a sensor; both coast without.
         let out = with.step_with_sensor(DT, sensor, &[]);
         assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![2]);
         assert_eq!(
@@ -582,30 +656,41 @@ mod tests {
         );
         assert_eq!(without.step(DT, &[]).tracks.len(), 2);
         // step_base_link knows the sensor: the ego pose's translation.
-        let mut t = Tracker::new(with.config().clone()).unwrap();
+        let mut t = Tracker::new(with.config().clone(), cal).unwrap();
         let pose = pose_from_xyz_yaw(100.0, 0.0, 0.0, 0.0);
-        let out = t.step_base_link(0, &pose, &[car(30.0, 40.0)]).unwrap();
-        assert!((out.tracks[0].score - 10.0).abs() < 1e-9);
+        let out = t.step_base_link(0, &pose, &[raw(30.0, 40.0)]).unwrap();
+        assert!(close(out.tracks[0].score, sig(5.0)));
+        // A class the calibration does not cover is dropped and counted.
+        let mut ped = raw(5.0, 5.0);
+        ped.class = ObjectClass::Pedestrian;
+        ped.bbox.size = Vector3::new(0.8, 0.6, 1.7);
+        assert_eq!(t.step_base_link(DT, &pose, &[ped]).unwrap().tracks.len(), 1);
+        assert_eq!(t.stats().dropped_uncalibrated, 1);
     }
 
     #[test]
-    fn tracks_are_reported_once_confirmed_by_a_strong_detection() {
-        let mut cfg = TrackerConfig::ab3dmot().unwrap();
-        let c = cfg.classes.get_mut(&ObjectClass::Car).unwrap();
-        (c.confirm_min_score, c.range_score_gain) = (6.0, 0.0);
-        let mut t = Tracker::new(cfg).unwrap();
+    fn tracks_are_reported_once_confirmed_by_a_likely_detection() {
+        let mut cal = DetectorCalibration::assume_probabilities();
+        cal.tracking.insert(
+            ObjectClass::Car,
+            crate::calibration::TrackingAdjustment {
+                confirm_min_probability: 0.6,
+                range_log_odds_per_m: 0.0,
+            },
+        );
+        let mut t = Tracker::new(TrackerConfig::ab3dmot().unwrap(), cal).unwrap();
         let scored = |x: f64, score: f64| Detection {
             score,
             ..car(x, 0.0)
         };
-        // Two weak detections: tracked (one track, no duplicate), not reported.
-        assert!(t.step(0, &[scored(0.0, 5.0)]).tracks.is_empty());
-        assert!(t.step(DT, &[scored(1.0, 5.9)]).tracks.is_empty());
+        // Two unlikely detections: tracked (one track, no duplicate), not reported.
+        assert!(t.step(0, &[scored(0.0, 0.5)]).tracks.is_empty());
+        assert!(t.step(DT, &[scored(1.0, 0.59)]).tracks.is_empty());
         assert_eq!(t.num_tracks(), 1);
-        // A strong one confirms it; weak ones afterwards keep it reported.
-        let out = t.step(2 * DT, &[scored(2.0, 6.0)]);
+        // A likely one confirms it; unlikely ones afterwards keep it reported.
+        let out = t.step(2 * DT, &[scored(2.0, 0.6)]);
         assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![1]);
-        let out = t.step(3 * DT, &[scored(3.0, 1.0)]);
+        let out = t.step(3 * DT, &[scored(3.0, 0.1)]);
         assert_eq!(out.tracks.iter().map(|o| o.id).collect::<Vec<_>>(), vec![1]);
     }
 
@@ -613,18 +698,18 @@ mod tests {
     fn speed_prior_scores_walkers_up_and_fast_pedestrians_down() {
         let mut cfg = TrackerConfig::ab3dmot().unwrap();
         let c = cfg.classes.get_mut(&ObjectClass::Pedestrian).unwrap();
-        (c.hit_score_gain, c.score) = (0.0, crate::config::ScoreMode::Last);
+        (c.hit_log_odds, c.score_temperature) = (0.0, 1.0);
         c.speed_prior = Some(crate::config::SpeedPrior {
             moving_mps: 0.6,
             max_mps: 3.0,
-            moving_bonus: 2.0,
-            overspeed_penalty: 5.0,
+            moving_log_odds: 2.0,
+            overspeed_log_odds: 5.0,
         });
-        let mut t = Tracker::new(cfg).unwrap();
+        let mut t = tracker(cfg);
         let ped = |x: f64, y: f64| Detection {
             bbox: Box3::new(Point3::new(x, y, 0.9), Vector3::new(0.8, 0.6, 1.7), 0.0),
             class: ObjectClass::Pedestrian,
-            score: 5.0,
+            score: 0.5,
         };
         // Standing, walking at 1.5 m/s and "walking" at 8 m/s (a misclassified cyclist).
         let scores = |k: i64, t: &mut Tracker| -> Vec<f64> {
@@ -636,10 +721,15 @@ mod tests {
                 .map(|o| o.score)
                 .collect()
         };
-        assert_eq!(scores(0, &mut t), vec![5.0; 3]);
-        assert_eq!(scores(1, &mut t), vec![5.0; 3], "two hits: no prior yet");
+        let sig = crate::calibration::sigmoid;
+        let near = |a: Vec<f64>, b: [f64; 3]| a.iter().zip(b).all(|(x, y)| close(*x, y));
+        assert!(near(scores(0, &mut t), [0.5; 3]));
+        assert!(near(scores(1, &mut t), [0.5; 3]), "two hits: no prior yet");
         for k in 2..6 {
-            assert_eq!(scores(k, &mut t), vec![5.0, 7.0, 0.0], "frame {k}");
+            assert!(
+                near(scores(k, &mut t), [0.5, sig(2.0), sig(-5.0)]),
+                "frame {k}"
+            );
         }
     }
 
