@@ -4,7 +4,7 @@
 #
 #   for each detector profile x seed x scenario:
 #     ppt sim --detectors P --default-detector P   (P's detections on /detections)
-#     ppt track BAG --out TRACKS  [$TRACK_ARGS]
+#     ppt track BAG --out TRACKS --detector P  [$TRACK_ARGS]
 #     ppt eval tracking --gt BAG --tracks TRACKS
 #
 # and one table row per run plus a mean per (profile, scenario): car MOTA, car IDS as % of the
@@ -49,7 +49,7 @@ one() {
     "$PPT" sim --scenario "$sc" --seed "$seed" --seconds "$SECONDS_" "${agents[@]}" \
         --detectors "$p" --default-detector "$p" --out "$bag" >"$OUT/$name/sim.log"
     # shellcheck disable=SC2086
-    "$PPT" track "$bag" --out "$tracks" $TRACK_ARGS >"$OUT/$name/track.log"
+    "$PPT" track "$bag" --out "$tracks" --detector "$p" $TRACK_ARGS >"$OUT/$name/track.log"
     "$PPT" eval tracking --gt "$bag" --tracks "$tracks" --json "$OUT/$name/eval.json" \
         >"$OUT/$name/eval.txt"
 }

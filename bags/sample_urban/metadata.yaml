@@ -74,7 +74,7 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
     message_count: 200
   - topic_metadata:
-      name: /detections/lidar_medium
+      name: /detections
       type: vision_msgs/msg/Detection3DArray
       serialization_format: cdr
       offered_qos_profiles:
@@ -96,7 +96,7 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018
     message_count: 200
   - topic_metadata:
-      name: /detections
+      name: /detections/lidar_medium
       type: vision_msgs/msg/Detection3DArray
       serialization_format: cdr
       offered_qos_profiles:

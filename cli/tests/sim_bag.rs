@@ -121,7 +121,7 @@ fn shipped_sample_is_what_the_documented_command_writes() {
         "--detectors",
         "lidar_good,lidar_medium,pointrcnn_kitti",
         "--default-detector",
-        "lidar_medium",
+        "lidar_good",
         "--out",
         fresh.to_str().unwrap(),
     ]);

@@ -246,19 +246,32 @@ pub fn bag_frames(
         .collect()
 }
 
-/// Distinct scored ground-truth and tracker identities of one class's frames.
-fn track_counts(frames: &EvalSequence) -> TrackCounts {
+/// Distinct scored ground-truth and tracker identities of one class's frames. A tracker identity
+/// most of whose boxes overlap don't-care ground truth (3D IoU >= `iou`) follows an object the
+/// ego could not see: it is counted apart, as the scoring ignores it.
+fn track_counts(frames: &EvalSequence, iou: f64) -> TrackCounts {
     let gt: BTreeSet<i64> = frames
         .iter()
         .flat_map(|f| f.gt.iter().filter(|g| !g.ignore).map(|g| g.id))
         .collect();
-    let tracker: BTreeSet<i64> = frames
-        .iter()
-        .flat_map(|f| f.tracks.iter().map(|t| t.id))
-        .collect();
+    // Per tracker identity: (boxes, boxes on don't-care ground truth).
+    let mut tracker: BTreeMap<i64, (usize, usize)> = BTreeMap::new();
+    for f in frames {
+        for t in &f.tracks {
+            let on_dont_care =
+                f.gt.iter()
+                    .filter(|g| g.ignore)
+                    .any(|g| ppt_tracking::iou::iou_3d(&t.bbox, &g.bbox) >= iou);
+            let e = tracker.entry(t.id).or_default();
+            e.0 += 1;
+            e.1 += usize::from(on_dont_care);
+        }
+    }
+    let dont_care = tracker.values().filter(|(n, d)| 2 * d > *n).count();
     TrackCounts {
         gt_tracks: gt.len(),
-        tracker_tracks: tracker.len(),
+        tracker_tracks: tracker.len() - dont_care,
+        dont_care_tracks: dont_care,
     }
 }
 
@@ -310,8 +323,11 @@ pub enum GtScope {
 pub struct TrackCounts {
     /// Ground-truth objects scored (not don't-care) in at least one frame.
     pub gt_tracks: usize,
-    /// Tracker identities at ground-truth stamps.
+    /// Tracker identities at ground-truth stamps, those on don't-care ground truth left out.
     pub tracker_tracks: usize,
+    /// Tracker identities most of whose boxes are on don't-care ground truth (objects the ego
+    /// could not see, tracked all the same).
+    pub dont_care_tracks: usize,
 }
 
 impl TrackCounts {
@@ -373,10 +389,11 @@ impl BagEvaluation {
             .iter()
             .map(|(class, c)| {
                 format!(
-                    "{class} {} tracks / {} GT ({:.2})",
+                    "{class} {} tracks / {} GT ({:.2}; {} more on don't-care)",
                     c.tracker_tracks,
                     c.gt_tracks,
-                    c.tracks_per_gt()
+                    c.tracks_per_gt(),
+                    c.dont_care_tracks
                 )
             })
             .collect();
@@ -420,38 +437,20 @@ pub fn evaluate_bags(
     };
     let mut results = BTreeMap::new();
     let mut counts = BTreeMap::new();
-    for class in classes {
-        let frames = bag_frames(&gt, &tracks, class.object_class(), visibility.as_mut());
-        counts.insert(class.name(), track_counts(&frames));
-        results.insert(class.name(), evaluate(&[frames], &cfg));
+    let mut all = TrackCounts::default();
+    for class in ObjectClass::ALL {
+        let scored = classes.iter().find(|c| c.object_class() == class);
+        // Each object is of one class: its missing visibility entry is counted once.
+        let frames = bag_frames(&gt, &tracks, class, visibility.as_mut());
+        let c = track_counts(&frames, opts.iou);
+        all.gt_tracks += c.gt_tracks;
+        all.tracker_tracks += c.tracker_tracks;
+        all.dont_care_tracks += c.dont_care_tracks;
+        if let Some(kc) = scored {
+            counts.insert(kc.name(), c);
+            results.insert(kc.name(), evaluate(&[frames], &cfg));
+        }
     }
-    let visible = |stamp: &StampNs, id: u64| {
-        visibility
-            .as_ref()
-            .and_then(|v| v.frames.get(stamp).and_then(|f| f.get(&id)))
-            .copied()
-            .unwrap_or(true)
-    };
-    let all = TrackCounts {
-        gt_tracks: gt
-            .frames
-            .iter()
-            .flat_map(|(stamp, objects)| {
-                objects
-                    .iter()
-                    .filter(move |o| visible(stamp, o.id))
-                    .map(|o| o.id)
-            })
-            .collect::<BTreeSet<u64>>()
-            .len(),
-        tracker_tracks: tracks
-            .frames
-            .iter()
-            .filter(|(stamp, _)| gt.frames.contains_key(stamp))
-            .flat_map(|(_, objects)| objects.iter().map(|o| o.id))
-            .collect::<BTreeSet<u64>>()
-            .len(),
-    };
     counts.insert("all", all);
     let unmatched_track_messages = tracks
         .frames

@@ -255,10 +255,10 @@ pub struct TrackingAdjustment {
     /// detections' calibrated probabilities say. 0: none.
     #[serde(default)]
     pub range_log_odds_per_m: f64,
-    /// A track is output only once one of its detections reached this probability (after the
-    /// range term; [`crate::score::confirmed`]). 0: every track.
-    #[serde(default)]
-    pub confirm_min_probability: f64,
+    /// Replaces the tracker configuration's `confirm_min_probability` for this detector's
+    /// detections of the class ([`crate::score::confirmed`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirm_min_probability: Option<f64>,
 }
 
 impl TrackingAdjustment {
@@ -269,7 +269,10 @@ impl TrackingAdjustment {
                 "must be finite".into(),
             ));
         }
-        if !(0.0..1.0).contains(&self.confirm_min_probability) {
+        if self
+            .confirm_min_probability
+            .is_some_and(|p| !(0.0..1.0).contains(&p))
+        {
             return Err((
                 format!("{key}.confirm_min_probability"),
                 "must be in [0, 1)".into(),
@@ -866,7 +869,7 @@ mod tests {
             cal.tracking_for(ObjectClass::Car),
             TrackingAdjustment {
                 range_log_odds_per_m: 0.1,
-                confirm_min_probability: 0.8
+                confirm_min_probability: Some(0.8)
             }
         );
         assert_eq!(

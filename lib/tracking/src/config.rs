@@ -142,6 +142,11 @@ pub struct ClassConfig {
     /// Hits beyond this many no longer raise the score.
     #[serde(default)]
     pub hit_cap: u32,
+    /// A track is output only once one of its matched detections had at least this calibrated
+    /// probability ([`crate::score::confirmed`]; a detector profile may set its own). 0 (the
+    /// default) outputs every track.
+    #[serde(default)]
+    pub confirm_min_probability: f64,
     /// The track's evidence (log-odds) is divided by this before the logistic that makes it the
     /// reported score ([`crate::score::reported_score`]); 1 (the default) reports the evidence
     /// as a probability unchanged.
@@ -372,6 +377,12 @@ impl TrackerConfig {
             }
             if c.min_hits == 0 {
                 return Err(bad(&name, "min_hits must be at least 1".into()));
+            }
+            if !(0.0..1.0).contains(&c.confirm_min_probability) {
+                return Err(bad(
+                    &name,
+                    "confirm_min_probability must be in [0, 1)".into(),
+                ));
             }
             if !(c.score_temperature.is_finite() && c.score_temperature > 0.0) {
                 return Err(bad(

@@ -50,12 +50,18 @@ pub fn speed_prior(cfg: &ClassConfig, hits: u32, speed_mps: f64) -> f64 {
 }
 
 /// A track is reported only once one of its matched detections reached the probability
-/// `confirm_min_probability` (a detector profile's [`TrackingAdjustment`]): tracks built only
-/// from unlikely detections still associate (so those detections birth no other tracks) but are
-/// never output.
-pub fn confirmed(adjustment: &TrackingAdjustment, best_detection_log_odds: f64) -> bool {
-    adjustment.confirm_min_probability <= 0.0
-        || best_detection_log_odds >= log_odds(adjustment.confirm_min_probability)
+/// `confirm_min_probability` (the class's, or the detector profile's [`TrackingAdjustment`] where
+/// it sets one): tracks built only from unlikely detections still associate (so those
+/// detections birth no other tracks) but are never output.
+pub fn confirmed(
+    cfg: &ClassConfig,
+    adjustment: &TrackingAdjustment,
+    best_detection_log_odds: f64,
+) -> bool {
+    let p = adjustment
+        .confirm_min_probability
+        .unwrap_or(cfg.confirm_min_probability);
+    p <= 0.0 || best_detection_log_odds >= log_odds(p)
 }
 
 /// A detection's log-odds as the track sees it: its calibrated probability's log-odds plus the
@@ -108,14 +114,18 @@ mod tests {
         assert_eq!((s(3, 0.0), s(3, 0.6), s(3, 1.5)), (0.0, 0.0, 1.0));
         assert_eq!((s(3, 3.0), s(3, 3.1), s(2, 20.0)), (1.0, -2.5, 0.0));
         let mut adj = TrackingAdjustment {
-            confirm_min_probability: 0.5,
+            confirm_min_probability: None,
             range_log_odds_per_m: 0.1,
         };
-        assert!(confirmed(&adj, 0.0) && !confirmed(&adj, -0.01));
+        c.confirm_min_probability = 0.5;
+        assert!(confirmed(&c, &adj, 0.0) && !confirmed(&c, &adj, -0.01));
         assert!((detection_evidence(0.5, &adj, Some(30.0)) - 3.0).abs() < 1e-12);
         assert_eq!(detection_evidence(0.5, &adj, None), 0.0);
-        adj.confirm_min_probability = 0.0;
-        assert!(confirmed(&adj, -20.0));
+        // The profile's threshold replaces the class's.
+        adj.confirm_min_probability = Some(0.0);
+        assert!(confirmed(&c, &adj, -20.0));
+        adj.confirm_min_probability = Some(0.9);
+        assert!(!confirmed(&c, &adj, 2.0) && confirmed(&c, &adj, 2.2));
         // p = 0.5 (log-odds 0), 2 hits: sigmoid(0 + 1.0) whatever the speed (below 3 hits).
         let mut t = crate::Tracker::new(
             TrackerConfig::ab3dmot().unwrap(),

@@ -262,7 +262,7 @@ impl Tracker {
                 let coasting = t.time_since_update > 0;
                 t.time_since_update <= c.max_coast_output
                     && !(coasting && t.hits < c.coast_min_hits)
-                    && score::confirmed(&self.calibration.tracking_for(t.class), t.best_log_odds)
+                    && score::confirmed(c, &self.calibration.tracking_for(t.class), t.best_log_odds)
                     && !(coasting
                         && sensor
                             .is_some_and(|p| bev_range(&t.bbox().center, &p) < c.coast_min_range_m))
@@ -674,7 +674,7 @@ mod tests {
         cal.tracking.insert(
             ObjectClass::Car,
             crate::calibration::TrackingAdjustment {
-                confirm_min_probability: 0.6,
+                confirm_min_probability: Some(0.6),
                 range_log_odds_per_m: 0.0,
             },
         );
