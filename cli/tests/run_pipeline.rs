@@ -75,6 +75,36 @@ fn run_is_deterministic_and_matches_offline_tracking() {
             && summary.contains("pedestrian  sAMOTA"),
         "{summary}"
     );
+    // ... and the forecasts end to end: matched to visible ground truth, minADE6/minFDE6/MR@2m.
+    let forecast_row = |class: &str| {
+        summary
+            .lines()
+            .find(|l| {
+                l.trim_start().starts_with(&format!("{class} "))
+                    && l.split_whitespace().count() == 9
+            })
+            .map(|l| {
+                l.split_whitespace()
+                    .skip(1)
+                    .map(str::to_string)
+                    .collect::<Vec<_>>()
+            })
+    };
+    assert!(
+        summary.contains("forecast quality against /ground_truth"),
+        "{summary}"
+    );
+    for class in ["car", "pedestrian", "all"] {
+        let row = forecast_row(class).unwrap_or_else(|| panic!("no {class} row: {summary}"));
+        let n = |i: usize| row[i].parse::<f64>().unwrap();
+        // forecasts = matched + unmatched + don't-care; some matched and scored, errors finite.
+        assert_eq!(n(0), n(1) + n(2) + n(3), "{class}: {row:?}");
+        assert!(
+            n(1) > 0.0 && n(4) > 0.0 && n(6) >= 0.0 && (0.0..=1.0).contains(&n(7)),
+            "{class}: {row:?}"
+        );
+        assert!(n(5) <= n(1), "{class}: {row:?}");
+    }
     common::ppt(&[
         "run",
         bag.to_str().unwrap(),

@@ -9,6 +9,7 @@ pub mod bench_sim;
 pub mod bench_tracker;
 pub mod calibrate;
 pub mod dataset;
+pub mod e2e_forecast;
 pub mod eval;
 pub mod eval_detections;
 pub mod eval_forecast;

@@ -18,6 +18,7 @@ use ppt_pipeline::driver::{BagDriver, Output};
 use ppt_pipeline::{ForecasterStage, PipelineError, RecorderConfig, RecorderStage};
 use ppt_rosbag::BagReader;
 
+use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
 use super::eval_tracking::{evaluate_bags, BagEvalOptions};
 
 /// Arguments of `ppt run`.
@@ -178,8 +179,7 @@ impl RunArgs {
             elapsed.as_secs_f64() * 1e3
         );
         print_tracking_quality(&self.bag, &self.out.join("bag"), &tracks_topic);
-        // Hook: forecast quality (minADE6/minFDE6 of /predictions against /ground_truth) belongs
-        // here, beside the tracking quality.
+        print_forecast_quality(&self.bag, &self.out.join("bag"), &predictions_topic);
         Ok(())
     }
 }
@@ -227,5 +227,35 @@ fn print_tracking_quality(input: &Path, output: &Path, tracks_topic: &str) {
             }
         }
         Err(e) => println!("  tracking quality: not evaluated: {e:#}"),
+    }
+}
+
+/// When the input bag has ground truth, the forecast quality of the run: the forecasts just
+/// written scored end to end ([`evaluate_forecast_bags`]: matched to visible ground truth, then
+/// minADE6, minFDE6 and MR@2m against the matched agent's future), per class. Nothing when there
+/// is no ground truth; a line saying why when the evaluation fails.
+fn print_forecast_quality(input: &Path, output: &Path, predictions_topic: &str) {
+    let opts = E2eBagOptions {
+        predictions_topic: predictions_topic.to_string(),
+        ..E2eBagOptions::default()
+    };
+    let has_gt =
+        BagReader::open(input).is_ok_and(|r| r.topics().iter().any(|t| t.name == opts.gt_topic));
+    if !has_gt {
+        return;
+    }
+    let start = Instant::now();
+    match evaluate_forecast_bags(input, output, &opts) {
+        Ok(e) => {
+            println!(
+                "  forecast quality against {} (end to end, as ppt eval forecast --gt --predictions), {:.1} ms:",
+                opts.gt_topic,
+                start.elapsed().as_secs_f64() * 1e3
+            );
+            for line in e.lines(&opts).lines() {
+                println!("    {line}");
+            }
+        }
+        Err(e) => println!("  forecast quality: not evaluated: {e:#}"),
     }
 }

@@ -7,6 +7,7 @@
 pub mod batch;
 pub mod bench;
 mod checkpoint;
+pub mod e2e;
 mod error;
 mod forecast;
 mod fused;
@@ -26,6 +27,9 @@ pub use batch::{constant_velocity, Batch};
 /// The candle device type, re-exported so that callers need no candle dependency.
 pub use candle_core::Device;
 pub use checkpoint::{load_model, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE};
+pub use e2e::{
+    evaluate_end_to_end, E2eConfig, E2eReport, E2eRow, ForecastObject, ForecastPath, GtAgent,
+};
 pub use error::ForecastError;
 pub use forecast::{
     forecast_pool, AgentForecast, ConstantVelocity, Forecaster, ModelForecaster,
