@@ -130,3 +130,82 @@ fn shipped_sample_is_what_the_documented_command_writes() {
         "bags/sample_urban is stale: regenerate it with the command in the README"
     );
 }
+
+/// `ppt calibrate --gt` fits a simulated detector's scores into a profile that `ppt track
+/// --detector FILE` then uses; calibrating again replaces only what it wrote; bad profiles are
+/// refused with the file and key named.
+#[test]
+fn calibrate_writes_a_profile_the_tracker_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("sim");
+    sim(&bag, "7");
+    let profile = dir.path().join("mine.toml");
+    std::fs::write(&profile, "description = \"kept\"\n").unwrap();
+    let calibrate = || {
+        let out = common::ppt(&[
+            "calibrate",
+            "--gt",
+            bag.to_str().unwrap(),
+            "--detections-topic",
+            "/detections/lidar_good",
+            "--out",
+            profile.to_str().unwrap(),
+        ]);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let printed = calibrate();
+    assert!(
+        printed.contains("car:") && printed.contains("ECE"),
+        "{printed}"
+    );
+    let text = std::fs::read_to_string(&profile).unwrap();
+    assert!(text.starts_with("description = \"kept\"\n"), "{text}");
+    assert!(text.contains("[calibration.car]") && text.contains("method = \"logistic\""));
+    // A second run rewrites its own part only: same text again.
+    calibrate();
+    assert_eq!(std::fs::read_to_string(&profile).unwrap(), text);
+    let cal = ppt_tracking::DetectorCalibration::from_file(&profile).unwrap();
+    // lidar_good scores its cars near 0.99: calibrated, a typical one is a likely true positive.
+    let car = cal.for_class(ppt_geometry::ObjectClass::Car).unwrap();
+    assert!(car.probability(0.95, Some(20.0)) > 0.9);
+    assert!(car.probability(0.3, Some(20.0)) < 0.1);
+
+    let tracked = dir.path().join("tracked");
+    let out = common::ppt(&[
+        "track",
+        bag.to_str().unwrap(),
+        "--out",
+        tracked.to_str().unwrap(),
+        "--detector",
+        profile.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("no detector profile given"), "{err}");
+
+    let fails = |profile: &str| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .args(["track", bag.to_str().unwrap(), "--out"])
+            .arg(dir.path().join("never"))
+            .args(["--detector", profile])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{profile}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[calibration.car]\nmethod = \"isotonic\"\nscores = [0.0, 1.0]\nprobabilities = [0.9, 0.1]\n",
+    )
+    .unwrap();
+    let err = fails(bad.to_str().unwrap());
+    assert!(
+        err.contains("bad.toml") && err.contains("calibration.car.probabilities"),
+        "{err}"
+    );
+    let err = fails("/no/such/profile.toml");
+    assert!(
+        err.contains("unknown detector") && err.contains("lidar_good"),
+        "{err}"
+    );
+}
