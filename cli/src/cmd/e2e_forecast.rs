@@ -5,18 +5,18 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use ppt_forecast::{
     evaluate_end_to_end, E2eConfig, E2eReport, E2eRow, ForecastObject, ForecastPath, GtAgent,
 };
 use ppt_geometry::{ObjectClass, StampNs};
 use ppt_msgs::autoware_perception_msgs::{PredictedObject, PredictedObjects};
-use ppt_pipeline::bagio::decode;
 use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::names::{GROUND_TRUTH_TOPIC, PREDICTIONS_TOPIC};
-use ppt_rosbag::BagReader;
 
-use super::eval_tracking::{read_bag_tracks, read_bag_visibility, GtScope};
+use super::eval_tracking::{
+    read_bag_tracks, read_bag_visibility, read_topic_in_one_frame, GtScope,
+};
 use super::sim::GROUND_TRUTH_VISIBILITY_TOPIC;
 
 /// What [`evaluate_forecast_bags`] reads and how it matches.
@@ -95,24 +95,13 @@ fn forecast_of(o: &PredictedObject) -> Option<ForecastObject> {
 /// Reads every `PredictedObjects` message on `topic`; objects without a known class are counted
 /// and skipped, messages in another frame than the first one are an error.
 pub fn read_bag_forecasts(path: &Path, topic: &str) -> Result<BagForecasts> {
-    let reader =
-        BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
-    let mut out = BagForecasts::default();
-    let mut messages = 0usize;
-    for raw in reader.messages(&[topic]) {
-        let raw = raw.with_context(|| format!("reading {topic} from {}", path.display()))?;
-        let msg: PredictedObjects = decode(&raw)?;
-        if messages == 0 {
-            out.frame_id = msg.header.frame_id.clone();
-        } else if msg.header.frame_id != out.frame_id {
-            bail!(
-                "{topic} in {} mixes frames {:?} and {:?}",
-                path.display(),
-                out.frame_id,
-                msg.header.frame_id
-            );
-        }
-        messages += 1;
+    let (frame_id, messages) =
+        read_topic_in_one_frame(path, topic, |m: &PredictedObjects| &m.header)?;
+    let mut out = BagForecasts {
+        frame_id,
+        ..BagForecasts::default()
+    };
+    for msg in messages {
         let frame = out.frames.entry(stamp_of(&msg.header.stamp)).or_default();
         for o in &msg.objects {
             match forecast_of(o) {
@@ -129,9 +118,6 @@ pub fn read_bag_forecasts(path: &Path, topic: &str) -> Result<BagForecasts> {
                 None => out.skipped_objects += 1,
             }
         }
-    }
-    if messages == 0 {
-        bail!("no messages on {topic} in {}", path.display());
     }
     Ok(out)
 }

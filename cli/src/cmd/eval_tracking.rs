@@ -20,6 +20,8 @@ use ppt_kitti::devkit::{kitti_frames, KittiClass, KittiFrames};
 use ppt_kitti::{parse_tracking_file, KittiObject};
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 use ppt_msgs::ppt_msgs::GroundTruthVisibility;
+use ppt_msgs::std_msgs::Header;
+use ppt_msgs::RosMessage;
 use ppt_rosbag::BagReader;
 use ppt_tracking::eval::{
     evaluate, EvalConfig, EvalFrame, EvalGt, EvalRules, EvalSequence, EvalSummary, EvalTrack,
@@ -122,27 +124,48 @@ pub struct BagTracks {
     pub skipped_objects: usize,
 }
 
+/// Every message of type `M` on `topic`, in bag order, with the frame id they all share (`header`
+/// gives a message's header): messages in another frame than the first one, or no message at
+/// all, are an error.
+pub fn read_topic_in_one_frame<M: RosMessage>(
+    path: &Path,
+    topic: &str,
+    header: impl Fn(&M) -> &Header,
+) -> Result<(String, Vec<M>)> {
+    let reader =
+        BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
+    let mut frame_id: Option<String> = None;
+    let mut out = Vec::new();
+    for raw in reader.messages(&[topic]) {
+        let raw = raw.with_context(|| format!("reading {topic} from {}", path.display()))?;
+        let msg: M = decode(&raw)?;
+        let this = &header(&msg).frame_id;
+        match &frame_id {
+            None => frame_id = Some(this.clone()),
+            Some(first) if first != this => bail!(
+                "{topic} in {} mixes frames {first:?} and {this:?}",
+                path.display()
+            ),
+            Some(_) => {}
+        }
+        out.push(msg);
+    }
+    match frame_id {
+        Some(f) => Ok((f, out)),
+        None => bail!("no messages on {topic} in {}", path.display()),
+    }
+}
+
 /// Reads every `TrackedObjects` message on `topic`; objects that do not convert are counted and
 /// skipped, messages in another frame than the first one are an error.
 pub fn read_bag_tracks(path: &Path, topic: &str) -> Result<BagTracks> {
-    let reader =
-        BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
-    let mut out = BagTracks::default();
-    let mut messages = 0usize;
-    for raw in reader.messages(&[topic]) {
-        let raw = raw.with_context(|| format!("reading {topic} from {}", path.display()))?;
-        let msg: TrackedObjects = decode(&raw)?;
-        if messages == 0 {
-            out.frame_id = msg.header.frame_id.clone();
-        } else if msg.header.frame_id != out.frame_id {
-            bail!(
-                "{topic} in {} mixes frames {:?} and {:?}",
-                path.display(),
-                out.frame_id,
-                msg.header.frame_id
-            );
-        }
-        messages += 1;
+    let (frame_id, messages) =
+        read_topic_in_one_frame(path, topic, |m: &TrackedObjects| &m.header)?;
+    let mut out = BagTracks {
+        frame_id,
+        ..BagTracks::default()
+    };
+    for msg in messages {
         let frame = out.frames.entry(stamp_of(&msg.header.stamp)).or_default();
         for o in &msg.objects {
             match tracked_state_of(o) {
@@ -153,9 +176,6 @@ pub fn read_bag_tracks(path: &Path, topic: &str) -> Result<BagTracks> {
                 }
             }
         }
-    }
-    if messages == 0 {
-        bail!("no messages on {topic} in {}", path.display());
     }
     Ok(out)
 }

@@ -9,29 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::SimError;
 
-/// The profiles shipped with the project, compiled in so the binary works from any directory.
-const BUILTIN: [(&str, &str); 5] = [
-    (
-        "lidar_good",
-        include_str!("../../../profiles/detectors/lidar_good.toml"),
-    ),
-    (
-        "lidar_medium",
-        include_str!("../../../profiles/detectors/lidar_medium.toml"),
-    ),
-    (
-        "camera_poor",
-        include_str!("../../../profiles/detectors/camera_poor.toml"),
-    ),
-    (
-        "radar_noisy",
-        include_str!("../../../profiles/detectors/radar_noisy.toml"),
-    ),
-    (
-        "pointrcnn_kitti",
-        include_str!("../../../profiles/detectors/pointrcnn_kitti.toml"),
-    ),
-];
+/// The profiles shipped with the project, compiled in so the binary works from any directory:
+/// one list for the simulator and the tracker, which reads the same files' `[calibration]`.
+const BUILTIN: [(&str, &str); 5] = ppt_tracking::calibration::BUILTIN_DETECTORS;
 
 /// How one class of object is detected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
