@@ -220,14 +220,22 @@ type Frames<'a> = BTreeMap<(&'a str, i64), (Vec<(i64, &'a State)>, Vec<(i64, &'a
 /// States in `hidden` are don't-care: in the IoU evaluation they are ignored ground truth (not a
 /// miss when unmatched, a tracker box matched to one is no false positive, as the KITTI devkit
 /// treats its ignored labels); for the 2 m CLEAR counts they are left out, and so is every
-/// tracker box whose nearest ground truth within 2 m is a hidden one.
+/// tracker box whose nearest ground truth within 2 m is a hidden one. The states of `unlabelled`
+/// (objects beyond the labelling range) are don't-care in the same way.
 pub fn tracking_metrics(
     gt: &TrajectoryTable,
     pseudo: &TrajectoryTable,
     hidden: &HiddenStates,
+    unlabelled: &TrajectoryTable,
 ) -> TrackingRow {
     let mut frames: Frames<'_> = BTreeMap::new();
-    for t in &gt.tracks {
+    let mut dont_care: BTreeSet<(&str, i64, StampNs)> = BTreeSet::new();
+    for t in &unlabelled.tracks {
+        for s in &t.states {
+            dont_care.insert((t.log.as_str(), t.track_id, s.stamp_ns));
+        }
+    }
+    for t in gt.tracks.iter().chain(&unlabelled.tracks) {
         for s in &t.states {
             frames
                 .entry((t.log.as_str(), s.stamp_ns))
@@ -248,7 +256,10 @@ pub fn tracking_metrics(
     let full_image = [0.0, 0.0, 1e4, 1e4];
     for ((log, stamp), (g, p)) in &frames {
         let hidden_in_log = hidden.get(*log);
-        let is_hidden = |id: i64| hidden_in_log.is_some_and(|h| h.contains(&(id, *stamp)));
+        let is_hidden = |id: i64| {
+            hidden_in_log.is_some_and(|h| h.contains(&(id, *stamp)))
+                || dont_care.contains(&(*log, id, *stamp))
+        };
         // 2 m CLEAR: hidden ground truth and the tracker boxes nearest to it are left out.
         let seen: Vec<&(i64, &State)> = g.iter().filter(|(id, _)| !is_hidden(*id)).collect();
         let kept: Vec<&(i64, &State)> = p
@@ -409,7 +420,7 @@ mod tests {
             ],
         };
         let none = HiddenStates::new();
-        let r = tracking_metrics(&gt, &gt, &none);
+        let r = tracking_metrics(&gt, &gt, &none, &TrajectoryTable::default());
         assert!((r.mota_2m - 1.0).abs() < 1e-12 && r.motp_2m.abs() < 1e-12);
         assert_eq!(r.id_switches, 0);
         assert!((r.hota - 1.0).abs() < 1e-9, "{r:?}");
@@ -419,7 +430,7 @@ mod tests {
         for k in 5..10 {
             std::mem::swap(&mut a[0].states[k], &mut b[0].states[k]);
         }
-        let r = tracking_metrics(&gt, &swapped, &none);
+        let r = tracking_metrics(&gt, &swapped, &none, &TrajectoryTable::default());
         assert_eq!(r.id_switches, 2);
         assert!(r.mota_2m < 1.0);
         // With object 2 hidden from frame 5 on, its swapped half is don't-care: no switch of 2,
@@ -430,7 +441,7 @@ mod tests {
             (5..10).map(|k| (2, k as i64 * 100_000_000)).collect(),
         )]
         .into();
-        let r = tracking_metrics(&gt, &swapped, &hidden);
+        let r = tracking_metrics(&gt, &swapped, &hidden, &TrajectoryTable::default());
         assert_eq!(r.id_switches, 1, "{r:?}");
         // Hiding everything a tracker misses restores a perfect score.
         let half = TrajectoryTable {
@@ -441,9 +452,9 @@ mod tests {
             (0..10).map(|k| (2, k as i64 * 100_000_000)).collect(),
         )]
         .into();
-        let r = tracking_metrics(&gt, &half, &all_of_2);
+        let r = tracking_metrics(&gt, &half, &all_of_2, &TrajectoryTable::default());
         // The same as a perfect tracker on a world with object 1 only.
-        let alone = tracking_metrics(&half, &half, &none);
+        let alone = tracking_metrics(&half, &half, &none, &TrajectoryTable::default());
         assert!((r.mota_2m - 1.0).abs() < 1e-12, "{r:?}");
         assert!(
             (r.samota - alone.samota).abs() < 1e-12 && (r.hota - alone.hota).abs() < 1e-12,

@@ -28,6 +28,9 @@ pub struct SimLog {
     pub ego: BTreeMap<StampNs, [f64; 2]>,
     /// Labelled states (track id, stamp) the ego's sensor could not see.
     pub hidden: BTreeSet<(i64, StampNs)>,
+    /// States of objects beyond the labelling range: no labels, but don't-care when tracks are
+    /// scored (a detector that sees farther is not wrong to track them).
+    pub unlabelled: TrajectoryTable,
 }
 
 /// How a simulated log is made.
@@ -87,6 +90,7 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
     let mut poses: HashMap<StampNs, Pose> = HashMap::new();
     let mut ego = BTreeMap::new();
     let mut hidden = BTreeSet::new();
+    let mut unlabelled: BTreeMap<i64, Track> = BTreeMap::new();
     for _ in 0..spec.frames {
         let out = sim.step();
         let pose = out.frame.ego_pose;
@@ -96,11 +100,9 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
         let visibility = VisibilityRule::IDEAL.assess_frame(&out.frame);
         for (o, vis) in out.frame.ground_truth.iter().zip(&visibility) {
             let (x, y) = (o.bbox.center.x, o.bbox.center.y);
-            if (x - ego_xy[0]).hypot(y - ego_xy[1]) > spec.label_range_m {
-                continue;
-            }
+            let labelled = (x - ego_xy[0]).hypot(y - ego_xy[1]) <= spec.label_range_m;
             let id = i64::try_from(o.id).unwrap_or(i64::MAX);
-            if !vis.visible {
+            if labelled && !vis.visible {
                 hidden.insert((id, out.frame.stamp_ns));
             }
             let template = Track {
@@ -123,7 +125,8 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
                 vy: o.velocity.y,
                 score: 1.0,
             };
-            push_state(&mut gt, id, template, state);
+            let table = if labelled { &mut gt } else { &mut unlabelled };
+            push_state(table, id, template, state);
         }
         for df in &out.detections {
             let Some(pose) = poses.get(&df.stamp_ns) else {
@@ -171,6 +174,9 @@ pub fn simulate_log(spec: &SimLogSpec) -> Result<SimLog, ExperimentError> {
             .collect(),
         ego,
         hidden,
+        unlabelled: TrajectoryTable {
+            tracks: unlabelled.into_values().collect(),
+        },
     })
 }
 

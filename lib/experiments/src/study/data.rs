@@ -29,6 +29,9 @@ pub struct SeedData {
     pub ego: EgoPositions,
     /// Labelled states of every log that the ego's sensor could not see (simulated logs only).
     pub hidden: HiddenStates,
+    /// Object states of the training worlds beyond the labelling range (simulated logs only):
+    /// don't-care when pseudo-labels are scored.
+    pub unlabelled: TrajectoryTable,
 }
 
 /// A tracker configuration by name.
@@ -81,6 +84,9 @@ pub fn build_sim(sim: &SimData, seed: u64) -> Result<SeedData, ExperimentError> 
                     (&mut data.val_gt, &mut data.val_tracks)
                 };
                 gt.extend(out.gt);
+                if split == "train" {
+                    data.unlabelled.extend(out.unlabelled);
+                }
                 for (source, table) in out.pseudo {
                     pseudo.entry(source).or_default().extend(table);
                 }

@@ -285,7 +285,7 @@ fn quality(cfg: &StudyConfig, data: &SeedData, result: &mut StudyResult) {
         None,
     );
     for (source, table) in &data.pseudo {
-        let m = tracking_metrics(&data.train_gt, table, &data.hidden);
+        let m = tracking_metrics(&data.train_gt, table, &data.hidden, &data.unlabelled);
         t.push(
             source,
             &[
