@@ -92,17 +92,20 @@ type Units = BTreeMap<ObjectClass, Vec<Vec<CalibrationSample>>>;
 impl CalibrateArgs {
     /// Fits, prints the out-of-sample reliability tables and writes the profile.
     pub fn run(self) -> Result<()> {
+        let samples_of = |bag: &Path| {
+            bag_samples(
+                bag,
+                &self.gt_topic,
+                &self.detections_topic,
+                &self.tf_topic,
+                self.iou,
+            )
+        };
         let (units, source) = match (&self.kitti, self.gt.as_slice()) {
             (Some(k), _) => kitti_samples(k, &self.seqs, self.iou)?,
             (None, []) => bail!("give --kitti DATA or --gt BAG[,BAG...]"),
             (None, [bag]) => {
-                let (halves, source) = bag_samples(
-                    bag,
-                    &self.gt_topic,
-                    &self.detections_topic,
-                    &self.tf_topic,
-                    self.iou,
-                )?;
+                let (halves, source) = samples_of(bag)?;
                 let mut units: Units = BTreeMap::new();
                 for (class, [a, b]) in halves {
                     units.insert(class, vec![a, b]);
@@ -112,13 +115,7 @@ impl CalibrateArgs {
             (None, bags) => {
                 let mut units: Units = BTreeMap::new();
                 for bag in bags {
-                    let (halves, _) = bag_samples(
-                        bag,
-                        &self.gt_topic,
-                        &self.detections_topic,
-                        &self.tf_topic,
-                        self.iou,
-                    )?;
+                    let (halves, _) = samples_of(bag)?;
                     for (class, [a, b]) in halves {
                         let all = a.into_iter().chain(b).collect();
                         units.entry(class).or_default().push(all);
