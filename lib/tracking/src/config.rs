@@ -460,13 +460,13 @@ mod tests {
         let car = ab.class(ObjectClass::Car);
         assert_eq!(car.matcher, Matcher::Hungarian);
         assert_eq!(car.metric, Metric::Giou3d);
-        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 5));
+        assert_eq!((car.threshold, car.min_hits, car.max_age), (-0.2, 1, 10));
         assert_eq!(car.max_coast_output, 4);
         assert_eq!((car.hit_log_odds, car.hit_cap), (1.0, 5));
         assert_eq!((car.score_temperature, car.coast_min_range_m), (4.0, 20.0));
         let ped = ab.class(ObjectClass::Pedestrian);
         assert_eq!(ped.matcher, Matcher::Greedy);
-        assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 6));
+        assert_eq!((ped.threshold, ped.min_hits, ped.max_age), (-0.4, 1, 12));
         assert_eq!((ped.max_coast_output, ped.coast_min_hits), (5, 2));
         assert_eq!((ped.hit_log_odds, ped.hit_cap), (1.3, 4));
         assert!(ped.speed_prior.is_some());
@@ -496,12 +496,12 @@ mod tests {
 
     #[test]
     fn rejects_invalid_values() {
-        let mut text = AB3DMOT_TOML.replace("max_age = 5", "max_age = 0");
+        let mut text = AB3DMOT_TOML.replace("max_age = 10", "max_age = 0");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         text = AB3DMOT_TOML.replace("[classes.car]", "[classes.spaceship]");
         assert!(TrackerConfig::from_toml_str(&text, "t").is_err());
         // A typo in a file without a base is reported with its line.
-        text = AB3DMOT_TOML.replace("max_age = 5", "max_agee = 5");
+        text = AB3DMOT_TOML.replace("max_age = 10", "max_agee = 10");
         let err = TrackerConfig::from_toml_str(&text, "t").unwrap_err();
         assert!(err.to_string().contains("line"), "{err}");
         for (from, to) in [
