@@ -1,7 +1,7 @@
 //! `ppt sim` writes deterministic bags with the KITTI import's topics, readable by `rosbags`,
 //! and the sample bag shipped in `bags/` is exactly what the documented command produces.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

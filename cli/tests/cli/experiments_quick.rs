@@ -1,7 +1,7 @@
 //! `ppt experiment` end to end on tiny simulated studies: the report, plots and JSON are
 //! written, every table has one value per seed, and the numbers are finite and plausible.
 
-mod common;
+use crate::common;
 
 use serde_json::Value;
 

@@ -2,7 +2,7 @@
 //! (through `testkit/python/av2_forecasting.py`) and to `ppt_experiments::e2e`; every AP of every
 //! (category, profile, threshold), the ADE/FDE and av2's rounded table must agree.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 

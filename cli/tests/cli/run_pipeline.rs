@@ -1,7 +1,7 @@
 //! `ppt run` over the bundled sample bag: deterministic output, the same tracks as the offline
 //! `ppt track`, forecasts for tracked objects, and a dataset that survives SIGKILL.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

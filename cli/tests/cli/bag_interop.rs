@@ -1,7 +1,7 @@
 //! Bags written by `ppt` are read by the independent Python `rosbags` library, which decodes
 //! every message using only the schemas stored in the bag and re-encodes it to identical bytes.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! `ppt import kitti` on real KITTI data: frame counts, detections per frame and ego motion are
 //! checked against the source files, read independently here.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 

@@ -7,7 +7,7 @@
 //! And `ppt eval tracking` on the fixed result files of `reference_eval/` against what AB3DMOT's
 //! own `evaluate.py` printed on them.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 
