@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use ppt_geometry::{ObjectClass, StampNs};
+use ppt_kitti::devkit::KittiClass;
 use ppt_kitti::{KittiRoot, KittiType};
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
@@ -21,7 +22,7 @@ use ppt_tracking::calibration::{
     fit_isotonic, fit_logistic, label_detections, reliability_of, Calibration, CalibrationSample,
     DetectorCalibration, LabelBox, Reliability,
 };
-use ppt_tracking::eval::box2d_overlap_of_first;
+use ppt_tracking::eval::{box2d_overlap_of_first, EvalRules};
 
 use super::eval_tracking::read_bag_tracks;
 
@@ -148,6 +149,7 @@ impl CalibrateArgs {
             classes: BTreeMap::new(),
             default: None,
             tracking: BTreeMap::new(),
+            tracking_default: Default::default(),
         };
         if let Some(path) = &self.samples_csv {
             let mut csv = String::from("class,unit,score,range_m,tp\n");
@@ -344,7 +346,10 @@ fn kitti_samples(data: &Path, seqs: &[u32], iou: f64) -> Result<(Units, String)>
             g.push(LabelBox {
                 class,
                 bbox: seq.calib.cam_box_to_base(&o.cam),
-                ignore: matches!(o.kind, KittiType::Van | KittiType::PersonSitting),
+                // The devkit's ignored labels (Van, Person_sitting, Person) give no sample.
+                ignore: [KittiClass::Car, KittiClass::Pedestrian]
+                    .iter()
+                    .any(|c| c.ignored_kind(o.kind, EvalRules::Strict)),
             });
         }
         let mut dets: Vec<Vec<ppt_geometry::Detection>> = vec![Vec::new(); frames];

@@ -55,7 +55,7 @@ impl KittiClass {
 
     /// Label types that are ground truth of the class but ignored: the neighbouring class
     /// (Van, Person_sitting); under the strict rules `Person` too.
-    fn ignored_kind(self, kind: KittiType, rules: EvalRules) -> bool {
+    pub fn ignored_kind(self, kind: KittiType, rules: EvalRules) -> bool {
         match self {
             Self::Car => kind == KittiType::Van,
             Self::Pedestrian => {

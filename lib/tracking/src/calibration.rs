@@ -293,8 +293,11 @@ pub struct DetectorCalibration {
     /// For classes without their own entry (`[calibration.default]`); without it, detections of
     /// such classes cannot be used (the tracker drops and counts them).
     pub default: Option<Calibration>,
-    /// Per-class tracking adjustments (`[tracking.CLASS]`); none for classes not listed.
+    /// Per-class tracking adjustments (`[tracking.CLASS]`; `[tracking.default]` for the classes
+    /// not listed, none without it).
     pub tracking: BTreeMap<ObjectClass, TrackingAdjustment>,
+    /// The adjustment of classes without their own (`[tracking.default]`).
+    pub tracking_default: TrackingAdjustment,
 }
 
 impl DetectorCalibration {
@@ -306,6 +309,7 @@ impl DetectorCalibration {
             classes: BTreeMap::new(),
             default: Some(Calibration::Identity),
             tracking: BTreeMap::new(),
+            tracking_default: TrackingAdjustment::default(),
         }
     }
 
@@ -319,9 +323,12 @@ impl DetectorCalibration {
         self.classes.get(&class).or(self.default.as_ref())
     }
 
-    /// The tracking adjustment of `class` (none: all zero).
+    /// The tracking adjustment of `class` (its own, else `[tracking.default]`).
     pub fn tracking_for(&self, class: ObjectClass) -> TrackingAdjustment {
-        self.tracking.get(&class).copied().unwrap_or_default()
+        self.tracking
+            .get(&class)
+            .copied()
+            .unwrap_or(self.tracking_default)
     }
 
     /// A shipped profile by name, or a profile file when `name_or_path` is not one.
@@ -377,6 +384,7 @@ impl DetectorCalibration {
             classes: BTreeMap::new(),
             default: None,
             tracking: BTreeMap::new(),
+            tracking_default: TrackingAdjustment::default(),
         };
         let class_of = |key: &str, class: &str| {
             toml::Value::String(class.to_string())
@@ -393,7 +401,11 @@ impl DetectorCalibration {
                     .try_into()
                     .map_err(|e: toml::de::Error| invalid(key.clone(), e.message().to_string()))?;
                 adj.validate(&key).map_err(|(k, w)| invalid(k, w))?;
-                out.tracking.insert(class_of(&key, &class)?, adj);
+                if class == "default" {
+                    out.tracking_default = adj;
+                } else {
+                    out.tracking.insert(class_of(&key, &class)?, adj);
+                }
             }
         }
         for (class, value) in section {
@@ -876,6 +888,13 @@ mod tests {
             cal.tracking_for(ObjectClass::Bus),
             TrackingAdjustment::default()
         );
+        // `[tracking.default]` covers the classes without their own table.
+        let with_default =
+            format!("{with_tracking}[tracking.default]\nconfirm_min_probability = 0.0\n");
+        let cal = DetectorCalibration::from_profile_str(&with_default, "m", "m.toml").unwrap();
+        let confirm = |c| cal.tracking_for(c).confirm_min_probability;
+        assert_eq!(confirm(ObjectClass::Bus), Some(0.0));
+        assert_eq!(confirm(ObjectClass::Car), Some(0.8));
         let bad = [
             (
                 "[calibration.car]\nmethod = \"isotonic\"\nscores = [0.0, 1.0, 2.0]\n\

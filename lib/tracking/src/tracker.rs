@@ -631,6 +631,7 @@ mod tests {
             .into(),
             default: None,
             tracking: Default::default(),
+            tracking_default: Default::default(),
         };
         let sensor = Some(Point3::new(0.0, 0.0, 5.0));
         let mut with = Tracker::new(cfg.clone(), cal.clone()).unwrap();
