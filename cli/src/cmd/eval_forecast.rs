@@ -34,6 +34,20 @@ pub struct EvalForecastArgs {
     /// End to end: the predictions topic.
     #[arg(long, default_value = "/predictions")]
     predictions_topic: String,
+    /// Sampling rate of the windows, Hz, for `--model cv` (default 10, as `ppt train`). A model
+    /// folder carries its own windows: with one, this flag may only repeat the model's value
+    /// (so one command line can score the baseline and a model on the same protocol); a
+    /// different value is refused.
+    #[arg(long, conflicts_with = "predictions")]
+    hz: Option<f64>,
+    /// Past steps including the current one, for `--model cv` (default 20, as `ppt train`).
+    /// With a model folder: only the model's own value is accepted.
+    #[arg(long, conflicts_with = "predictions")]
+    past_steps: Option<usize>,
+    /// Future steps to score, for `--model cv` (default 30, as `ppt train`). With a model
+    /// folder: only the model's own value is accepted.
+    #[arg(long, conflicts_with = "predictions")]
+    future_steps: Option<usize>,
     /// Only these logs (comma-separated); default: all.
     #[arg(long, value_delimiter = ',')]
     logs: Vec<String>,
@@ -43,6 +57,79 @@ pub struct EvalForecastArgs {
     /// Also write the metrics as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+/// Most past or future steps `--model cv` takes (the limit `load_model` puts on a model's).
+const MAX_STEPS: usize = 10_000;
+
+/// The windows of the constant-velocity baseline: `ppt train`'s defaults, overridden by the flags.
+fn baseline_windows(args: &EvalForecastArgs) -> anyhow::Result<SampleConfig> {
+    let d = SampleConfig::default();
+    let sample = SampleConfig {
+        hz: args.hz.unwrap_or(d.hz),
+        past_steps: args.past_steps.unwrap_or(d.past_steps),
+        future_steps: args.future_steps.unwrap_or(d.future_steps),
+        stride: 1,
+        ..d
+    };
+    anyhow::ensure!(
+        sample.hz.is_finite() && sample.hz > 0.0 && sample.hz <= 1000.0,
+        "--hz {} must be a rate in (0, 1000] Hz",
+        sample.hz
+    );
+    anyhow::ensure!(
+        (sample.min_past_observed..=MAX_STEPS).contains(&sample.past_steps),
+        "--past-steps {} must be in {}..={MAX_STEPS} (the current step and at least one before it)",
+        sample.past_steps,
+        sample.min_past_observed
+    );
+    anyhow::ensure!(
+        (1..=MAX_STEPS).contains(&sample.future_steps),
+        "--future-steps {} must be in 1..={MAX_STEPS}",
+        sample.future_steps
+    );
+    Ok(sample)
+}
+
+/// A model's windows; a windowing flag that differs from them is an error saying so.
+fn model_windows(
+    args: &EvalForecastArgs,
+    model: &str,
+    saved: &SampleConfig,
+) -> anyhow::Result<SampleConfig> {
+    // (flag, the value given where it differs from the model's, the model's value)
+    let checks = [
+        (
+            "--hz",
+            args.hz.filter(|v| *v != saved.hz).map(|v| v.to_string()),
+            saved.hz.to_string(),
+        ),
+        (
+            "--past-steps",
+            args.past_steps
+                .filter(|v| *v != saved.past_steps)
+                .map(|v| v.to_string()),
+            saved.past_steps.to_string(),
+        ),
+        (
+            "--future-steps",
+            args.future_steps
+                .filter(|v| *v != saved.future_steps)
+                .map(|v| v.to_string()),
+            saved.future_steps.to_string(),
+        ),
+    ];
+    if let Some((flag, Some(given), own)) = checks.into_iter().find(|(_, g, _)| g.is_some()) {
+        anyhow::bail!(
+            "{flag} {given} differs from model {model}'s {own}: a model carries its own windows \
+             (its config.json); leave {flag} out, or pass {own}. The windowing flags choose the \
+             protocol of --model cv"
+        );
+    }
+    Ok(SampleConfig {
+        stride: 1,
+        ..*saved
+    })
 }
 
 fn row(name: &str, r: &MetricsRow) -> String {
@@ -67,10 +154,7 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let model = args.model.clone().context("--model is required")?;
-    let mut table = read_datasets(&args.data)?;
-    if !args.logs.is_empty() {
-        table = split_by_logs(&table, &args.logs).1;
-    }
+    // Model and windows first: a bad model or flag is refused before the data is read.
     let loaded = if model == "cv" {
         None
     } else {
@@ -80,12 +164,21 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         Some((model.frozen()?, saved))
     };
     let sample = match &loaded {
-        Some((_, saved)) => SampleConfig {
-            stride: 1,
-            ..saved.sample
-        },
-        None => SampleConfig::default(),
+        Some((_, saved)) => model_windows(&args, &model, &saved.sample)?,
+        None => baseline_windows(&args)?,
     };
+    eprintln!(
+        "windows: {} past + {} future steps at {} Hz ({:.1} s + {:.1} s)",
+        sample.past_steps,
+        sample.future_steps,
+        sample.hz,
+        sample.past_steps as f64 / sample.hz,
+        sample.future_steps as f64 / sample.hz
+    );
+    let mut table = read_datasets(&args.data)?;
+    if !args.logs.is_empty() {
+        table = split_by_logs(&table, &args.logs).1;
+    }
     let scenes = build_scenes(&table, &sample);
     let cv = ConstantVelocity { sample };
     let model_fc = loaded.as_ref().map(|(m, _)| ModelForecaster {
@@ -99,6 +192,9 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         None => &cv,
     };
     let report = evaluate(forecaster, &scenes)?;
+    if report.overall.count == 0 {
+        eprintln!("warning: the data holds no target to score with these windows");
+    }
     println!(
         "{:<12} {:>7} {:>9} {:>9} {:>9} {:>12}",
         "class", "targets", "minADE6", "minFDE6", "MR@2m", "brier-minFDE"

@@ -32,6 +32,32 @@ pub enum ForecastError {
         /// What does not match.
         problem: String,
     },
+    /// A weights file holds NaN or infinity in a tensor.
+    #[error("{path}: tensor `{tensor}` has {count} non-finite values (NaN or infinity)")]
+    NonFinite {
+        /// The weights file.
+        path: PathBuf,
+        /// The first tensor (in name order) with non-finite values.
+        tensor: String,
+        /// How many of its values are NaN or infinite.
+        count: usize,
+    },
+    /// A weights file is not readable safetensors (truncated, bad header).
+    #[error("{path}: not a valid safetensors file: {problem}")]
+    BadWeightsFile {
+        /// The weights file.
+        path: PathBuf,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A saved model config holds values no model can have.
+    #[error("{path}: invalid model config: {problem}")]
+    InvalidConfig {
+        /// The config file.
+        path: PathBuf,
+        /// Which value is out of range.
+        problem: String,
+    },
     /// Writing a Parquet or PNG output failed.
     #[error("{path}: {problem}")]
     Output {

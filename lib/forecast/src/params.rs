@@ -149,11 +149,36 @@ impl ParamStore {
         Ok(())
     }
 
-    /// Reads safetensors weights into this store (names and shapes must match).
+    /// Reads safetensors weights into this store. Names and shapes must match, and every value
+    /// must be finite: a tensor holding NaN or infinity is refused ([`ForecastError::NonFinite`],
+    /// naming the first such tensor in name order), since it would only forecast NaN.
     pub fn load(&self, path: &Path) -> Result<(), ForecastError> {
-        let values = candle_core::safetensors::load(path, &self.device)?;
+        let values = candle_core::safetensors::load(path, &self.device).map_err(|e| {
+            ForecastError::BadWeightsFile {
+                path: path.to_path_buf(),
+                problem: e.to_string(),
+            }
+        })?;
+        let mut names: Vec<&String> = values.keys().collect();
+        names.sort();
+        for name in names {
+            let count = non_finite_count(&values[name])?;
+            if count > 0 {
+                return Err(ForecastError::NonFinite {
+                    path: path.to_path_buf(),
+                    tensor: name.clone(),
+                    count,
+                });
+            }
+        }
         self.restore(&values, path)
     }
+}
+
+/// Number of NaN or infinite values in `t` (as f32, the dtype the store holds).
+fn non_finite_count(t: &Tensor) -> Result<usize, ForecastError> {
+    let values = t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    Ok(values.iter().filter(|v| !v.is_finite()).count())
 }
 
 #[cfg(test)]
