@@ -1,4 +1,5 @@
-//! `ppt eval forecast`: minADE6, minFDE6, MissRate@2m and Brier-minFDE of a model or of the
+//! `ppt eval forecast`: minADE6, minFDE6, MissRate@2m, Brier-minFDE and the modes' spread,
+//! plausibility, top probability and calibration error of a model or of the
 //! constant-velocity baseline on a trajectory dataset, overall and per class; or, with `--gt BAG
 //! --predictions BAG`, the end-to-end scores of forecasts in a bag against a bag's ground truth
 //! (what `ppt run` prints).
@@ -134,8 +135,16 @@ fn model_windows(
 
 fn row(name: &str, r: &MetricsRow) -> String {
     format!(
-        "{name:<12} {:>7} {:>9.3} {:>9.3} {:>9.3} {:>12.3}",
-        r.count, r.min_ade, r.min_fde, r.miss_rate, r.brier_min_fde
+        "{name:<12} {:>7} {:>9.3} {:>9.3} {:>9.3} {:>12.3} {:>9.2} {:>8.3} {:>6.2} {:>6.3}",
+        r.count,
+        r.min_ade,
+        r.min_fde,
+        r.miss_rate,
+        r.brier_min_fde,
+        r.diversity,
+        r.implausible,
+        r.top_probability,
+        r.calibration_error
     )
 }
 
@@ -196,8 +205,22 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
         eprintln!("warning: the data holds no target to score with these windows");
     }
     println!(
-        "{:<12} {:>7} {:>9} {:>9} {:>9} {:>12}",
-        "class", "targets", "minADE6", "minFDE6", "MR@2m", "brier-minFDE"
+        "{:<12} {:>7} {:>9} {:>9} {:>9} {:>12} {:>9} {:>8} {:>6} {:>6}",
+        "class",
+        "targets",
+        "minADE6",
+        "minFDE6",
+        "MR@2m",
+        "brier-minFDE",
+        "spread_m",
+        "implaus",
+        "top_p",
+        "ECE"
+    );
+    eprintln!(
+        "spread_m: mean distance between the modes' final positions; implaus: share of modes \
+         beyond their class's speed or acceleration bound; top_p: mean probability of the most \
+         probable mode; ECE: calibration error of the mode probabilities"
     );
     println!("{}", row("all", &report.overall));
     for (class, r) in &report.per_class {

@@ -38,6 +38,12 @@ pub struct Batch {
     pub future_host: Vec<f32>,
     /// Host copy of the target mask.
     pub target_host: Vec<bool>,
+    /// Host copy of the constant-velocity extrapolations, for picking each target's anchor.
+    pub cv_host: Vec<f32>,
+    /// `[B, A]` class label of every agent (padding: unknown).
+    pub class_host: Vec<u8>,
+    /// Seconds per step.
+    pub dt: f64,
     /// Number of scenes `B`.
     pub num_scenes: usize,
     /// Agents per scene after padding, `A`: the largest scene's agent count.
@@ -91,6 +97,7 @@ impl Batch {
         let mut cv = vec![0f32; b * a * f * 2];
         let mut future = vec![0f32; b * a * f * 2];
         let mut target = vec![0f32; b * a];
+        let mut class_host = vec![0u8; b * a];
         for (si, scene) in scenes.iter().enumerate() {
             for (ai, agent) in scene.agents.iter().enumerate().take(a) {
                 let base = si * a + ai;
@@ -117,6 +124,9 @@ impl Batch {
                 }
                 if let Some(v) = class.get_mut(base * NUM_CLASSES + agent.class.label() as usize) {
                     *v = 1.0;
+                }
+                if let Some(v) = class_host.get_mut(base) {
+                    *v = agent.class.label();
                 }
                 for (k, q) in constant_velocity(agent, cfg).iter().enumerate() {
                     let o = (base * f + k) * 2;
@@ -183,6 +193,9 @@ impl Batch {
             target_mask: t(&target, &[b, a])?,
             future_host: future,
             target_host: target.iter().map(|v| *v > 0.5).collect(),
+            cv_host: cv,
+            class_host,
+            dt: cfg.dt(),
             num_scenes: b,
             num_agents: a,
         })

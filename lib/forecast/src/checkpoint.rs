@@ -179,16 +179,20 @@ fn check_ranges(config: &SavedConfig) -> Result<(), String> {
 }
 
 /// A lower bound on the parameters of a model built from `m`, computed without building it: the
-/// weight matrices of the time embedding, mode queries, trajectory head and every attention
+/// weight matrices of the time embedding, mode queries, trajectory head, anchors and every attention
 /// block (biases, norms and the small input layers left out). Saturates instead of overflowing.
 fn min_parameters(m: &ModelConfig) -> u64 {
     let n = |v: usize| v as u64;
     let d = n(m.d_model);
     let time = n(m.past_steps.max(1)).saturating_mul(d);
     let modes = n(m.modes).saturating_mul(d);
+    // The trajectory head's hidden layer, the anchors and their embedding (the two last grow
+    // with the horizon).
+    let path = n(m.future_steps).saturating_mul(2);
     let traj = d
         .saturating_mul(2 * d)
-        .saturating_add((2 * d).saturating_mul(n(m.future_steps).saturating_mul(2)));
+        .saturating_add(path.saturating_mul(n(crate::batch::NUM_CLASSES * m.modes)))
+        .saturating_add(path.saturating_mul(d));
     // Per block: q, k, v, o (d x d each) and the feed-forward d -> 2d -> d.
     let blocks = n(m.temporal_layers)
         .saturating_add(n(m.social_layers))

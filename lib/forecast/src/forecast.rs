@@ -29,6 +29,9 @@ pub struct AgentForecast {
 pub trait Forecaster {
     /// One forecast per agent of each scene, in agent order.
     fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError>;
+
+    /// The windows and rate of its forecasts (one position per `1 / hz` seconds).
+    fn sample(&self) -> SampleConfig;
 }
 
 /// The constant-velocity baseline: one mode with probability 1.
@@ -38,6 +41,10 @@ pub struct ConstantVelocity {
 }
 
 impl Forecaster for ConstantVelocity {
+    fn sample(&self) -> SampleConfig {
+        self.sample
+    }
+
     fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
         Ok(scenes
             .iter()
@@ -155,6 +162,10 @@ pub fn forecast_pool(threads: usize) -> Result<Option<rayon::ThreadPool>, Foreca
 type BatchResult = Result<Vec<Vec<AgentForecast>>, ForecastError>;
 
 impl Forecaster for ModelForecaster<'_> {
+    fn sample(&self) -> SampleConfig {
+        self.sample
+    }
+
     /// Scenes are batched in order of size (a batch is padded to its largest scene), and the
     /// forecasts returned in the order of `scenes`.
     fn forecast(&self, scenes: &[Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {

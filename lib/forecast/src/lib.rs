@@ -4,6 +4,7 @@
 
 #![deny(missing_docs)]
 
+pub mod anchors;
 pub mod batch;
 pub mod bench;
 mod checkpoint;
@@ -17,6 +18,7 @@ pub mod metrics;
 pub mod model;
 pub mod nn;
 pub mod params;
+pub mod plausible;
 mod plot;
 mod predictions;
 pub mod scene;
@@ -37,7 +39,7 @@ pub use forecast::{
 };
 pub use live::live_scenes;
 pub use metrics::{evaluate, MetricsReport, MetricsRow};
-pub use model::{ForecastModel, ModelConfig, DEFAULT_D_MODEL};
+pub use model::{ForecastModel, ModelConfig, ModelSize, DEFAULT_D_MODEL};
 pub use plot::plot_curves;
 pub use predictions::write_predictions;
 pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent};

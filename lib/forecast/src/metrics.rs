@@ -1,6 +1,10 @@
 //! Forecasting metrics with the Argoverse 2 definitions: the best of K modes is the one with
 //! the smallest final displacement; minADE is that mode's average displacement, minFDE its final
-//! one, a miss is minFDE > 2 m, and Brier-minFDE adds (1 - p)^2 of that mode.
+//! one, a miss is minFDE > 2 m, and Brier-minFDE adds (1 - p)^2 of that mode. Beside them, what
+//! says whether the modes mean something: their spread (mean pairwise distance of the final
+//! positions), the share of paths beyond their class's speed and acceleration bounds
+//! ([`crate::plausible`]), the mean probability of the most probable mode, and the expected
+//! calibration error of the mode probabilities.
 
 use std::collections::BTreeMap;
 
@@ -8,6 +12,7 @@ use ppt_geometry::ObjectClass;
 use serde::Serialize;
 
 use crate::forecast::Forecaster;
+use crate::plausible::{is_plausible, limits};
 use crate::scene::Scene;
 use crate::ForecastError;
 
@@ -49,6 +54,20 @@ pub struct SampleScore {
     pub missed: bool,
     /// minFDE + (1 - p_best)^2.
     pub brier_min_fde: f64,
+    /// Index of the best mode among the scored ones.
+    pub best: usize,
+}
+
+/// Indices of the [`SCORED_MODES`] most probable modes, most probable first.
+pub fn scored_modes(probabilities: &[f64]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..probabilities.len()).collect();
+    order.sort_by(|&a, &b| {
+        let pa = probabilities.get(a).copied().unwrap_or(0.0);
+        let pb = probabilities.get(b).copied().unwrap_or(0.0);
+        pb.total_cmp(&pa).then(a.cmp(&b))
+    });
+    order.truncate(SCORED_MODES);
+    order
 }
 
 /// Scores K modes with probabilities against the truth; keeps the [`SCORED_MODES`] most probable.
@@ -57,13 +76,7 @@ pub fn score(
     probabilities: &[f64],
     gt: &[[f64; 2]],
 ) -> Option<SampleScore> {
-    let mut order: Vec<usize> = (0..modes.len()).collect();
-    order.sort_by(|&a, &b| {
-        let pa = probabilities.get(a).copied().unwrap_or(0.0);
-        let pb = probabilities.get(b).copied().unwrap_or(0.0);
-        pb.total_cmp(&pa).then(a.cmp(&b))
-    });
-    order.truncate(SCORED_MODES);
+    let order = scored_modes(probabilities);
     let best = order
         .iter()
         .filter_map(|&m| modes.get(m).map(|t| (m, fde(t, gt))))
@@ -76,7 +89,28 @@ pub fn score(
         min_fde: best.1,
         missed: best.1 > MISS_THRESHOLD_M,
         brier_min_fde: best.1 + (1.0 - p).powi(2),
+        best: best.0,
     })
+}
+
+/// Bins of the calibration error.
+const CALIBRATION_BINS: usize = 10;
+
+/// Mean distance between the final positions of every pair of modes (0 for one mode).
+pub fn diversity(modes: &[Vec<[f64; 2]>]) -> f64 {
+    let ends: Vec<[f64; 2]> = modes.iter().filter_map(|m| m.last().copied()).collect();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (i, a) in ends.iter().enumerate() {
+        for b in ends.iter().skip(i + 1) {
+            sum += (a[0] - b[0]).hypot(a[1] - b[1]);
+            n += 1;
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        sum / n as f64
+    }
 }
 
 /// Mean scores over a set of targets.
@@ -92,6 +126,16 @@ pub struct MetricsRow {
     pub miss_rate: f64,
     /// Mean Brier-minFDE, minFDE + (1 - p_best)^2.
     pub brier_min_fde: f64,
+    /// Mean pairwise distance between the modes' final positions, metres.
+    pub diversity: f64,
+    /// Share of the scored modes beyond their class's speed or acceleration bound.
+    pub implausible: f64,
+    /// Mean probability of the most probable mode.
+    pub top_probability: f64,
+    /// Expected calibration error of the mode probabilities: every scored mode's probability
+    /// against whether it is the best (min-FDE) mode, in ten equal-width bins, the bins' gaps
+    /// weighted by their share of modes.
+    pub calibration_error: f64,
 }
 
 #[derive(Default)]
@@ -101,25 +145,73 @@ struct Acc {
     fde: f64,
     miss: usize,
     brier: f64,
+    diversity: f64,
+    modes: usize,
+    implausible: usize,
+    top: f64,
+    /// Per bin: modes, summed probability, modes that were the best.
+    bins: [(usize, f64, usize); CALIBRATION_BINS],
 }
 
 impl Acc {
-    fn add(&mut self, s: &SampleScore) {
+    fn add(&mut self, s: &SampleScore, f: &crate::AgentForecast, dt: f64) {
         self.n += 1;
         self.ade += s.min_ade;
         self.fde += s.min_fde;
         self.miss += usize::from(s.missed);
         self.brier += s.brier_min_fde;
+        let scored = scored_modes(&f.probabilities);
+        let modes: Vec<Vec<[f64; 2]>> = scored
+            .iter()
+            .filter_map(|&m| f.modes.get(m).cloned())
+            .collect();
+        self.diversity += diversity(&modes);
+        let lim = limits(f.class);
+        self.modes += modes.len();
+        self.implausible += modes.iter().filter(|m| !is_plausible(m, dt, lim)).count();
+        self.top += scored
+            .first()
+            .and_then(|&m| f.probabilities.get(m))
+            .copied()
+            .unwrap_or(0.0);
+        for &m in &scored {
+            let p = f
+                .probabilities
+                .get(m)
+                .copied()
+                .unwrap_or(0.0)
+                .clamp(0.0, 1.0);
+            let bin = ((p * CALIBRATION_BINS as f64) as usize).min(CALIBRATION_BINS - 1);
+            if let Some(b) = self.bins.get_mut(bin) {
+                b.0 += 1;
+                b.1 += p;
+                b.2 += usize::from(m == s.best);
+            }
+        }
     }
 
     fn row(&self) -> MetricsRow {
         let n = self.n.max(1) as f64;
+        let total: usize = self.bins.iter().map(|b| b.0).sum();
+        let ece = self
+            .bins
+            .iter()
+            .filter(|b| b.0 > 0)
+            .map(|(k, p, hit)| {
+                let k = *k as f64;
+                (k / total.max(1) as f64) * (p / k - *hit as f64 / k).abs()
+            })
+            .sum();
         MetricsRow {
             count: self.n,
             min_ade: self.ade / n,
             min_fde: self.fde / n,
             miss_rate: self.miss as f64 / n,
             brier_min_fde: self.brier / n,
+            diversity: self.diversity / n,
+            implausible: self.implausible as f64 / self.modes.max(1) as f64,
+            top_probability: self.top / n,
+            calibration_error: ece,
         }
     }
 }
@@ -139,14 +231,15 @@ pub fn evaluate(
     scenes: &[Scene],
 ) -> Result<MetricsReport, ForecastError> {
     let forecasts = forecaster.forecast(scenes)?;
+    let dt = forecaster.sample().dt();
     let mut all = Acc::default();
     let mut by_class: BTreeMap<ObjectClass, Acc> = BTreeMap::new();
     for (scene, fc) in scenes.iter().zip(&forecasts) {
         for (agent, f) in scene.agents.iter().zip(fc) {
             let Some(gt) = &agent.future else { continue };
             if let Some(s) = score(&f.modes, &f.probabilities, gt) {
-                all.add(&s);
-                by_class.entry(agent.class).or_default().add(&s);
+                all.add(&s, f, dt);
+                by_class.entry(agent.class).or_default().add(&s, f, dt);
             }
         }
     }
@@ -192,5 +285,50 @@ mod tests {
         probs.push(0.1);
         let s = score(&modes, &probs, &gt).unwrap();
         assert!((s.min_fde - 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn diversity_and_calibration_by_hand() {
+        let modes = vec![vec![[0.0, 0.0]], vec![[3.0, 4.0]], vec![[0.0, 8.0]]];
+        // Pairs: 5, 8, 5 -> mean 6.
+        assert!((diversity(&modes) - 6.0).abs() < 1e-12);
+        assert_eq!(diversity(&modes[..1]), 0.0);
+        // Two targets, two modes each. Probabilities 0.75/0.25; the 0.75 mode is the best in
+        // the first target only. Bin 7 (0.7-0.8): mean p 0.75, hit rate 0.5; bin 2: 0.25, 0.5.
+        let mut acc = Acc::default();
+        let gt_a = [[1.0, 0.0]];
+        let gt_b = [[-1.0, 0.0]];
+        let f = crate::AgentForecast {
+            track_id: 1,
+            class: ObjectClass::Pedestrian,
+            origin: crate::Pose2 {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            modes: vec![vec![[1.0, 0.0]], vec![[-1.0, 0.0]]],
+            probabilities: vec![0.75, 0.25],
+        };
+        for gt in [&gt_a, &gt_b] {
+            let s = score(&f.modes, &f.probabilities, gt).unwrap();
+            acc.add(&s, &f, 0.4);
+        }
+        let row = acc.row();
+        assert!((row.calibration_error - 0.25).abs() < 1e-12, "{row:?}");
+        assert!((row.top_probability - 0.75).abs() < 1e-12);
+        assert!((row.diversity - 2.0).abs() < 1e-12);
+        // 1 m in 0.4 s is 2.5 m/s: plausible for a pedestrian.
+        assert_eq!(row.implausible, 0.0);
+        let fast = crate::AgentForecast {
+            modes: vec![vec![[10.0, 0.0]], vec![[-1.0, 0.0]]],
+            ..f
+        };
+        let mut acc = Acc::default();
+        acc.add(
+            &score(&fast.modes, &fast.probabilities, &gt_a).unwrap(),
+            &fast,
+            0.4,
+        );
+        assert!((acc.row().implausible - 0.5).abs() < 1e-12);
     }
 }

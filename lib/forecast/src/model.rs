@@ -1,8 +1,10 @@
 //! The forecaster: a small transformer of the AutoBot/Wayformer family.
 //!
 //! per-step MLP -> attention over time per agent -> attention across agents with pair-pose terms
-//! -> K learned mode queries cross-attending to the agent's context -> K trajectories + K logits.
-//! Trajectories are residuals on a constant-velocity extrapolation, in the agent's own frame.
+//! -> K mode queries (learned, plus an embedding of the class's anchor paths) cross-attending to
+//! the agent's context -> K trajectories + K logits. Mode k's trajectory is the constant-velocity
+//! extrapolation plus the class's anchor k ([`crate::anchors`]) plus a learned correction, in the
+//! agent's own frame.
 
 use std::path::Path;
 
@@ -14,6 +16,7 @@ use crate::nn::{
     log_softmax, softmax, Attention, LayerNorm, Linear, Mlp, PairAttention, PairTerms,
 };
 use crate::params::ParamStore;
+use crate::plausible::limits;
 use crate::{ForecastError, SampleConfig};
 
 type Result<T> = std::result::Result<T, ForecastError>;
@@ -37,27 +40,97 @@ pub struct ModelConfig {
     pub future_steps: usize,
 }
 
-/// Embedding width of [`ModelConfig::for_samples`].
+/// Embedding width of [`ModelConfig::for_samples`] (the `small` size).
 pub const DEFAULT_D_MODEL: usize = 32;
 
-impl ModelConfig {
-    /// Default sizes for the window lengths of `sample`. The width, 32, is sized for the live
-    /// forecaster node: trained on the KITTI pseudo-labels at 10 Hz for 8 epochs it reaches
-    /// val minADE6 1.241 m against 1.201 m at width 64, at half the inference cost, which keeps
-    /// `ppt bench pipeline`'s end-to-end p99 at 100 objects under its 25 ms target (15-21 ms
-    /// over seven runs, where width 64 gave 24-29 ms).
-    pub fn for_samples(sample: &SampleConfig) -> Self {
-        Self {
-            d_model: DEFAULT_D_MODEL,
-            heads: 4,
+/// Named model sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelSize {
+    /// The live forecaster: width 32, one temporal and one social layer (about 40 k parameters
+    /// at 2 s / 3 s, 10 Hz), sized for the node's latency budget.
+    Small,
+    /// For offline pretraining (AutoBot-sized, about 1.4 M parameters): width 160, three
+    /// temporal and two social layers.
+    Base,
+    /// Width 256, four temporal and four social layers (about 5 M parameters).
+    Large,
+}
+
+impl std::str::FromStr for ModelSize {
+    type Err = ForecastError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "small" => Ok(ModelSize::Small),
+            "base" => Ok(ModelSize::Base),
+            "large" => Ok(ModelSize::Large),
+            other => Err(ForecastError::Data(format!(
+                "unknown model size {other:?} (known: small, base, large)"
+            ))),
+        }
+    }
+}
+
+impl ModelSize {
+    /// The network sizes of this size for the windows of `sample`.
+    pub fn config(self, sample: &SampleConfig) -> ModelConfig {
+        let (d_model, heads, temporal_layers, social_layers) = match self {
+            ModelSize::Small => (DEFAULT_D_MODEL, 4, 1, 1),
+            ModelSize::Base => (160, 8, 3, 2),
+            ModelSize::Large => (256, 8, 4, 4),
+        };
+        ModelConfig {
+            d_model,
+            heads,
             modes: 6,
-            temporal_layers: 1,
-            social_layers: 1,
+            temporal_layers,
+            social_layers,
             past_steps: sample.past_steps,
             future_steps: sample.future_steps,
         }
     }
 }
+
+impl ModelConfig {
+    /// The `small` sizes for the window lengths of `sample`. The width, 32, is sized for the
+    /// live forecaster node: trained on the KITTI pseudo-labels at 10 Hz for 8 epochs it reaches
+    /// val minADE6 1.241 m against 1.201 m at width 64, at half the inference cost, which keeps
+    /// `ppt bench pipeline`'s end-to-end p99 at 100 objects under its 25 ms target (15-21 ms
+    /// over seven runs, where width 64 gave 24-29 ms).
+    pub fn for_samples(sample: &SampleConfig) -> Self {
+        ModelSize::Small.config(sample)
+    }
+}
+
+/// Degree of the Bezier curve of a mode's learned correction (fewer for shorter horizons).
+const CURVE_DEGREE: usize = 5;
+
+fn curve_degree(future_steps: usize) -> usize {
+    CURVE_DEGREE.min(future_steps).max(1)
+}
+
+/// `[n, F]` Bernstein polynomials of degree `n` at `s = k / F`, `k = 1..=F`, without the first
+/// (control point 0 is the agent's position, where the correction is zero).
+fn bernstein_basis(n: usize, future_steps: usize) -> Vec<f32> {
+    let choose = |n: usize, j: usize| -> f64 {
+        (0..j).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
+    };
+    let mut out = Vec::with_capacity(n * future_steps);
+    for j in 1..=n {
+        for k in 1..=future_steps {
+            let s = k as f64 / future_steps as f64;
+            let v = choose(n, j) * s.powi(j as i32) * (1.0 - s).powi((n - j) as i32);
+            out.push(v as f32);
+        }
+    }
+    out
+}
+
+/// Name of the (not trained) anchor tensor among the parameters.
+pub const ANCHORS: &str = "anchors";
+/// Weight of the penalty on modes beyond their class's speed and acceleration bounds.
+const PLAUSIBILITY_WEIGHT: f64 = 10.0;
 
 /// Pre-norm residual block: attention then feed-forward.
 struct Block<A> {
@@ -111,8 +184,12 @@ pub struct ForecastModel {
     pair: Mlp,
     social: Vec<Block<PairAttention>>,
     mode_queries: Tensor,
+    anchors: Tensor,
+    anchor_embedding: Linear,
     decoder: Block<Attention>,
     traj_head: Mlp,
+    /// `[n, F]` Bernstein basis: row j is control point j+1's weight at each future step.
+    basis: Tensor,
     logit_head: Linear,
 }
 
@@ -163,9 +240,18 @@ impl ForecastModel {
             })
             .collect::<Result<Vec<_>>>()?;
         let mode_queries = p.uniform("mode_queries", &[config.modes, d], 1.0)?;
+        let path = config.future_steps * 2;
+        let anchors = p.constant(ANCHORS, &[NUM_CLASSES, config.modes * path], 0.0)?;
+        let anchor_embedding = Linear::new(&mut p, "anchor_embedding", path, d)?;
         let dec_att = Attention::new(&mut p, "decoder.att", d, config.heads)?;
         let decoder = Block::parts(&mut p, "decoder", d, dec_att, true)?;
-        let traj_head = Mlp::new(&mut p, "traj_head", d, 2 * d, config.future_steps * 2)?;
+        let degree = curve_degree(config.future_steps);
+        let traj_head = Mlp::new(&mut p, "traj_head", d, 2 * d, degree * 2)?;
+        let basis = Tensor::from_vec(
+            bernstein_basis(degree, config.future_steps),
+            (degree, config.future_steps),
+            p.device(),
+        )?;
         let logit_head = Linear::new(&mut p, "logit_head", d, 1)?;
         Ok(Self {
             config,
@@ -177,8 +263,11 @@ impl ForecastModel {
             pair,
             social,
             mode_queries,
+            anchors,
+            anchor_embedding,
             decoder,
             traj_head,
+            basis,
             logit_head,
         })
     }
@@ -224,7 +313,20 @@ impl ForecastModel {
             ],
             2,
         )?;
-        let mut q = self.mode_queries.unsqueeze(0)?.broadcast_add(&h_flat)?; // [B*A, K, d]
+        // Each agent's class anchors, [B*A, K, F*2] metres.
+        let anchor = batch
+            .class
+            .reshape((b * a, NUM_CLASSES))?
+            .matmul(&self.anchors.detach())?
+            .reshape((b * a, k, f * 2))?;
+        let anchor_emb = self
+            .anchor_embedding
+            .forward(&(&anchor / f64::from(POS_SCALE))?)?;
+        let mut q = self
+            .mode_queries
+            .unsqueeze(0)?
+            .broadcast_add(&h_flat)?
+            .add(&anchor_emb)?; // [B*A, K, d]
         let n = self.decoder.ln1.forward(&q)?;
         let kv = match &self.decoder.ln_kv {
             Some(ln) => ln.forward(&ctx)?,
@@ -232,51 +334,123 @@ impl ForecastModel {
         };
         q = (&q + self.decoder.att.forward(&n, &kv, &ctx_bias)?)?;
         q = self.decoder.feed_forward(q)?;
-        let residual =
-            (self.traj_head.forward(&q)? * f64::from(POS_SCALE))?.reshape((b, a, k, f, 2))?;
-        let traj = residual.broadcast_add(&batch.cv.unsqueeze(2)?)?;
+        // The correction is a Bezier curve from the agent's position: smooth by construction.
+        let n = self.basis.dim(0)?;
+        let control = (self.traj_head.forward(&q)? * f64::from(POS_SCALE))?
+            .reshape((b * a * k, n, 2))?
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((b * a * k * 2, n))?;
+        let residual = control
+            .matmul(&self.basis)?
+            .reshape((b * a * k, 2, f))?
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((b, a, k, f, 2))?;
+        let traj = (residual + anchor.reshape((b, a, k, f, 2))?)?
+            .broadcast_add(&batch.cv.unsqueeze(2)?)?;
         let logits = self.logit_head.forward(&q)?.reshape((b, a, k))?;
         Ok(ModelOutput { traj, logits })
     }
 
-    /// Winner-takes-all Smooth-L1 regression on the mode closest to the truth (by ADE) plus
-    /// cross-entropy pushing the logits towards that mode, averaged over targets.
-    /// Returns the loss and the number of targets.
+    /// The variables the optimiser updates: every parameter but the anchors, which
+    /// [`ForecastModel::set_anchors`] sets from data.
+    pub fn trainable_vars(&self) -> Vec<candle_core::Var> {
+        self.params
+            .named()
+            .filter(|(name, _)| name.as_str() != ANCHORS)
+            .map(|(_, v)| v.clone())
+            .collect()
+    }
+
+    /// The anchors, `[NUM_CLASSES, K, F, 2]` flattened, metres.
+    pub fn anchors(&self) -> Result<Vec<f32>> {
+        Ok(self.anchors.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// Whether anchors were set (a new model has none: all zero).
+    pub fn has_anchors(&self) -> Result<bool> {
+        Ok(self.anchors()?.iter().any(|v| *v != 0.0))
+    }
+
+    /// Sets the anchors (`[NUM_CLASSES, K, F, 2]` flattened, metres, as
+    /// [`crate::anchors::fit_anchors`] returns them).
+    pub fn set_anchors(&self, values: &[f32]) -> Result<()> {
+        let var = self
+            .params
+            .named()
+            .find(|(name, _)| name.as_str() == ANCHORS)
+            .map(|(_, v)| v.clone())
+            .ok_or_else(|| ForecastError::Data("model has no anchor tensor".into()))?;
+        let shape = var.as_tensor().shape().clone();
+        if values.len() != shape.elem_count() || values.iter().any(|v| !v.is_finite()) {
+            return Err(ForecastError::Data(format!(
+                "anchors: {} values for shape {shape:?}, or not all finite",
+                values.len()
+            )));
+        }
+        var.set(&Tensor::from_slice(
+            values,
+            shape,
+            var.as_tensor().device(),
+        )?)?;
+        Ok(())
+    }
+
+    /// The mode whose prediction is nearest to each target's truth (summed distance over the
+    /// steps), `[B * A]` (`None` for non-targets).
+    pub fn winners(&self, batch: &Batch, traj: &Tensor) -> Result<Vec<Option<usize>>> {
+        let (k, f) = (self.config.modes, self.config.future_steps);
+        let traj_host = traj.flatten_all()?.to_vec1::<f32>()?;
+        Ok(batch
+            .target_host
+            .iter()
+            .enumerate()
+            .map(|(idx, is_target)| {
+                if !is_target {
+                    return None;
+                }
+                let gt = batch
+                    .future_host
+                    .get(idx * f * 2..(idx + 1) * f * 2)
+                    .unwrap_or_default();
+                (0..k)
+                    .map(|m| {
+                        let o = (idx * k + m) * f * 2;
+                        let pred = traj_host.get(o..o + f * 2).unwrap_or_default();
+                        let err: f32 = pred
+                            .chunks(2)
+                            .zip(gt.chunks(2))
+                            .map(|(p, g)| {
+                                let at = |v: &[f32], i: usize| v.get(i).copied().unwrap_or(0.0);
+                                (at(p, 0) - at(g, 0)).hypot(at(p, 1) - at(g, 1))
+                            })
+                            .sum();
+                        (m, err)
+                    })
+                    .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
+                    .map(|(m, _)| m)
+            })
+            .collect())
+    }
+
+    /// The training loss, averaged over targets: winner-takes-all Smooth-L1 regression of the
+    /// mode nearest to the truth ([`ForecastModel::winners`]), cross-entropy pushing the
+    /// probabilities towards that mode, and a penalty on every mode of every target for speed and acceleration
+    /// beyond its class's bounds ([`crate::plausible`]). Returns the loss and the number of
+    /// targets.
     pub fn loss(&self, batch: &Batch, out: &ModelOutput) -> Result<(Tensor, usize)> {
         let (b, a) = (batch.num_scenes, batch.num_agents);
-        let (k, f) = (self.config.modes, self.config.future_steps);
-        let traj_host = out.traj.flatten_all()?.to_vec1::<f32>()?;
+        let k = self.config.modes;
+        let assigned = self.winners(batch, &out.traj)?;
         let mut winner = vec![0f32; b * a * k];
         let mut targets = 0usize;
-        for (idx, is_target) in batch.target_host.iter().enumerate() {
-            if !is_target {
-                continue;
-            }
-            targets += 1;
-            let gt = batch
-                .future_host
-                .get(idx * f * 2..(idx + 1) * f * 2)
-                .unwrap_or_default();
-            let best = (0..k)
-                .map(|m| {
-                    let o = (idx * k + m) * f * 2;
-                    let pred = traj_host.get(o..o + f * 2).unwrap_or_default();
-                    let err: f32 = pred
-                        .chunks(2)
-                        .zip(gt.chunks(2))
-                        .map(|(p, g)| {
-                            let dx = p.first().unwrap_or(&0.0) - g.first().unwrap_or(&0.0);
-                            let dy = p.get(1).unwrap_or(&0.0) - g.get(1).unwrap_or(&0.0);
-                            dx.hypot(dy)
-                        })
-                        .sum();
-                    (m, err)
-                })
-                .min_by(|x, y| x.1.total_cmp(&y.1))
-                .map(|(m, _)| m)
-                .unwrap_or(0);
-            if let Some(w) = winner.get_mut(idx * k + best) {
-                *w = 1.0;
+        for (idx, m) in assigned.iter().enumerate() {
+            if let Some(m) = m {
+                targets += 1;
+                if let Some(w) = winner.get_mut(idx * k + m) {
+                    *w = 1.0;
+                }
             }
         }
         if targets == 0 {
@@ -292,8 +466,52 @@ impl ForecastModel {
         let reg = smooth.sum(4)?.mean(3)?; // [B, A, K]
         let reg = (reg * &w)?.sum_all()?;
         let ce = (log_softmax(&out.logits)? * &w)?.sum_all()?.neg()?;
-        let loss = ((reg + ce)? / targets as f64)?;
+        let implausible = self.plausibility_penalty(batch, &out.traj)?;
+        let loss = (((reg + ce)? + (implausible * PLAUSIBILITY_WEIGHT)?)? / targets as f64)?;
         Ok((loss, targets))
+    }
+
+    /// Sum over targets and modes of the mean squared excess of speed and acceleration over the
+    /// class bounds, as a share of the bound (zero for paths within them).
+    fn plausibility_penalty(&self, batch: &Batch, traj: &Tensor) -> Result<Tensor> {
+        let (b, a) = (batch.num_scenes, batch.num_agents);
+        let (k, f) = (self.config.modes, self.config.future_steps);
+        let dev = traj.device();
+        let dt = batch.dt.max(1e-6);
+        let (mut inv_speed, mut inv_acc) = (vec![0f32; b * a], vec![0f32; b * a]);
+        for (idx, is_target) in batch.target_host.iter().enumerate() {
+            if !is_target {
+                continue;
+            }
+            let c = batch.class_host.get(idx).copied().unwrap_or(0);
+            let lim = limits(
+                ppt_geometry::ObjectClass::from_label(c)
+                    .unwrap_or(ppt_geometry::ObjectClass::Unknown),
+            );
+            if let (Some(s), Some(ac)) = (inv_speed.get_mut(idx), inv_acc.get_mut(idx)) {
+                *s = (1.0 / lim.speed) as f32;
+                *ac = (1.0 / lim.acceleration) as f32;
+            }
+        }
+        let inv_speed = Tensor::from_vec(inv_speed, (b, a, 1, 1), dev)?;
+        let inv_acc = Tensor::from_vec(inv_acc, (b, a, 1, 1), dev)?;
+        let start = Tensor::zeros((b, a, k, 1, 2), candle_core::DType::F32, dev)?;
+        let prev = Tensor::cat(&[&start, &traj.narrow(3, 0, f.saturating_sub(1))?], 3)?;
+        let vel = ((traj - prev)? / dt)?; // [B, A, K, F, 2] m/s
+        let norm = |v: &Tensor| -> Result<Tensor> { Ok((v.sqr()?.sum(4)? + 1e-6)?.sqrt()?) };
+        let excess = |x: Tensor, inv: &Tensor| -> Result<Tensor> {
+            Ok((x.broadcast_mul(inv)? - 1.0)?
+                .relu()?
+                .sqr()?
+                .mean(3)?
+                .sum_all()?)
+        };
+        let speed = excess(norm(&vel)?, &inv_speed)?;
+        if f < 2 {
+            return Ok(speed);
+        }
+        let acc = ((vel.narrow(3, 1, f - 1)? - vel.narrow(3, 0, f - 1)?)? / dt)?;
+        Ok((speed + excess(norm(&acc)?, &inv_acc)?)?)
     }
 
     /// Mode probabilities `[B, A, K]` from the logits.
@@ -341,6 +559,10 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
+        // Anchors fitted as training fits them, so the anchor embedding has an input.
+        let anchors = crate::anchors::fit_anchors(&scenes, &cfg, model.config.modes, 0);
+        assert!(anchors.iter().any(|v| *v != 0.0));
+        model.set_anchors(&anchors).unwrap();
         let refs: Vec<&crate::Scene> = scenes.iter().take(3).collect();
         let batch = Batch::new(&refs, &cfg, &Device::Cpu).unwrap();
         let out = model.forward(&batch).unwrap();
@@ -348,7 +570,7 @@ mod tests {
         let (loss, n) = model.loss(&batch, &out).unwrap();
         assert!(n >= 3);
         let grads = loss.backward().unwrap();
-        for (name, var) in model.params.named() {
+        for (name, var) in model.params.named().filter(|(n, _)| n.as_str() != ANCHORS) {
             let g = grads
                 .get(var.as_tensor())
                 .unwrap_or_else(|| panic!("{name} has no gradient"));
@@ -408,5 +630,23 @@ mod tests {
         for (p, q) in pa.iter().zip(&pb) {
             assert!((p - q).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn bernstein_basis_starts_at_the_agent_and_ends_at_the_last_control_point() {
+        let (n, f) = (5, 12);
+        let b = bernstein_basis(n, f);
+        assert_eq!(b.len(), n * f);
+        for k in 0..f {
+            let s = (k + 1) as f64 / f as f64;
+            let sum: f64 = (0..n).map(|j| f64::from(b[j * f + k])).sum();
+            // Without the first polynomial the rest sums to 1 - (1 - s)^n.
+            assert!((sum - (1.0 - (1.0 - s).powi(n as i32))).abs() < 1e-6);
+        }
+        // At the last step only the last control point counts.
+        assert!((b[(n - 1) * f + f - 1] - 1.0).abs() < 1e-6);
+        assert!((0..n - 1).all(|j| b[j * f + f - 1].abs() < 1e-6));
+        assert_eq!(curve_degree(3), 3);
+        assert_eq!(curve_degree(30), CURVE_DEGREE);
     }
 }

@@ -156,6 +156,38 @@ impl Scene {
         Some([x, y, wrap_angle(b.yaw - a.yaw)])
     }
 
+    /// The scene seen in a mirror (the map's y axis flipped): left turns become right turns.
+    /// Every agent's features stay in its own frame, so its past and future flip their y, its
+    /// heading and lateral velocity their sign; training on both halves the data a model needs
+    /// to learn that the two are alike.
+    pub fn mirrored(&self) -> Scene {
+        let agents = self
+            .agents
+            .iter()
+            .map(|a| SceneAgent {
+                origin: Pose2 {
+                    x: a.origin.x,
+                    y: -a.origin.y,
+                    yaw: wrap_angle(-a.origin.yaw),
+                },
+                past: a
+                    .past
+                    .iter()
+                    .map(|r| [r[0], -r[1], r[2], -r[3], r[4], -r[5]])
+                    .collect(),
+                future: a
+                    .future
+                    .as_ref()
+                    .map(|f| f.iter().map(|p| [p[0], -p[1]]).collect()),
+                ..a.clone()
+            })
+            .collect();
+        Scene {
+            agents,
+            ..self.clone()
+        }
+    }
+
     /// Number of forecasting targets.
     pub fn num_targets(&self) -> usize {
         self.agents.iter().filter(|a| a.future.is_some()).count()
@@ -370,5 +402,38 @@ pub(crate) mod tests {
         assert!((a.past[0][0] + 1.0).abs() < 1e-6, "past {:?}", a.past);
         let fut = a.future.as_ref().unwrap();
         assert!((fut[0][0] - 0.5).abs() < 1e-9 && (fut[1][0] - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_mirrored_scene_mirrors_relative_poses_and_comes_back() {
+        let table = TrajectoryTable {
+            tracks: vec![
+                straight_track(1, 12, 0.0, 0.0, 3.0, 0.5),
+                straight_track(2, 12, 5.0, 2.0, 1.0, -1.0),
+            ],
+        };
+        let cfg = SampleConfig {
+            past_steps: 4,
+            future_steps: 3,
+            ..Default::default()
+        };
+        let scenes = build_scenes(&table, &cfg);
+        let s = scenes.iter().find(|s| s.agents.len() == 2).unwrap();
+        let m = s.mirrored();
+        let (r, rm) = (
+            s.relative_pose(0, 1).unwrap(),
+            m.relative_pose(0, 1).unwrap(),
+        );
+        assert!((r[0] - rm[0]).abs() < 1e-9 && (r[1] + rm[1]).abs() < 1e-9);
+        assert!((r[2] + rm[2]).abs() < 1e-9);
+        let f = s.agents[0].future.as_ref().unwrap();
+        let fm = m.agents[0].future.as_ref().unwrap();
+        assert!(f.iter().zip(fm).all(|(a, b)| a[0] == b[0] && a[1] == -b[1]));
+        let mut back = m.mirrored();
+        for (a, b) in back.agents.iter_mut().zip(&s.agents) {
+            assert!((a.origin.yaw - b.origin.yaw).abs() < 1e-12);
+            a.origin.yaw = b.origin.yaw;
+        }
+        assert_eq!(back, *s);
     }
 }

@@ -7,10 +7,11 @@ use candle_core::backprop::GradStore;
 use candle_core::{Device, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::anchors::fit_anchors;
 use crate::batch::Batch;
 use crate::forecast::ModelForecaster;
 use crate::metrics::evaluate;
@@ -39,6 +40,13 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Stop after this many epochs without a better validation minADE.
     pub patience: usize,
+    /// Train each scene mirrored with probability one half ([`Scene::mirrored`]).
+    #[serde(default = "yes")]
+    pub mirror: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for TrainConfig {
@@ -53,6 +61,7 @@ impl Default for TrainConfig {
             clip_norm: 1.0,
             seed: 0,
             patience: 5,
+            mirror: true,
         }
     }
 }
@@ -165,7 +174,9 @@ pub fn size_bucketed(
 }
 
 /// Trains `model` on `train` scenes, validating on `val` after each epoch; leaves the best
-/// epoch's weights in the model. Deterministic for a given seed and data.
+/// epoch's weights in the model. A model without anchors (a new one) first gets them fitted on
+/// `train` ([`crate::anchors::fit_anchors`]); a pretrained model keeps its own, so finetuning
+/// refines the same modes. Deterministic for a given seed and data.
 pub fn train(
     model: &mut ForecastModel,
     sample: &SampleConfig,
@@ -179,7 +190,11 @@ pub fn train(
             "no training scene has a forecasting target".into(),
         ));
     }
-    let vars = model.params.vars();
+    if !model.has_anchors()? {
+        let anchors = fit_anchors(train, sample, model.config.modes, cfg.seed);
+        model.set_anchors(&anchors)?;
+    }
+    let vars = model.trainable_vars();
     let mut opt = AdamW::new(
         vars.clone(),
         ParamsAdamW {
@@ -211,7 +226,25 @@ pub fn train(
         let start = Instant::now();
         let (mut loss_sum, mut loss_n, mut targets) = (0f64, 0usize, 0usize);
         for chunk in &batches {
-            let scenes: Vec<&Scene> = chunk.iter().filter_map(|&i| train.get(i)).collect();
+            let mirrored: Vec<Scene>;
+            let mut scenes: Vec<&Scene> = chunk.iter().filter_map(|&i| train.get(i)).collect();
+            if cfg.mirror {
+                let flips: Vec<bool> = scenes.iter().map(|_| rng.random_bool(0.5)).collect();
+                mirrored = scenes
+                    .iter()
+                    .zip(&flips)
+                    .filter(|(_, f)| **f)
+                    .map(|(s, _)| s.mirrored())
+                    .collect();
+                let mut m = mirrored.iter();
+                for (s, f) in scenes.iter_mut().zip(&flips) {
+                    if *f {
+                        if let Some(x) = m.next() {
+                            *s = x;
+                        }
+                    }
+                }
+            }
             let lr = learning_rate(cfg, step, total);
             opt.set_learning_rate(lr);
             step += 1;

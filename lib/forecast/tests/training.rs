@@ -136,7 +136,7 @@ fn checkpoint_round_trip_and_mismatch_is_reported() {
         Ok(_) => panic!("mismatched config must not load"),
     };
     assert!(matches!(err, ForecastError::WeightMismatch { .. }), "{err}");
-    assert!(err.to_string().contains("shape"), "{err}");
+    assert!(err.to_string().contains("needs at least"), "{err}");
 }
 
 /// The batches of a frame spread over a thread pool give exactly the forecasts of running them
@@ -172,4 +172,88 @@ fn forecasts_do_not_depend_on_the_thread_pool() {
             .unwrap();
         assert_eq!(run(Some(&pool)), alone, "{threads} pool threads");
     }
+}
+
+/// Cars that drive straight for 1 s, then a third keep straight, a third turn left and a third
+/// right (yaw rate 0.6 rad/s at 10 m/s): three futures with equal odds, each log one car.
+fn fork_table(n: usize, seed: u64) -> ppt_dataset::TrajectoryTable {
+    use ppt_dataset::{State, Track};
+    let tracks = (0..n)
+        .map(|i| {
+            let turn = [0.0, 0.6, -0.6][(i + seed as usize) % 3];
+            let (mut x, mut y, mut yaw) = (0.0f64, 0.0f64, 0.3 * (i % 7) as f64);
+            let states = (0..30)
+                .map(|k| {
+                    if k >= 10 {
+                        yaw += turn * 0.1;
+                    }
+                    x += 10.0 * yaw.cos() * 0.1;
+                    y += 10.0 * yaw.sin() * 0.1;
+                    State {
+                        stamp_ns: k as i64 * 100_000_000,
+                        x,
+                        y,
+                        z: 0.0,
+                        yaw,
+                        l: 4.5,
+                        w: 1.8,
+                        h: 1.6,
+                        vx: 10.0 * yaw.cos(),
+                        vy: 10.0 * yaw.sin(),
+                        score: 1.0,
+                    }
+                })
+                .collect();
+            Track {
+                source: "fork".into(),
+                log: format!("fork{seed}-{i}"),
+                track_id: 1,
+                class: ppt_geometry::ObjectClass::Car,
+                states,
+            }
+        })
+        .collect();
+    ppt_dataset::TrajectoryTable { tracks }
+}
+
+/// The modes of a trained model cover the three futures of a fork instead of collapsing on one:
+/// they are far apart, each is a plausible path, the most probable mode has about a third of the
+/// probability, and the best of them is far closer to the truth than constant velocity.
+#[test]
+fn trained_modes_cover_a_three_way_fork() {
+    let sample = SampleConfig {
+        past_steps: 10,
+        future_steps: 20,
+        ..Default::default()
+    };
+    let tr = build_scenes(&fork_table(90, 0), &sample);
+    let va = build_scenes(&fork_table(30, 1), &sample);
+    let mut m = ForecastModel::new(small(&sample), 4, &Device::Cpu).unwrap();
+    let cfg = TrainConfig {
+        epochs: 12,
+        batch_scenes: 8,
+        lr: 3e-3,
+        patience: 12,
+        ..Default::default()
+    };
+    train(&mut m, &sample, &tr, &va, &cfg, &mut |_| {}).unwrap();
+    let fc = ModelForecaster {
+        model: &m,
+        sample,
+        batch_scenes: 8,
+        pool: None,
+    };
+    let r = evaluate(&fc, &va).unwrap().overall;
+    let cv = evaluate(&ConstantVelocity { sample }, &va).unwrap().overall;
+    // Left and right ends of the fork are about 5 m apart after 2 s; straight is between.
+    assert!(r.count > 50, "{r:?}");
+    assert!(r.min_fde < 0.5 * cv.min_fde, "model {r:?}\ncv {cv:?}");
+    assert!(r.diversity > 2.0, "{r:?}");
+    assert_eq!(r.implausible, 0.0, "{r:?}");
+    assert!(r.top_probability > 0.2 && r.top_probability < 0.75, "{r:?}");
+    eprintln!("model {r:?}\ncv {cv:?}");
+    let gap = r.brier_min_fde - r.min_fde;
+    assert!(gap > 0.1 && gap < 0.7, "{r:?}");
+    assert_eq!(cv.diversity, 0.0);
+    assert_eq!(cv.calibration_error, 0.0);
 }
