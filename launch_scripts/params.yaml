@@ -60,8 +60,9 @@ forecaster:
     input_topic: "/tracks"
     # Forecasts (autoware PredictedObjects).
     output_topic: "/predictions"
-    # Forecaster model folder from `ppt train` (empty: constant velocity).
-    model: ""
+    # Forecaster: `default` (the model shipped in the binary), `cv` (constant velocity) or a
+    # model folder from `ppt train`.
+    model: "default"
     # K: most paths per object, most probable first (0: every mode of the model, 1 for constant
     # velocity).
     modes: 0

@@ -3,7 +3,7 @@ tracker -> forecaster -> recorder), optionally an echo bag of /tracks and /predi
 `ppt play`, with a params file and remaps.
 
     ros2 launch launch_scripts/pipeline.launch.py params:=launch_scripts/params.yaml \
-        bag:=/path/to/bag dataset:=/tmp/ppt_dataset model:=/path/to/model \
+        bag:=/path/to/bag dataset:=/tmp/ppt_dataset model:=default \
         record:=/tmp/tracks_bag detections_topic:=/detections
 
 Each node is an ExecuteProcess of the `ppt` binary (set `ppt:=` when it is not on PATH), so

@@ -43,13 +43,9 @@ impl StageNode for ForecasterNode {
             .publisher::<PredictedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
         node.info(&format!(
-            "forecasting with {}{}",
+            "forecasting with {} (model `{}`)",
             stage.describe(),
-            if p.model.is_empty() {
-                String::new()
-            } else {
-                format!(" from {}", p.model)
-            }
+            p.model
         ));
         Ok(Self {
             stage,

@@ -299,8 +299,9 @@ stage_params! {
         input_topic: String = crate::names::TRACKS_TOPIC.into(),
         /// Forecasts (autoware PredictedObjects).
         output_topic: String = crate::names::PREDICTIONS_TOPIC.into(),
-        /// Forecaster model folder from `ppt train` (empty: constant velocity).
-        model: String = String::new(),
+        /// Forecaster: `default` (the model shipped in the binary), `cv` (constant velocity) or
+        /// a model folder from `ppt train`.
+        model: String = ppt_forecast::SHIPPED.into(),
         /// K: most paths per object, most probable first (0: every mode of the model, 1 for
         /// constant velocity).
         modes: usize = 0,

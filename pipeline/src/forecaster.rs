@@ -9,8 +9,8 @@ use std::path::Path;
 
 use ppt_dataset::Track;
 use ppt_forecast::{
-    forecast_pool, live_scenes, load_model, AgentForecast, ConstantVelocity, ForecastModel,
-    Forecaster, ModelForecaster, SampleConfig, LIVE_SCENES_PER_BATCH,
+    forecast_pool, live_scenes, AgentForecast, ConstantVelocity, ForecastModel, Forecaster,
+    ModelChoice, ModelForecaster, SampleConfig, LIVE_SCENES_PER_BATCH,
 };
 use ppt_msgs::autoware_perception_msgs::{
     PredictedObject, PredictedObjectKinematics, PredictedObjects, PredictedPath, TrackedObject,
@@ -61,11 +61,18 @@ impl ForecasterStage {
 
     /// A stage around the model saved in `dir` (windows as it was trained).
     pub fn from_model_dir(dir: &Path) -> Result<Self> {
+        Self::from_choice(&ModelChoice::Folder(dir.to_path_buf()))
+    }
+
+    /// A stage around the chosen forecaster (a model with the windows it was trained with).
+    pub fn from_choice(choice: &ModelChoice) -> Result<Self> {
         let loading = |source| PipelineError::Forecast {
-            what: format!("loading model {}", dir.display()),
+            what: format!("loading model {choice}"),
             source,
         };
-        let (model, saved) = load_model(dir).map_err(loading)?;
+        let Some((model, saved)) = choice.load().map_err(loading)? else {
+            return Ok(Self::constant_velocity());
+        };
         let frozen = model.frozen().map_err(loading)?;
         let mut stage = Self::new(ForecastBackend::Model(Box::new(frozen)), saved.sample);
         stage.set_parallelism(LIVE_SCENES_PER_BATCH, 0)?;
@@ -75,11 +82,11 @@ impl ForecasterStage {
     /// The stage the `forecaster` parameters describe: the model (or constant velocity), the
     /// output limits, the scene size and the parallelism.
     pub fn from_params(p: &crate::config::ForecasterParams) -> Result<Self> {
-        let mut stage = if p.model.is_empty() {
-            Self::constant_velocity()
-        } else {
-            Self::from_model_dir(Path::new(&p.model))?
-        };
+        let choice: ModelChoice = p.model.parse().map_err(|source| PipelineError::Forecast {
+            what: "forecaster.model".into(),
+            source,
+        })?;
+        let mut stage = Self::from_choice(&choice)?;
         let horizon_s = p.horizon()?;
         let horizon_steps =
             (horizon_s > 0.0).then(|| ((horizon_s * stage.sample.hz).round() as usize).max(1));

@@ -53,9 +53,9 @@ pub struct BenchPipelineArgs {
     /// Scenario of the simulated drives.
     #[arg(long, default_value = "urban")]
     scenario: String,
-    /// Forecaster model folder (default: constant velocity).
-    #[arg(long)]
-    model: Option<PathBuf>,
+    /// Forecaster: `default` (the shipped model), `cv` or a model folder [default: default].
+    #[arg(long, value_name = "default|cv|DIR")]
+    model: Option<String>,
     /// Extra forecaster node parameter `name:=value` (repeatable), e.g. `threads:=1`.
     #[arg(long = "forecaster-param", value_name = "NAME:=VALUE")]
     forecaster_params: Vec<String>,
@@ -201,7 +201,7 @@ impl BenchPipelineArgs {
         let depth = format!("qos_depth:={}", self.qos_depth);
         let mut forecaster = Vec::new();
         if let Some(m) = &self.model {
-            forecaster.push(format!("model:={}", m.display()));
+            forecaster.push(format!("model:={m}"));
         }
         forecaster.extend(self.forecaster_params.iter().cloned());
         let csv = dir.join("probe.csv");
@@ -391,10 +391,7 @@ impl BenchPipelineArgs {
              ({} scenario), forecaster {}, qos depth {}",
             self.seconds,
             self.scenario,
-            self.model
-                .as_ref()
-                .map(|m| m.display().to_string())
-                .unwrap_or_else(|| "constant velocity".into()),
+            self.model.as_deref().unwrap_or(ppt_forecast::SHIPPED),
             self.qos_depth
         );
         let cols = [

@@ -10,8 +10,8 @@ use anyhow::Context;
 use clap::Args;
 use ppt_dataset::read_datasets;
 use ppt_forecast::{
-    build_scenes, evaluate, load_model, split_by_logs, write_predictions, ConstantVelocity,
-    Forecaster, MetricsRow, ModelForecaster, SampleConfig,
+    build_scenes, evaluate, split_by_logs, write_predictions, ConstantVelocity, Forecaster,
+    MetricsRow, ModelChoice, ModelForecaster, SampleConfig,
 };
 
 use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
@@ -19,7 +19,8 @@ use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
 /// Arguments of `ppt eval forecast`.
 #[derive(Args)]
 pub struct EvalForecastArgs {
-    /// A model folder written by `ppt train`, or `cv` for the constant-velocity baseline.
+    /// A model folder written by `ppt train`, `default` for the model shipped in the binary, or
+    /// `cv` for the constant-velocity baseline.
     #[arg(long, required_unless_present = "predictions")]
     model: Option<String>,
     /// Dataset folders with the ground truth to score against.
@@ -164,13 +165,13 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
     }
     let model = args.model.clone().context("--model is required")?;
     // Model and windows first: a bad model or flag is refused before the data is read.
-    let loaded = if model == "cv" {
-        None
-    } else {
-        let dir = PathBuf::from(&model);
-        let (model, saved) =
-            load_model(&dir).with_context(|| format!("loading model {}", dir.display()))?;
-        Some((model.frozen()?, saved))
+    let choice: ModelChoice = model.parse()?;
+    let loaded = match choice
+        .load()
+        .with_context(|| format!("loading model {model}"))?
+    {
+        Some((m, saved)) => Some((m.frozen()?, saved)),
+        None => None,
     };
     let sample = match &loaded {
         Some((_, saved)) => model_windows(&args, &model, &saved.sample)?,

@@ -26,9 +26,10 @@ pub struct LaunchArgs {
     /// The recorder's dataset folder (default: the params file's `output`).
     #[arg(long)]
     dataset: Option<PathBuf>,
-    /// Forecaster model folder (default: the params file's, else constant velocity).
-    #[arg(long)]
-    model: Option<PathBuf>,
+    /// Forecaster: `default` (the shipped model), `cv` or a model folder (default: the params
+    /// file's, else `default`).
+    #[arg(long, value_name = "default|cv|DIR")]
+    model: Option<String>,
     /// Also record /tracks and /predictions into this bag (`ppt node echo`).
     #[arg(long)]
     record: Option<PathBuf>,
@@ -82,7 +83,7 @@ impl LaunchArgs {
             per_node.push(("recorder", format!("output:={}", d.display())));
         }
         if let Some(m) = &self.model {
-            per_node.push(("forecaster", format!("model:={}", m.display())));
+            per_node.push(("forecaster", format!("model:={m}")));
         }
         for p in &self.node_params {
             let (node, param) = p

@@ -36,9 +36,11 @@ pub struct RunArgs {
     /// the bag's name, and `every_frame` is implied: every frame is forecast.
     #[arg(long)]
     params_file: Option<PathBuf>,
-    /// Forecaster model folder (from `ppt train`); default: constant velocity.
-    #[arg(long)]
-    model: Option<PathBuf>,
+    /// Forecaster: `default` (the model shipped in the binary, trained on simulated drives),
+    /// `cv` (constant velocity) or a model folder from `ppt train` [default: the params file's
+    /// `forecaster.model`, else `default`].
+    #[arg(long, value_name = "default|cv|DIR")]
+    model: Option<String>,
     /// Tracker configuration TOML; default: the shipped AB3DMOT one.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -64,7 +66,7 @@ impl RunArgs {
         let start = Instant::now();
         let mut cfg = ppt_nodes::pipeline_config(self.params_file.as_deref())?;
         if let Some(m) = &self.model {
-            cfg.forecaster.model = m.display().to_string();
+            cfg.forecaster.model = m.clone();
         }
         if let Some(c) = &self.config {
             cfg.tracker.config = c.display().to_string();

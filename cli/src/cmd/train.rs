@@ -10,7 +10,7 @@ use ppt_dataset::read_datasets;
 use ppt_forecast::train::Progress;
 use ppt_forecast::{
     build_scenes, load_model, pick_val_logs, plot_curves, save_model, select_tracks, split_by_logs,
-    train, Device, ForecastModel, ModelConfig, SampleConfig, SavedConfig, TrainConfig,
+    train, Device, ForecastModel, ModelSize, SampleConfig, SavedConfig, TrainConfig,
 };
 
 /// Arguments of `ppt train`.
@@ -43,25 +43,32 @@ pub struct TrainArgs {
     /// Scenes per step.
     #[arg(long, default_value_t = 16)]
     batch_scenes: usize,
-    /// Early-stopping patience in epochs.
-    #[arg(long, default_value_t = 5)]
+    /// Early-stopping patience in epochs (validation minADE6 on pseudo-labels is noisy from
+    /// epoch to epoch: at 5, pedestrian training stopped at epoch 7 of a curve still falling at 30).
+    #[arg(long, default_value_t = 10)]
     patience: usize,
-    /// Future steps (3 s at 10 Hz by default; up to 60 = 6 s).
-    #[arg(long, default_value_t = 30)]
-    future_steps: usize,
-    /// Past steps including the current one.
-    #[arg(long, default_value_t = 20)]
-    past_steps: usize,
-    /// Sampling rate of the windows, Hz.
-    #[arg(long, default_value_t = 10.0)]
-    hz: f64,
+    /// Future steps of a new model [default: 30, 3 s at 10 Hz] (a model given with `--init`
+    /// keeps its own windows; a different value is refused).
+    #[arg(long)]
+    future_steps: Option<usize>,
+    /// Past steps including the current one, of a new model [default: 20].
+    #[arg(long)]
+    past_steps: Option<usize>,
+    /// Sampling rate of the windows of a new model, Hz [default: 10].
+    #[arg(long)]
+    hz: Option<f64>,
     /// Steps between consecutive training scenes.
     #[arg(long, default_value_t = 1)]
     stride: usize,
-    /// Embedding width of a new model (the default is sized for the live forecaster's latency
-    /// budget; 64 forecasts about 3% better at twice the cost).
-    #[arg(long, default_value_t = ppt_forecast::DEFAULT_D_MODEL)]
-    d_model: usize,
+    /// Size of a new model: `small` (the live forecaster's, sized for the node's latency
+    /// budget), `base` (about 1.4 M parameters, for offline pretraining) or `large`.
+    #[arg(long, default_value = "small", value_parser = parse_size, conflicts_with = "init")]
+    size: ModelSize,
+}
+
+fn parse_size(s: &str) -> Result<ModelSize, String> {
+    s.parse()
+        .map_err(|e: ppt_forecast::ForecastError| e.to_string())
 }
 
 /// Runs `ppt train`.
@@ -82,6 +89,29 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         Some(dir) => {
             let (m, saved) =
                 load_model(dir).with_context(|| format!("loading {}", dir.display()))?;
+            let own = &saved.sample;
+            for (flag, given, kept) in [
+                ("--hz", args.hz, own.hz),
+                (
+                    "--past-steps",
+                    args.past_steps.map(|v| v as f64),
+                    own.past_steps as f64,
+                ),
+                (
+                    "--future-steps",
+                    args.future_steps.map(|v| v as f64),
+                    own.future_steps as f64,
+                ),
+            ] {
+                if let Some(v) = given {
+                    anyhow::ensure!(
+                        v == kept,
+                        "{flag} {v} differs from {}'s {kept}: a model given with --init keeps \
+                         its own windows; leave {flag} out",
+                        dir.display()
+                    );
+                }
+            }
             // Windows and rate come with the model; the scene stride is a data choice.
             let sample = SampleConfig {
                 stride: args.stride,
@@ -91,16 +121,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         }
         None => {
             let sample = SampleConfig {
-                hz: args.hz,
-                past_steps: args.past_steps,
-                future_steps: args.future_steps,
+                hz: args.hz.unwrap_or(10.0),
+                past_steps: args.past_steps.unwrap_or(20),
+                future_steps: args.future_steps.unwrap_or(30),
                 stride: args.stride,
                 ..Default::default()
             };
-            let cfg = ModelConfig {
-                d_model: args.d_model,
-                ..ModelConfig::for_samples(&sample)
-            };
+            let cfg = args.size.config(&sample);
             (
                 ForecastModel::new(cfg, args.seed, &Device::Cpu)?,
                 sample,

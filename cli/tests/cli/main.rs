@@ -12,5 +12,6 @@ mod experiments_av2;
 mod experiments_quick;
 mod kitti_import;
 mod run_pipeline;
+mod shipped_model;
 mod sim_bag;
 mod tracking_kitti;

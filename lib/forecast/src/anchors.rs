@@ -1,7 +1,11 @@
 //! Mode anchors: for each class, K typical futures, each a residual over the constant-velocity
 //! extrapolation in the agent's own frame, found by k-means over the training targets (MTR's
 //! intention points, as whole paths). Mode k of an agent is its class's anchor k plus a learned
-//! correction. Winner-takes-all training then starts from modes that already cover distinct
+//! correction. Each target's residual is first projected on the curves the correction is made of
+//! (least-squares Bezier, [`Smoother`]), so the anchors are as smooth as the modes: averaged
+//! 10 Hz positions keep their noise, whose second differences are tens of m/s^2; and futures
+//! whose smoothed path is beyond its class's speed or acceleration bounds are left out, so every
+//! anchor, a mean of plausible residuals, is itself within the acceleration bound. Winner-takes-all training then starts from modes that already cover distinct
 //! futures, each winning the targets of its region, instead of from six near-identical paths of
 //! which the first to improve wins every target while the others, never trained, drift into
 //! paths no agent drives (the collapse this replaces). Training on the anchor nearest to the
@@ -12,7 +16,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::batch::{constant_velocity, NUM_CLASSES};
-use crate::plausible::{limits, within_speed};
+use crate::model::{bernstein_basis, curve_degree};
+use crate::plausible::{is_plausible, limits};
 use crate::scene::{SampleConfig, Scene};
 
 /// Most residuals k-means sees per class (drawn reproducibly when there are more).
@@ -35,22 +40,34 @@ pub fn residual(agent: &crate::SceneAgent, sample: &SampleConfig) -> Option<Vec<
     )
 }
 
-/// Anchors `[NUM_CLASSES, modes, F, 2]` (flattened, metres) fitted on the targets of `scenes` and
-/// their mirror images (left and right turns are equally likely a priori). Futures faster than
-/// their class can move ([`crate::plausible::within_speed`]: a track that jumped to another
-/// object) are left out, since k-means would give them a mode of their own. A class with too few
-/// targets gets the anchors of all classes pooled; with no target at all every anchor is zero.
+/// Anchors `[NUM_CLASSES, modes, F, 2]` (flattened, metres) fitted on the smoothed residuals of
+/// the targets of `scenes` and their mirror images (left and right turns are equally likely a
+/// priori). Futures whose smoothed path leaves their class's bounds
+/// ([`crate::plausible::is_plausible`]: a track that jumped to another object) are left out,
+/// since k-means would give them a mode of their own. A class with too few targets gets the
+/// anchors of all classes pooled; with no target at all every anchor is zero.
 pub fn fit_anchors(scenes: &[Scene], sample: &SampleConfig, modes: usize, seed: u64) -> Vec<f32> {
     let dim = sample.future_steps * 2;
+    let smoother = Smoother::new(sample.future_steps);
     let mut by_class: Vec<Vec<Vec<f32>>> = vec![Vec::new(); NUM_CLASSES];
     for agent in scenes.iter().flat_map(|s| &s.agents) {
-        let (Some(r), Some(gt)) = (residual(agent, sample), agent.future.as_ref()) else {
+        let Some(r) = residual(agent, sample) else {
             continue;
         };
-        if !within_speed(gt, sample.dt(), limits(agent.class)) {
+        if r.iter().any(|v| !v.is_finite()) {
             continue;
         }
-        if r.iter().any(|v| !v.is_finite()) {
+        let r = smoother.smooth(&r);
+        let cv = constant_velocity(agent, sample);
+        let path: Vec<[f64; 2]> = cv
+            .iter()
+            .zip(r.chunks(2))
+            .map(|(c, d)| {
+                let at = |i: usize| f64::from(d.get(i).copied().unwrap_or(0.0));
+                [c[0] + at(0), c[1] + at(1)]
+            })
+            .collect();
+        if !is_plausible(&path, sample.dt(), limits(agent.class)) {
             continue;
         }
         let mirrored: Vec<f32> = r
@@ -78,6 +95,88 @@ pub fn fit_anchors(scenes: &[Scene], sample: &SampleConfig, modes: usize, seed: 
         }
     }
     out
+}
+
+/// Least-squares projection of a path `[F, 2]` (flattened) on the Bezier curves of the model's
+/// learned correction ([`crate::model`]): the nearest path of that shape.
+pub struct Smoother {
+    /// `[F, F]` hat matrix `Bᵀ (B Bᵀ)⁻¹ B`.
+    hat: Vec<f64>,
+    steps: usize,
+}
+
+impl Smoother {
+    /// The projection for `future_steps` steps.
+    pub fn new(future_steps: usize) -> Self {
+        let n = curve_degree(future_steps);
+        let f = future_steps;
+        let b: Vec<f64> = bernstein_basis(n, f)
+            .iter()
+            .map(|v| f64::from(*v))
+            .collect();
+        let at = |j: usize, k: usize| b.get(j * f + k).copied().unwrap_or(0.0);
+        // Gram matrix G = B Bᵀ (n x n), inverted by Gauss-Jordan (n <= 5, well conditioned).
+        let mut g: Vec<Vec<f64>> = (0..n)
+            .map(|i| {
+                let mut row: Vec<f64> = (0..n)
+                    .map(|j| (0..f).map(|k| at(i, k) * at(j, k)).sum())
+                    .collect();
+                row.extend((0..n).map(|j| if i == j { 1.0 } else { 0.0 }));
+                row
+            })
+            .collect();
+        for c in 0..n {
+            let pivot = (c..n)
+                .max_by(|&x, &y| g[x][c].abs().total_cmp(&g[y][c].abs()))
+                .unwrap_or(c);
+            g.swap(c, pivot);
+            let p = g[c][c];
+            if p.abs() < 1e-12 {
+                continue;
+            }
+            g[c].iter_mut().for_each(|v| *v /= p);
+            let row = g[c].clone();
+            for (r, other) in g.iter_mut().enumerate() {
+                if r != c {
+                    let factor = other[c];
+                    other
+                        .iter_mut()
+                        .zip(&row)
+                        .for_each(|(v, w)| *v -= factor * w);
+                }
+            }
+        }
+        let inv = |i: usize, j: usize| g.get(i).and_then(|r| r.get(n + j)).copied().unwrap_or(0.0);
+        let mut hat = vec![0.0; f * f];
+        for (idx, h) in hat.iter_mut().enumerate() {
+            let (k, l) = (idx / f, idx % f);
+            *h = (0..n)
+                .flat_map(|i| (0..n).map(move |j| (i, j)))
+                .map(|(i, j)| at(i, k) * inv(i, j) * at(j, l))
+                .sum();
+        }
+        Self { hat, steps: f }
+    }
+
+    /// The projected path, flattened `[F, 2]`.
+    pub fn smooth(&self, path: &[f32]) -> Vec<f32> {
+        let f = self.steps;
+        let mut out = vec![0f32; f * 2];
+        for k in 0..f {
+            for d in 0..2 {
+                let v: f64 = (0..f)
+                    .map(|l| {
+                        self.hat.get(k * f + l).copied().unwrap_or(0.0)
+                            * f64::from(path.get(l * 2 + d).copied().unwrap_or(0.0))
+                    })
+                    .sum();
+                if let Some(o) = out.get_mut(k * 2 + d) {
+                    *o = v as f32;
+                }
+            }
+        }
+        out
+    }
 }
 
 fn dist2(a: &[f32], b: &[f32]) -> f32 {
@@ -207,5 +306,34 @@ mod tests {
         assert_eq!(&c[..2], &[1.0, 1.0]);
         assert!(c[2..].iter().all(|v| *v == 0.0));
         assert_eq!(kmeans(&[], 2, 2, 0), vec![0.0; 4]);
+    }
+
+    #[test]
+    fn smoothing_keeps_curves_and_removes_zigzags() {
+        let f = 30;
+        let sm = Smoother::new(f);
+        // A quadratic from the origin is a Bezier curve of degree 5: kept as it is.
+        let curve: Vec<f32> = (1..=f)
+            .flat_map(|k| {
+                let s = k as f32 / f as f32;
+                [3.0 * s * s, -s]
+            })
+            .collect();
+        let kept = sm.smooth(&curve);
+        assert!(kept.iter().zip(&curve).all(|(a, b)| (a - b).abs() < 1e-4));
+        // Alternating 0.1 m noise around it mostly goes.
+        let noisy: Vec<f32> = curve
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + if (i / 2) % 2 == 0 { 0.1 } else { -0.1 })
+            .collect();
+        let err: f32 = sm
+            .smooth(&noisy)
+            .iter()
+            .zip(&curve)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f32>()
+            / (2 * f) as f32;
+        assert!(err < 0.03, "mean residual noise {err}");
     }
 }

@@ -50,23 +50,52 @@ pub struct Batch {
     pub num_agents: usize,
 }
 
-/// Constant-velocity extrapolation of an agent in its own frame, metres: velocity from the last
-/// two observed positions, or from the state velocity when only `t0` is observed.
+/// Span of the past, seconds, that the constant-velocity extrapolation fits its velocity to.
+pub const CV_WINDOW_S: f64 = 0.5;
+
+/// Constant-velocity extrapolation of an agent in its own frame, metres. The velocity is the
+/// least-squares slope of the observed positions of the last [`CV_WINDOW_S`] seconds (at 10 Hz
+/// six positions, which cuts the noise of a tracker's boxes several-fold against the difference
+/// of the last two; at 2 Hz it is that difference); with one observation in that span, the
+/// difference of the last two observed; with only `t0` observed, the state's velocity.
 pub fn constant_velocity(agent: &crate::SceneAgent, cfg: &SampleConfig) -> Vec<[f64; 2]> {
     let dt = cfg.dt();
-    let obs: Vec<(usize, &[f32; PAST_FEATURES])> = agent
+    let last = agent.past.len().saturating_sub(1);
+    let obs: Vec<(f64, &[f32; PAST_FEATURES])> = agent
         .past
         .iter()
         .enumerate()
         .filter(|(k, _)| agent.past_mask.get(*k).copied().unwrap_or(false))
+        .map(|(k, row)| (-((last - k.min(last)) as f64) * dt, row))
         .collect();
-    let (vx, vy) = match obs.as_slice() {
-        [.., (ka, a), (kb, b)] => {
-            let span = (*kb - *ka) as f64 * dt;
-            (f64::from(b[0] - a[0]) / span, f64::from(b[1] - a[1]) / span)
+    let recent: Vec<&(f64, &[f32; PAST_FEATURES])> = obs
+        .iter()
+        .filter(|(t, _)| -t <= CV_WINDOW_S + 1e-9)
+        .collect();
+    let (vx, vy) = if recent.len() >= 2 {
+        let n = recent.len() as f64;
+        let mt = recent.iter().map(|(t, _)| t).sum::<f64>() / n;
+        let mx = recent.iter().map(|(_, r)| f64::from(r[0])).sum::<f64>() / n;
+        let my = recent.iter().map(|(_, r)| f64::from(r[1])).sum::<f64>() / n;
+        let stt: f64 = recent.iter().map(|(t, _)| (t - mt).powi(2)).sum();
+        let stx: f64 = recent
+            .iter()
+            .map(|(t, r)| (t - mt) * (f64::from(r[0]) - mx))
+            .sum();
+        let sty: f64 = recent
+            .iter()
+            .map(|(t, r)| (t - mt) * (f64::from(r[1]) - my))
+            .sum();
+        (stx / stt, sty / stt)
+    } else {
+        match obs.as_slice() {
+            [.., (ta, a), (tb, b)] => {
+                let span = tb - ta;
+                (f64::from(b[0] - a[0]) / span, f64::from(b[1] - a[1]) / span)
+            }
+            [(_, b)] => (f64::from(b[4]), f64::from(b[5])),
+            [] => (0.0, 0.0),
         }
-        [(_, b)] => (f64::from(b[4]), f64::from(b[5])),
-        [] => (0.0, 0.0),
     };
     (1..=cfg.future_steps)
         .map(|k| [vx * k as f64 * dt, vy * k as f64 * dt])
@@ -199,5 +228,64 @@ impl Batch {
             num_scenes: b,
             num_agents: a,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Pose2;
+
+    fn agent(points: &[(usize, f32, f32)], steps: usize) -> crate::SceneAgent {
+        let mut past = vec![[0f32; PAST_FEATURES]; steps];
+        let mut mask = vec![false; steps];
+        for &(k, x, y) in points {
+            past[k] = [x, y, 1.0, 0.0, 7.0, 0.0];
+            mask[k] = true;
+        }
+        crate::SceneAgent {
+            track_id: 1,
+            class: ppt_geometry::ObjectClass::Car,
+            origin: Pose2 {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            past,
+            past_mask: mask,
+            future: None,
+        }
+    }
+
+    #[test]
+    fn constant_velocity_fits_the_last_half_second() {
+        let cfg = SampleConfig {
+            past_steps: 10,
+            future_steps: 2,
+            ..Default::default()
+        };
+        // 10 m/s along x at 10 Hz, the last position 0.3 m off: the last two alone say 13 m/s;
+        // the fit over the six positions of the last 0.5 s says 10 + 0.3 * 2.5 / 1.75 m/s.
+        let mut pts: Vec<(usize, f32, f32)> = (0..10).map(|k| (k, (k as f32 - 9.0), 0.0)).collect();
+        pts[9].1 += 0.3;
+        let cv = constant_velocity(&agent(&pts, 10), &cfg);
+        let v = 10.0 + 0.3 * 2.5 / 17.5 * 10.0;
+        assert!((cv[0][0] - v * 0.1).abs() < 1e-5, "{cv:?} vs {v}");
+        assert!((cv[1][0] - v * 0.2).abs() < 1e-5);
+        // At 2 Hz the half second holds two positions: their difference.
+        let slow = SampleConfig {
+            hz: 2.0,
+            past_steps: 4,
+            future_steps: 1,
+            ..Default::default()
+        };
+        let cv = constant_velocity(&agent(&[(2, -1.0, 0.5), (3, 0.0, 0.0)], 4), &slow);
+        assert!((cv[0][0] - 1.0).abs() < 1e-9 && (cv[0][1] + 0.5).abs() < 1e-9);
+        // A gap before t0: the last two observations, 0.6 s apart at 10 Hz.
+        let cv = constant_velocity(&agent(&[(3, -3.0, 0.0), (9, 0.0, 0.0)], 10), &cfg);
+        assert!((cv[0][0] - 0.5).abs() < 1e-6, "{cv:?}");
+        // Only t0: the state's velocity.
+        let cv = constant_velocity(&agent(&[(9, 0.0, 0.0)], 10), &cfg);
+        assert!((cv[0][0] - 0.7).abs() < 1e-6);
     }
 }

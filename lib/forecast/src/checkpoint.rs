@@ -88,11 +88,23 @@ pub const MAX_HZ: f64 = 1000.0;
 pub fn load_model(dir: &Path) -> Result<(ForecastModel, SavedConfig), ForecastError> {
     let path = dir.join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path).map_err(|e| ForecastError::io(&path, e))?;
-    let config: SavedConfig =
-        serde_json::from_str(&text).map_err(|source| ForecastError::Json {
-            path: path.clone(),
-            source,
-        })?;
+    let weights = dir.join(WEIGHTS_FILE);
+    let bytes = std::fs::read(&weights).map_err(|e| ForecastError::io(&weights, e))?;
+    load_model_from(&text, &bytes, &path, &weights)
+}
+
+/// [`load_model`] from the contents of the two files; `path` and `weights` name them in errors.
+pub fn load_model_from(
+    text: &str,
+    bytes: &[u8],
+    path: &Path,
+    weights: &Path,
+) -> Result<(ForecastModel, SavedConfig), ForecastError> {
+    let path = path.to_path_buf();
+    let config: SavedConfig = serde_json::from_str(text).map_err(|source| ForecastError::Json {
+        path: path.clone(),
+        source,
+    })?;
     if config.model.past_steps != config.sample.past_steps
         || config.model.future_steps != config.sample.future_steps
     {
@@ -107,8 +119,7 @@ pub fn load_model(dir: &Path) -> Result<(ForecastModel, SavedConfig), ForecastEr
             ),
         });
     }
-    let weights = dir.join(WEIGHTS_FILE);
-    let held = weights_header(&weights)?
+    let held = weights_header(bytes, weights)?
         .iter()
         .map(|t| t.elements)
         .fold(0u64, u64::saturating_add);
@@ -116,7 +127,7 @@ pub fn load_model(dir: &Path) -> Result<(ForecastModel, SavedConfig), ForecastEr
     if needed > held {
         let m = &config.model;
         return Err(ForecastError::WeightMismatch {
-            path: weights,
+            path: weights.to_path_buf(),
             problem: format!(
                 "{CONFIG_FILE} (past_steps {}, future_steps {}, d_model {}, modes {}, \
                  layers {}+{}) needs at least {needed} parameters, the file holds {held}",
@@ -131,7 +142,7 @@ pub fn load_model(dir: &Path) -> Result<(ForecastModel, SavedConfig), ForecastEr
     }
     check_ranges(&config).map_err(|problem| ForecastError::InvalidConfig { path, problem })?;
     let model = ForecastModel::new(config.model, 0, &Device::Cpu)?;
-    model.params.load(&weights)?;
+    model.params.load_buffer(bytes, weights)?;
     Ok((model, config))
 }
 
@@ -211,8 +222,7 @@ struct TensorHeader {
 
 /// Reads only the header of a safetensors file: its tensors and their element counts, each
 /// checked against the bytes it claims, so the counts are bounded by the file's size.
-fn weights_header(path: &Path) -> Result<Vec<TensorHeader>, ForecastError> {
-    use std::io::Read;
+fn weights_header(bytes: &[u8], path: &Path) -> Result<Vec<TensorHeader>, ForecastError> {
     #[derive(Deserialize)]
     struct Entry {
         dtype: String,
@@ -223,14 +233,11 @@ fn weights_header(path: &Path) -> Result<Vec<TensorHeader>, ForecastError> {
         path: path.to_path_buf(),
         problem,
     };
-    let mut file = std::fs::File::open(path).map_err(|e| ForecastError::io(path, e))?;
-    let file_len = file
-        .metadata()
-        .map_err(|e| ForecastError::io(path, e))?
-        .len();
-    let mut len = [0u8; 8];
-    file.read_exact(&mut len)
-        .map_err(|e| bad(format!("cannot read the header length: {e}")))?;
+    let file_len = bytes.len() as u64;
+    let len: [u8; 8] = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .ok_or_else(|| bad("cannot read the header length: file shorter than 8 bytes".into()))?;
     let header_len = u64::from_le_bytes(len);
     let data_len = file_len
         .checked_sub(8)
@@ -240,11 +247,11 @@ fn weights_header(path: &Path) -> Result<Vec<TensorHeader>, ForecastError> {
                 "header of {header_len} bytes is longer than the file ({file_len} bytes)"
             ))
         })?;
-    let mut header = vec![0u8; header_len as usize];
-    file.read_exact(&mut header)
-        .map_err(|e| bad(format!("cannot read the header: {e}")))?;
+    let header = bytes
+        .get(8..8 + header_len as usize)
+        .ok_or_else(|| bad("cannot read the header".into()))?;
     let entries: BTreeMap<String, serde_json::Value> =
-        serde_json::from_slice(&header).map_err(|e| bad(format!("header: {e}")))?;
+        serde_json::from_slice(header).map_err(|e| bad(format!("header: {e}")))?;
     entries
         .into_iter()
         .filter(|(name, _)| name != "__metadata__")

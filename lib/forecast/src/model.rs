@@ -103,16 +103,18 @@ impl ModelConfig {
     }
 }
 
-/// Degree of the Bezier curve of a mode's learned correction (fewer for shorter horizons).
+/// Degree of the Bezier curve of a mode's learned correction (fewer for shorter horizons). A free
+/// correction per step (degree 12 at 12 steps) gave 2% of the pedestrian modes beyond their
+/// bounds and no better accuracy (docs/forecaster.md).
 const CURVE_DEGREE: usize = 5;
 
-fn curve_degree(future_steps: usize) -> usize {
+pub(crate) fn curve_degree(future_steps: usize) -> usize {
     CURVE_DEGREE.min(future_steps).max(1)
 }
 
 /// `[n, F]` Bernstein polynomials of degree `n` at `s = k / F`, `k = 1..=F`, without the first
 /// (control point 0 is the agent's position, where the correction is zero).
-fn bernstein_basis(n: usize, future_steps: usize) -> Vec<f32> {
+pub(crate) fn bernstein_basis(n: usize, future_steps: usize) -> Vec<f32> {
     let choose = |n: usize, j: usize| -> f64 {
         (0..j).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
     };
@@ -129,8 +131,10 @@ fn bernstein_basis(n: usize, future_steps: usize) -> Vec<f32> {
 
 /// Name of the (not trained) anchor tensor among the parameters.
 pub const ANCHORS: &str = "anchors";
-/// Weight of the penalty on modes beyond their class's speed and acceleration bounds.
-const PLAUSIBILITY_WEIGHT: f64 = 10.0;
+/// Weight of the penalty on modes beyond their class's speed and acceleration bounds. At 10 it
+/// dominated the loss on noisy pseudo-labels and cost accuracy (pedestrian minADE6 0.484 against
+/// 0.457 m at 1, docs/forecaster.md) for no fewer implausible modes.
+const PLAUSIBILITY_WEIGHT: f64 = 1.0;
 
 /// Pre-norm residual block: attention then feed-forward.
 struct Block<A> {

@@ -149,11 +149,11 @@ impl ParamStore {
         Ok(())
     }
 
-    /// Reads safetensors weights into this store. Names and shapes must match, and every value
+    /// Reads the bytes of a safetensors file into this store; `path` names it in errors. Names and shapes must match, and every value
     /// must be finite: a tensor holding NaN or infinity is refused ([`ForecastError::NonFinite`],
     /// naming the first such tensor in name order), since it would only forecast NaN.
-    pub fn load(&self, path: &Path) -> Result<(), ForecastError> {
-        let values = candle_core::safetensors::load(path, &self.device).map_err(|e| {
+    pub fn load_buffer(&self, bytes: &[u8], path: &Path) -> Result<(), ForecastError> {
+        let values = candle_core::safetensors::load_buffer(bytes, &self.device).map_err(|e| {
             ForecastError::BadWeightsFile {
                 path: path.to_path_buf(),
                 problem: e.to_string(),

@@ -59,20 +59,6 @@ pub fn is_plausible(path: &[[f64; 2]], dt: f64, lim: Limits) -> bool {
     true
 }
 
-/// Whether no step of a path is faster than `lim.speed` (the speed half of [`is_plausible`],
-/// for measured paths, whose accelerations at 10 Hz are mostly the noise of the positions).
-pub fn within_speed(path: &[[f64; 2]], dt: f64, lim: Limits) -> bool {
-    let mut prev = [0.0, 0.0];
-    path.iter().all(|p| {
-        let ok = within(
-            ((p[0] - prev[0]) / dt).hypot((p[1] - prev[1]) / dt),
-            lim.speed,
-        );
-        prev = *p;
-        ok
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

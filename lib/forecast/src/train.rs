@@ -60,7 +60,7 @@ impl Default for TrainConfig {
             min_lr_fraction: 0.05,
             clip_norm: 1.0,
             seed: 0,
-            patience: 5,
+            patience: 10,
             mirror: true,
         }
     }

@@ -83,8 +83,12 @@ pub struct ForecastParams {
     pub past_steps: usize,
     /// Future steps.
     pub future_steps: usize,
-    /// Embedding width.
-    pub d_model: usize,
+    /// Model size (`small`, `base`, `large`; default `small`).
+    #[serde(default = "small")]
+    pub size: ppt_forecast::ModelSize,
+    /// Embedding width, if not the size's (the `--quick` runs shrink it).
+    #[serde(default)]
+    pub d_model: Option<usize>,
     /// Forecast modes.
     pub modes: usize,
     /// Epochs of pretraining / training from scratch.
@@ -101,6 +105,10 @@ pub struct ForecastParams {
     pub patience: usize,
     /// Distance between scene times, steps.
     pub stride: usize,
+}
+
+fn small() -> ppt_forecast::ModelSize {
+    ppt_forecast::ModelSize::Small
 }
 
 /// Overrides applied with `--quick`.
@@ -237,7 +245,7 @@ impl StudyConfig {
             c.forecast.finetune_epochs = v;
         }
         if let Some(v) = q.d_model {
-            c.forecast.d_model = v;
+            c.forecast.d_model = Some(v);
         }
         c
     }

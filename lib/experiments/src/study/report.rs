@@ -74,14 +74,15 @@ pub fn write_report(
     let mut md = format!(
         "# {}{}\n\nSeeds: {:?} (simulated worlds, label subsets and initialisations are drawn from \
          each; KITTI data is the same for every seed). Forecaster: {} Hz, {} past / {} future \
-         steps, d_model {}, {} modes, {} epochs (finetuning {} epochs at lr x{}). Wall time {:.0} s.\n\n",
+         steps, model {:?} (d_model {}), {} modes, {} epochs (finetuning {} epochs at lr x{}). Wall time {:.0} s.\n\n",
         cfg.name,
         if quick { " (quick)" } else { "" },
         cfg.seeds,
         cfg.forecast.hz,
         cfg.forecast.past_steps,
         cfg.forecast.future_steps,
-        cfg.forecast.d_model,
+        cfg.forecast.size,
+        cfg.forecast.d_model.unwrap_or(cfg.forecast.size.config(&ppt_forecast::SampleConfig::default()).d_model),
         cfg.forecast.modes,
         cfg.forecast.epochs,
         cfg.forecast.finetune_epochs,

@@ -52,10 +52,13 @@ pub fn setup(cfg: &StudyConfig) -> ForecastSetup {
     };
     ForecastSetup {
         sample,
-        model: ModelConfig {
-            d_model: f.d_model,
-            modes: f.modes,
-            ..ModelConfig::for_samples(&sample)
+        model: {
+            let sized = f.size.config(&sample);
+            ModelConfig {
+                d_model: f.d_model.unwrap_or(sized.d_model),
+                modes: f.modes,
+                ..sized
+            }
         },
         train: TrainConfig {
             epochs: f.epochs,
