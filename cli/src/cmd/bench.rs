@@ -9,6 +9,8 @@ pub enum BenchCommand {
     Tracker(super::bench_tracker::BenchTrackerArgs),
     /// Forecaster inference latency (1 and 64 agents) and training samples/s.
     Forecaster(super::bench_forecaster::BenchForecasterArgs),
+    /// Training samples/s of candle against a PyTorch twin of the same model, same batches.
+    Train(super::bench_train::BenchTrainArgs),
     /// Simulator agent-steps per second per scenario.
     Sim(super::bench_sim::BenchSimArgs),
     /// The four nodes as processes over DDS on loopback: latency, CPU and drops per load.
@@ -21,6 +23,7 @@ impl BenchCommand {
         match self {
             BenchCommand::Tracker(a) => a.run(),
             BenchCommand::Forecaster(a) => super::bench_forecaster::run(a),
+            BenchCommand::Train(a) => super::bench_train::run(a),
             BenchCommand::Sim(a) => a.run(),
             BenchCommand::Pipeline(a) => a.run(),
         }
