@@ -3,15 +3,18 @@
 use clap::Args;
 use ppt_forecast::bench::{frame_latency, inference_latency, training_throughput};
 use ppt_forecast::{
-    load_model, Device, ForecastModel, ModelConfig, SampleConfig, LIVE_SCENES_PER_BATCH,
+    load_model, Device, ForecastModel, ModelSize, SampleConfig, LIVE_SCENES_PER_BATCH,
 };
 
 /// Arguments of `ppt bench forecaster`.
 #[derive(Args)]
 pub struct BenchForecasterArgs {
-    /// Benchmark this trained model instead of a freshly initialised default one.
-    #[arg(long)]
+    /// Benchmark this trained model instead of a freshly initialised one of `--size`.
+    #[arg(long, conflicts_with = "size")]
     model: Option<std::path::PathBuf>,
+    /// Size of the freshly initialised model: small, base or large.
+    #[arg(long, default_value = "small")]
+    size: ModelSize,
     /// Scene sizes to time.
     #[arg(long, value_delimiter = ',', default_value = "1,64")]
     agents: Vec<usize>,
@@ -37,7 +40,7 @@ pub fn run(args: BenchForecasterArgs) -> anyhow::Result<()> {
         None => {
             let sample = SampleConfig::default();
             (
-                ForecastModel::new(ModelConfig::for_samples(&sample), 0, &Device::Cpu)?,
+                ForecastModel::new(args.size.config(&sample), 0, &Device::Cpu)?,
                 sample,
             )
         }

@@ -28,7 +28,7 @@ const INSTALL_HINT: &str = "install the CPU wheel with `pip install torch --inde
 #[derive(Args)]
 pub struct BenchTrainArgs {
     /// Model sizes to time (small, base, large).
-    #[arg(long, value_delimiter = ',', default_value = "small,base", value_parser = parse_size)]
+    #[arg(long, value_delimiter = ',', default_value = "small,base")]
     size: Vec<ModelSize>,
     /// Timed training steps per run.
     #[arg(long, default_value_t = 20)]
@@ -69,11 +69,6 @@ pub struct BenchTrainArgs {
     /// Seed of the initial weights and the batch order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-}
-
-fn parse_size(s: &str) -> Result<ModelSize, String> {
-    s.parse()
-        .map_err(|e: ppt_forecast::ForecastError| e.to_string())
 }
 
 fn size_name(s: ModelSize) -> &'static str {

@@ -62,13 +62,8 @@ pub struct TrainArgs {
     stride: usize,
     /// Size of a new model: `small` (the live forecaster's, sized for the node's latency
     /// budget), `base` (about 1.4 M parameters, for offline pretraining) or `large`.
-    #[arg(long, default_value = "small", value_parser = parse_size, conflicts_with = "init")]
+    #[arg(long, default_value = "small", conflicts_with = "init")]
     size: ModelSize,
-}
-
-fn parse_size(s: &str) -> Result<ModelSize, String> {
-    s.parse()
-        .map_err(|e: ppt_forecast::ForecastError| e.to_string())
 }
 
 /// Runs `ppt train`.

@@ -53,7 +53,7 @@ pub enum ModelSize {
     /// For offline pretraining (AutoBot-sized, about 1.4 M parameters): width 160, three
     /// temporal and two social layers.
     Base,
-    /// Width 256, four temporal and four social layers (about 5 M parameters).
+    /// Width 256, four temporal and four social layers (5.5 M parameters at 2 s / 3 s, 10 Hz).
     Large,
 }
 
