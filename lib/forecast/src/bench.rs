@@ -175,15 +175,24 @@ pub fn training_throughput(
     let scenes: Vec<Scene> = build_scenes(&table, sample);
     let refs: Vec<&Scene> = scenes.iter().take(batch_scenes.max(1)).collect();
     let batch = Batch::new(&refs, sample, &Device::Cpu)?;
-    let vars = model.params.vars();
-    let mut opt = candle_nn::AdamW::new(vars.clone(), candle_nn::ParamsAdamW::default())?;
+    // The variables and optimiser settings of `train::train`.
+    let vars = model.trainable_vars();
+    let cfg = crate::TrainConfig::default();
+    let mut opt = candle_nn::AdamW::new(
+        vars.clone(),
+        candle_nn::ParamsAdamW {
+            lr: cfg.lr,
+            weight_decay: cfg.weight_decay,
+            ..Default::default()
+        },
+    )?;
     let t = Instant::now();
     let mut targets = 0usize;
     for _ in 0..steps.max(1) {
         let out = model.forward(&batch)?;
         let (loss, n) = model.loss(&batch, &out)?;
         let mut grads = loss.backward()?;
-        clip_gradients(&mut grads, &vars, 1.0)?;
+        clip_gradients(&mut grads, &vars, cfg.clip_norm)?;
         opt.step(&grads)?;
         targets += n;
     }
