@@ -5,7 +5,6 @@
 //! track present in a frame from its past only, with a learned model or constant velocity.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use ppt_dataset::Track;
 use ppt_forecast::{
@@ -57,11 +56,6 @@ impl ForecasterStage {
     /// A constant-velocity stage with the default windows (2 s past, 3 s future at 10 Hz).
     pub fn constant_velocity() -> Self {
         Self::new(ForecastBackend::ConstantVelocity, SampleConfig::default())
-    }
-
-    /// A stage around the model saved in `dir` (windows as it was trained).
-    pub fn from_model_dir(dir: &Path) -> Result<Self> {
-        Self::from_choice(&ModelChoice::Folder(dir.to_path_buf()))
     }
 
     /// A stage around the chosen forecaster (a model with the windows it was trained with).
@@ -436,7 +430,8 @@ mod tests {
             tracked_objects_msg(stamp, "map", &states)
         };
         let run = |threads: usize| {
-            let mut stage = ForecasterStage::from_model_dir(dir.path()).unwrap();
+            let mut stage =
+                ForecasterStage::from_choice(&ModelChoice::Folder(dir.path().into())).unwrap();
             stage.set_parallelism(1, threads).unwrap();
             (0..6)
                 .flat_map(|k| stage.handle_tracks(&frame(k)))

@@ -71,14 +71,6 @@ pub struct BenchTrainArgs {
     seed: u64,
 }
 
-fn size_name(s: ModelSize) -> &'static str {
-    match s {
-        ModelSize::Small => "small",
-        ModelSize::Base => "base",
-        ModelSize::Large => "large",
-    }
-}
-
 /// What the twin reported for one timed run.
 struct TorchRun {
     samples_per_s: f64,
@@ -319,7 +311,7 @@ fn run_in(args: &BenchTrainArgs, t: usize, work: &Path) -> anyhow::Result<()> {
         let anchors = ppt_forecast::anchors::fit_anchors(&scenes, &sample, model.config.modes, 0);
         model.set_anchors(&anchors)?;
         let initial = model.params.snapshot()?;
-        let dir = work.join(size_name(size));
+        let dir = work.join(size.name());
         write_twin_inputs(&dir, &model, &batches, &cfg)?;
         let twin = torch.as_ref().ok().map(|_| Twin {
             python: &args.python,
@@ -329,7 +321,7 @@ fn run_in(args: &BenchTrainArgs, t: usize, work: &Path) -> anyhow::Result<()> {
         let matched = match &twin {
             Some(tw) => {
                 let (cell, note) = tw.check()?;
-                notes.push(format!("{}: {note}", size_name(size)));
+                notes.push(format!("{}: {note}", size.name()));
                 cell
             }
             None => "-".into(),
@@ -343,7 +335,7 @@ fn run_in(args: &BenchTrainArgs, t: usize, work: &Path) -> anyhow::Result<()> {
                 Some(tw) => match tw.bench(args.steps, args.warmup, t)? {
                     Ok(r) => Some(r),
                     Err(e) => {
-                        notes.push(format!("{}: twin bench failed: {e}", size_name(size)));
+                        notes.push(format!("{}: twin bench failed: {e}", size.name()));
                         None
                     }
                 },
@@ -358,7 +350,7 @@ fn run_in(args: &BenchTrainArgs, t: usize, work: &Path) -> anyhow::Result<()> {
             };
             println!(
                 "{:<6} {:>10} {:>7} {:>12.0} {:>12} {:>12} {:>13}",
-                size_name(size),
+                size.name(),
                 model.params.num_parameters(),
                 t,
                 c.samples_per_s(),
@@ -373,7 +365,7 @@ fn run_in(args: &BenchTrainArgs, t: usize, work: &Path) -> anyhow::Result<()> {
             };
             notes.push(format!(
                 "{}{round}: ms/step forward / loss / backward / clip / optimizer: candle {}{}",
-                size_name(size),
+                size.name(),
                 phase_cell(&c.phases, c.steps),
                 torch_run
                     .as_ref()

@@ -27,17 +27,12 @@ const ITERATIONS: usize = 30;
 /// A class needs this many targets per mode for anchors of its own; others use the pooled ones.
 const MIN_SAMPLES_PER_MODE: usize = 4;
 
-/// The residual of a target's true future over its constant-velocity extrapolation, flattened
-/// `[F * 2]`, metres; `None` for agents without a future.
-pub fn residual(agent: &crate::SceneAgent, sample: &SampleConfig) -> Option<Vec<f32>> {
-    let gt = agent.future.as_ref()?;
-    let cv = constant_velocity(agent, sample);
-    Some(
-        gt.iter()
-            .zip(&cv)
-            .flat_map(|(g, c)| [(g[0] - c[0]) as f32, (g[1] - c[1]) as f32])
-            .collect(),
-    )
+/// The residual of a true future over a constant-velocity extrapolation, flattened `[F * 2]`.
+fn residual(gt: &[[f64; 2]], cv: &[[f64; 2]]) -> Vec<f32> {
+    gt.iter()
+        .zip(cv)
+        .flat_map(|(g, c)| [(g[0] - c[0]) as f32, (g[1] - c[1]) as f32])
+        .collect()
 }
 
 /// Anchors `[NUM_CLASSES, modes, F, 2]` (flattened, metres) fitted on the smoothed residuals of
@@ -51,14 +46,15 @@ pub fn fit_anchors(scenes: &[Scene], sample: &SampleConfig, modes: usize, seed: 
     let smoother = Smoother::new(sample.future_steps);
     let mut by_class: Vec<Vec<Vec<f32>>> = vec![Vec::new(); NUM_CLASSES];
     for agent in scenes.iter().flat_map(|s| &s.agents) {
-        let Some(r) = residual(agent, sample) else {
+        let Some(gt) = &agent.future else {
             continue;
         };
+        let cv = constant_velocity(agent, sample);
+        let r = residual(gt, &cv);
         if r.iter().any(|v| !v.is_finite()) {
             continue;
         }
         let r = smoother.smooth(&r);
-        let cv = constant_velocity(agent, sample);
         let path: Vec<[f64; 2]> = cv
             .iter()
             .zip(r.chunks(2))

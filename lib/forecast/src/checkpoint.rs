@@ -80,8 +80,8 @@ pub const MAX_HZ: f64 = 1000.0;
 /// Rebuilds a model from its folder. Refused, each with an error naming the file:
 /// - a config whose windows differ between `model` and `sample`;
 /// - a config that needs more parameters than the weights file holds (checked from the file's
-///   header, before anything is allocated: a corrupt `past_steps` would otherwise allocate
-///   gigabytes first);
+///   header, before the model is built: nothing beyond the file's own size is allocated, where a
+///   corrupt `past_steps` would otherwise allocate gigabytes first);
 /// - config values out of range: windows of 1 to 10 000 steps, `d_model` up to 4096, 1 to 64
 ///   modes, up to 64 temporal and 64 social layers, rates up to 1000 Hz;
 /// - weights whose names or shapes do not fit the config, or that hold NaN or infinity.
@@ -94,7 +94,7 @@ pub fn load_model(dir: &Path) -> Result<(ForecastModel, SavedConfig), ForecastEr
 }
 
 /// [`load_model`] from the contents of the two files; `path` and `weights` name them in errors.
-pub fn load_model_from(
+pub(crate) fn load_model_from(
     text: &str,
     bytes: &[u8],
     path: &Path,

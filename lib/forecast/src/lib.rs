@@ -29,12 +29,9 @@ pub mod train;
 pub use batch::{constant_velocity, Batch};
 /// The candle device type, re-exported so that callers need no candle dependency.
 pub use candle_core::Device;
-pub use checkpoint::{
-    load_model, load_model_from, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE,
-};
+pub use checkpoint::{load_model, save_model, SavedConfig, CONFIG_FILE, WEIGHTS_FILE};
 pub use choice::{
     shipped_model, ModelChoice, CONSTANT_VELOCITY, SHIPPED, SHIPPED_CONFIG, SHIPPED_METRICS,
-    SHIPPED_WEIGHTS,
 };
 pub use e2e::{
     evaluate_end_to_end, E2eConfig, E2eReport, E2eRow, ForecastObject, ForecastPath, GtAgent,

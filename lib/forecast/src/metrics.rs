@@ -97,8 +97,11 @@ pub fn score(
 const CALIBRATION_BINS: usize = 10;
 
 /// Mean distance between the final positions of every pair of modes (0 for one mode).
-pub fn diversity(modes: &[Vec<[f64; 2]>]) -> f64 {
-    let ends: Vec<[f64; 2]> = modes.iter().filter_map(|m| m.last().copied()).collect();
+pub fn diversity<P: AsRef<[[f64; 2]]>>(modes: &[P]) -> f64 {
+    let ends: Vec<[f64; 2]> = modes
+        .iter()
+        .filter_map(|m| m.as_ref().last().copied())
+        .collect();
     let (mut sum, mut n) = (0.0, 0usize);
     for (i, a) in ends.iter().enumerate() {
         for b in ends.iter().skip(i + 1) {
@@ -161,10 +164,7 @@ impl Acc {
         self.miss += usize::from(s.missed);
         self.brier += s.brier_min_fde;
         let scored = scored_modes(&f.probabilities);
-        let modes: Vec<Vec<[f64; 2]>> = scored
-            .iter()
-            .filter_map(|&m| f.modes.get(m).cloned())
-            .collect();
+        let modes: Vec<&Vec<[f64; 2]>> = scored.iter().filter_map(|&m| f.modes.get(m)).collect();
         self.diversity += diversity(&modes);
         let lim = limits(f.class);
         self.modes += modes.len();

@@ -61,18 +61,30 @@ impl std::str::FromStr for ModelSize {
     type Err = ForecastError;
 
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "small" => Ok(ModelSize::Small),
-            "base" => Ok(ModelSize::Base),
-            "large" => Ok(ModelSize::Large),
-            other => Err(ForecastError::Data(format!(
-                "unknown model size {other:?} (known: small, base, large)"
-            ))),
-        }
+        Self::ALL
+            .into_iter()
+            .find(|size| size.name() == s)
+            .ok_or_else(|| {
+                ForecastError::Data(format!(
+                    "unknown model size {s:?} (known: small, base, large)"
+                ))
+            })
     }
 }
 
 impl ModelSize {
+    /// Every size, smallest first.
+    pub const ALL: [ModelSize; 3] = [ModelSize::Small, ModelSize::Base, ModelSize::Large];
+
+    /// Its name on the command line and in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelSize::Small => "small",
+            ModelSize::Base => "base",
+            ModelSize::Large => "large",
+        }
+    }
+
     /// The network sizes of this size for the windows of `sample`.
     pub fn config(self, sample: &SampleConfig) -> ModelConfig {
         let (d_model, heads, temporal_layers, social_layers) = match self {
@@ -317,15 +329,16 @@ impl ForecastModel {
             ],
             2,
         )?;
-        // Each agent's class anchors, [B*A, K, F*2] metres.
-        let anchor = batch
-            .class
-            .reshape((b * a, NUM_CLASSES))?
-            .matmul(&self.anchors.detach())?
-            .reshape((b * a, k, f * 2))?;
-        let anchor_emb = self
+        // Each agent's class anchors, [B*A, K, F*2] metres, and their embeddings, computed per
+        // class ([NUM_CLASSES, K, d]) and picked by the class one-hot.
+        let class = batch.class.reshape((b * a, NUM_CLASSES))?;
+        let anchors = self.anchors.detach();
+        let anchor = class.matmul(&anchors)?.reshape((b * a, k, f * 2))?;
+        let per_class = self
             .anchor_embedding
-            .forward(&(&anchor / f64::from(POS_SCALE))?)?;
+            .forward(&(anchors.reshape((NUM_CLASSES, k, f * 2))? / f64::from(POS_SCALE))?)?
+            .reshape((NUM_CLASSES, k * d))?;
+        let anchor_emb = class.matmul(&per_class)?.reshape((b * a, k, d))?;
         let mut q = self
             .mode_queries
             .unsqueeze(0)?

@@ -107,6 +107,19 @@ pub struct ForecastParams {
     pub stride: usize,
 }
 
+impl ForecastParams {
+    /// The network sizes of these settings for the windows of `sample`: the size's, with this
+    /// `d_model` (if set) and number of modes.
+    pub fn model_config(&self, sample: &ppt_forecast::SampleConfig) -> ppt_forecast::ModelConfig {
+        let sized = self.size.config(sample);
+        ppt_forecast::ModelConfig {
+            d_model: self.d_model.unwrap_or(sized.d_model),
+            modes: self.modes,
+            ..sized
+        }
+    }
+}
+
 fn small() -> ppt_forecast::ModelSize {
     ppt_forecast::ModelSize::Small
 }

@@ -82,7 +82,9 @@ pub fn write_report(
         cfg.forecast.past_steps,
         cfg.forecast.future_steps,
         cfg.forecast.size,
-        cfg.forecast.d_model.unwrap_or(cfg.forecast.size.config(&ppt_forecast::SampleConfig::default()).d_model),
+        cfg.forecast
+            .model_config(&ppt_forecast::SampleConfig::default())
+            .d_model,
         cfg.forecast.modes,
         cfg.forecast.epochs,
         cfg.forecast.finetune_epochs,

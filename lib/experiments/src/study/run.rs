@@ -6,8 +6,7 @@ use std::collections::BTreeMap;
 use ppt_dataset::TrajectoryTable;
 use ppt_forecast::metrics::MetricsRow;
 use ppt_forecast::{
-    select_tracks, ConstantVelocity, ForecastModel, ModelConfig, ModelForecaster, Scene,
-    TrainConfig,
+    select_tracks, ConstantVelocity, ForecastModel, ModelForecaster, Scene, TrainConfig,
 };
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -52,14 +51,7 @@ pub fn setup(cfg: &StudyConfig) -> ForecastSetup {
     };
     ForecastSetup {
         sample,
-        model: {
-            let sized = f.size.config(&sample);
-            ModelConfig {
-                d_model: f.d_model.unwrap_or(sized.d_model),
-                modes: f.modes,
-                ..sized
-            }
-        },
+        model: f.model_config(&sample),
         train: TrainConfig {
             epochs: f.epochs,
             lr: f.lr,
