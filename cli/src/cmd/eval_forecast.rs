@@ -11,7 +11,7 @@ use clap::Args;
 use ppt_dataset::read_datasets;
 use ppt_forecast::{
     build_scenes, evaluate, split_by_logs, write_predictions, ConstantVelocity, Forecaster,
-    MetricsRow, ModelChoice, ModelForecaster, SampleConfig,
+    MetricsRow, ModelChoice, ModelForecaster, SampleConfig, MAX_HZ, MAX_STEPS,
 };
 
 use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
@@ -61,9 +61,6 @@ pub struct EvalForecastArgs {
     json: Option<PathBuf>,
 }
 
-/// Most past or future steps `--model cv` takes (the limit `load_model` puts on a model's).
-const MAX_STEPS: usize = 10_000;
-
 /// The windows of the constant-velocity baseline: `ppt train`'s defaults, overridden by the flags.
 fn baseline_windows(args: &EvalForecastArgs) -> anyhow::Result<SampleConfig> {
     let d = SampleConfig::default();
@@ -75,8 +72,8 @@ fn baseline_windows(args: &EvalForecastArgs) -> anyhow::Result<SampleConfig> {
         ..d
     };
     anyhow::ensure!(
-        sample.hz.is_finite() && sample.hz > 0.0 && sample.hz <= 1000.0,
-        "--hz {} must be a rate in (0, 1000] Hz",
+        sample.hz.is_finite() && sample.hz > 0.0 && sample.hz <= MAX_HZ,
+        "--hz {} must be a rate in (0, {MAX_HZ}] Hz",
         sample.hz
     );
     anyhow::ensure!(

@@ -122,6 +122,23 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 stride: args.stride,
                 ..Default::default()
             };
+            // The ranges a saved model must keep to load again (`load_model`).
+            anyhow::ensure!(
+                sample.hz.is_finite() && sample.hz > 0.0 && sample.hz <= ppt_forecast::MAX_HZ,
+                "--hz {} must be a rate in (0, {}] Hz",
+                sample.hz,
+                ppt_forecast::MAX_HZ
+            );
+            for (flag, steps) in [
+                ("--past-steps", sample.past_steps),
+                ("--future-steps", sample.future_steps),
+            ] {
+                anyhow::ensure!(
+                    (1..=ppt_forecast::MAX_STEPS).contains(&steps),
+                    "{flag} {steps} must be in 1..={}",
+                    ppt_forecast::MAX_STEPS
+                );
+            }
             let cfg = args.size.config(&sample);
             (
                 ForecastModel::new(cfg, args.seed, &Device::Cpu)?,
