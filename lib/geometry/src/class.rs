@@ -68,6 +68,22 @@ impl ObjectClass {
         }
     }
 
+    /// The class's display colour (sRGB), one palette for every view the project draws: the
+    /// markers on `/tracks/markers` and `/predictions/markers`, `ppt render` and the study
+    /// report's scenes. Distinct hues for the road users, grey for unknown.
+    pub fn colour(self) -> [u8; 3] {
+        match self {
+            ObjectClass::Unknown => [150, 150, 150],
+            ObjectClass::Car => [30, 120, 255],
+            ObjectClass::Truck => [0, 180, 180],
+            ObjectClass::Bus => [140, 70, 230],
+            ObjectClass::Trailer => [120, 120, 40],
+            ObjectClass::Motorcycle => [255, 140, 0],
+            ObjectClass::Bicycle => [230, 40, 160],
+            ObjectClass::Pedestrian => [240, 50, 40],
+        }
+    }
+
     /// Parses a lower- or mixed-case class name.
     pub fn from_name(name: &str) -> Result<Self, UnknownClass> {
         let lower = name.trim().to_ascii_lowercase();
@@ -100,6 +116,15 @@ impl std::str::FromStr for ObjectClass {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_class_has_its_own_colour() {
+        for (i, a) in ObjectClass::ALL.iter().enumerate() {
+            for b in &ObjectClass::ALL[i + 1..] {
+                assert_ne!(a.colour(), b.colour(), "{a:?} and {b:?} share a colour");
+            }
+        }
+    }
 
     #[test]
     fn labels_and_names_round_trip() {
