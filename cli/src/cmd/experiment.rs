@@ -1,6 +1,7 @@
 //! `ppt experiment CONFIG.toml... --out DIR [--quick]`: runs PPT studies (see `experiments/`).
-//! One config writes `DIR/report.md`, `DIR/results.json` and the plots; several write each
-//! study into `DIR/<config stem>/` and an index `DIR/report.md` holding every study's tables, so
+//! One config writes `DIR/report.md`, `DIR/report.html`, `DIR/results.json` and the plots;
+//! several write each study into `DIR/<config stem>/` and an index `DIR/report.md` (and
+//! `DIR/report.html`, self-contained like each study's page) holding every study's tables, so
 //! `ppt experiment experiments/*.toml --out DIR` reruns the whole suite into one report.
 
 use std::path::{Path, PathBuf};
@@ -8,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use ppt_experiments::study::{run_study, write_report, StudyConfig};
+use ppt_experiments::study::{html, run_study, write_report, StudyConfig};
 
 /// Arguments of `ppt experiment`.
 #[derive(Args)]
@@ -31,15 +32,20 @@ impl ExperimentArgs {
             return run_one(only, &self.out, self.quick);
         }
         let start = Instant::now();
-        let mut index = format!(
-            "# PPT studies{}\n\nEvery study of `{}`, each in its own folder with its plots and \
-             `results.json`.\n\n",
-            if self.quick { " (quick)" } else { "" },
+        let title = format!("PPT studies{}", if self.quick { " (quick)" } else { "" });
+        let intro = format!(
+            "Every study of `{}`, each in its own folder with its plots and `results.json`.",
             self.configs
                 .iter()
                 .map(|c| c.display().to_string())
                 .collect::<Vec<_>>()
                 .join("`, `")
+        );
+        let mut index = format!("# {title}\n\n{intro}\n\n");
+        let mut page = format!(
+            "<h1>{}</h1>\n<p class=\"meta\">{}</p>\n",
+            html::escape(&title),
+            html::inline(&intro)
         );
         for config in &self.configs {
             let stem = config
@@ -53,14 +59,27 @@ impl ExperimentArgs {
                 .with_context(|| format!("reading {}", report.display()))?;
             index += &nested_report(&text, stem);
             index += "\n";
+            let study_page = dir.join("report.html");
+            let text = std::fs::read_to_string(&study_page)
+                .with_context(|| format!("reading {}", study_page.display()))?;
+            let content = html::main_content(&text)
+                .with_context(|| format!("{} is not a study page", study_page.display()))?;
+            page += &html::nested(content, &format!("{stem}/report.html"), "the study's page");
         }
-        index += &format!(
-            "Whole suite: {:.0} s wall time.\n",
+        let wall = format!(
+            "Whole suite: {:.0} s wall time.",
             start.elapsed().as_secs_f64()
         );
-        let path = self.out.join("report.md");
-        std::fs::write(&path, index).with_context(|| format!("writing {}", path.display()))?;
-        println!("{}", path.display());
+        index += &format!("{wall}\n");
+        page += &format!("<p class=\"meta\">{}</p>\n", html::escape(&wall));
+        for (name, text) in [
+            ("report.md", index),
+            ("report.html", html::page(&title, &page)),
+        ] {
+            let path = self.out.join(name);
+            std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+            println!("{}", path.display());
+        }
         Ok(())
     }
 }

@@ -1,4 +1,5 @@
 //! Writing a study: `report.md` (tables in the paper's layout, gains in %, noise flags),
+//! `report.html` (the same as one self-contained page, see [`crate::study::html`]),
 //! `results.json` (every per-seed number and the configuration) and one text-free PNG per table
 //! (first column, mean ± std per row, rows in table order).
 
@@ -7,6 +8,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use crate::study::config::StudyConfig;
+use crate::study::html;
 use crate::study::run::StudyResult;
 use crate::study::table::Table;
 use crate::ExperimentError;
@@ -61,22 +63,12 @@ pub fn plot_table(path: &Path, table: &Table) -> Result<(), ExperimentError> {
     Ok(())
 }
 
-/// Writes the report into `dir` and returns the paths written.
-pub fn write_report(
-    dir: &Path,
-    cfg: &StudyConfig,
-    quick: bool,
-    result: &StudyResult,
-    seconds: f64,
-) -> Result<Vec<PathBuf>, ExperimentError> {
-    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-    let mut written = Vec::new();
-    let mut md = format!(
-        "# {}{}\n\nSeeds: {:?} (simulated worlds, label subsets and initialisations are drawn from \
+/// The paragraphs that open a study's report (Markdown inline text): seeds, forecaster, data.
+fn intro(cfg: &StudyConfig, seconds: f64) -> Vec<String> {
+    let mut out = vec![format!(
+        "Seeds: {:?} (simulated worlds, label subsets and initialisations are drawn from \
          each; KITTI data is the same for every seed). Forecaster: {} Hz, {} past / {} future \
-         steps, model {:?} (d_model {}), {} modes, {} epochs (finetuning {} epochs at lr x{}). Wall time {:.0} s.\n\n",
-        cfg.name,
-        if quick { " (quick)" } else { "" },
+         steps, model {:?} (d_model {}), {} modes, {} epochs (finetuning {} epochs at lr x{}). Wall time {:.0} s.",
         cfg.seeds,
         cfg.forecast.hz,
         cfg.forecast.past_steps,
@@ -90,41 +82,73 @@ pub fn write_report(
         cfg.forecast.finetune_epochs,
         cfg.forecast.finetune_lr_scale,
         seconds,
-    );
+    )];
     if let Some(sim) = &cfg.sim {
-        md += &format!(
+        out.push(format!(
             "Simulated data: scenarios {:?}, {} s per world, {} training + {} validation worlds per \
-             scenario and seed, detectors {:?}, trackers {:?}.\n\n",
+             scenario and seed, detectors {:?}, trackers {:?}.",
             sim.scenarios, sim.seconds, sim.train_worlds, sim.val_worlds, sim.detectors, sim.trackers
-        );
+        ));
     }
     if let Some(k) = &cfg.kitti {
-        md += &format!(
+        out.push(format!(
             "KITTI: labelled train sequences minus validation sequences {:?}; pseudo-labels from \
-             PC3T and {:?} on PointRCNN over every non-validation sequence.\n\n",
+             PC3T and {:?} on PointRCNN over every non-validation sequence.",
             k.val_sequences, k.trackers
-        );
+        ));
+    }
+    out
+}
+
+/// Writes the report into `dir` (`report.md`, `report.html`, `results.json`, one PNG per table)
+/// and returns the paths written.
+pub fn write_report(
+    dir: &Path,
+    cfg: &StudyConfig,
+    quick: bool,
+    result: &StudyResult,
+    seconds: f64,
+) -> Result<Vec<PathBuf>, ExperimentError> {
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    let mut written = Vec::new();
+    let title = format!("{}{}", cfg.name, if quick { " (quick)" } else { "" });
+    let paragraphs = intro(cfg, seconds);
+    let mut md = format!("# {title}\n\n");
+    let mut page = format!("<h1>{}</h1>\n", html::escape(&title));
+    for p in &paragraphs {
+        md += &format!("{p}\n\n");
+        page += &format!("<p class=\"meta\">{}</p>\n", html::inline(p));
     }
     for (i, t) in result.tables.iter().enumerate() {
-        let png = dir.join(format!("table{}.png", i + 1));
+        let name = format!("table{}.png", i + 1);
+        let png = dir.join(&name);
         plot_table(&png, t)?;
-        md += &t.markdown();
-        md += &format!(
-            "\n![{}](table{}.png) (bars: `{}` per row, in table order; whiskers ±1 std)\n\n",
-            t.title,
-            i + 1,
+        let caption = format!(
+            "bars: `{}` per row, in table order; whiskers ±1 std",
             t.columns.first().map_or("", String::as_str)
         );
+        md += &t.markdown();
+        md += &format!("\n![{}]({name}) ({caption})\n\n", t.title);
+        let bytes = std::fs::read(&png).map_err(|e| io_err(&png, e))?;
+        page += &format!("<h2>{}</h2>\n", html::inline(&t.title));
+        page += &html::table(t);
+        page += &html::figure(&bytes, &t.title, &caption);
         written.push(png);
     }
     if !result.notes.is_empty() {
         md += "## Data\n\n";
+        page += "<h2>Data</h2>\n<ul class=\"notes\">\n";
         for n in &result.notes {
             md += &format!("- {n}\n");
+            page += &format!("<li>{}</li>\n", html::inline(n));
         }
+        page += "</ul>\n";
     }
     let report = dir.join("report.md");
     std::fs::write(&report, md).map_err(|e| io_err(&report, e))?;
+    written.push(report);
+    let report = dir.join("report.html");
+    std::fs::write(&report, html::page(&title, &page)).map_err(|e| io_err(&report, e))?;
     written.push(report);
     let json = dir.join("results.json");
     let value = serde_json::json!({

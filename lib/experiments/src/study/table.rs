@@ -124,6 +124,43 @@ impl Table {
         self.cells.get(r)?.get(c)
     }
 
+    /// The text of cell (`row`, `col`): mean ± std, and the gain over the baseline row (with
+    /// `~noise` when within noise) where there is one. Markdown and HTML both show this.
+    pub fn cell_text(&self, row: usize, col: usize) -> Option<(String, Option<String>)> {
+        let c = self.cells.get(row)?.get(col)?;
+        let value = format!("{:.3} ± {:.3}", c.mean(), c.std());
+        let base = self
+            .baseline
+            .filter(|&b| b != row)
+            .and_then(|b| self.cells.get(b))
+            .and_then(|b| b.get(col));
+        let gain = match (base, self.better.get(col)) {
+            (Some(b), Some(better)) if b.mean().is_finite() && b.mean() != 0.0 => {
+                let g = gain_percent(c.mean(), b.mean(), *better);
+                let noise = if within_noise(c, b) { " ~noise" } else { "" };
+                Some(format!("({g:+.1}%{noise})"))
+            }
+            _ => None,
+        };
+        Some((value, gain))
+    }
+
+    /// What the numbers are (seeds, the baseline, the noise rule), in Markdown (code spans in
+    /// backticks).
+    pub fn footnote(&self) -> String {
+        format!(
+            "mean ± std over {} seeds{}; `~noise`: |difference| < 2·sqrt(std₁² + std₂²).",
+            self.cells
+                .first()
+                .and_then(|r| r.first())
+                .map_or(0, |c| c.values.len()),
+            match self.baseline.and_then(|b| self.rows.get(b)) {
+                Some(b) => format!("; gains in % relative to `{b}`, positive = better"),
+                None => String::new(),
+            }
+        )
+    }
+
     /// Markdown: mean ± std per cell, then the gain over the baseline with `~` when within noise.
     pub fn markdown(&self) -> String {
         let mut s = format!("### {}\n\n| |", self.title);
@@ -133,34 +170,20 @@ impl Table {
         s += "\n|---|";
         s += &"---|".repeat(self.columns.len());
         s += "\n";
-        let base = self.baseline.and_then(|b| self.cells.get(b));
-        for (ri, (name, cells)) in self.rows.iter().zip(&self.cells).enumerate() {
+        for (ri, name) in self.rows.iter().enumerate() {
             s += &format!("| {name} |");
-            for (ci, c) in cells.iter().enumerate() {
-                s += &format!(" {:.3} ± {:.3}", c.mean(), c.std());
-                if let (Some(b), Some(better)) = (base.and_then(|b| b.get(ci)), self.better.get(ci))
-                {
-                    if Some(ri) != self.baseline && b.mean().is_finite() && b.mean() != 0.0 {
-                        let g = gain_percent(c.mean(), b.mean(), *better);
-                        let noise = if within_noise(c, b) { " ~noise" } else { "" };
-                        s += &format!(" ({g:+.1}%{noise})");
+            for ci in 0..self.columns.len() {
+                if let Some((value, gain)) = self.cell_text(ri, ci) {
+                    s += &format!(" {value}");
+                    if let Some(g) = gain {
+                        s += &format!(" {g}");
                     }
                 }
                 s += " |";
             }
             s += "\n";
         }
-        s += &format!(
-            "\nmean ± std over {} seeds{}; `~noise`: |difference| < 2·sqrt(std₁² + std₂²).\n",
-            self.cells
-                .first()
-                .and_then(|r| r.first())
-                .map_or(0, |c| c.values.len()),
-            match self.baseline.and_then(|b| self.rows.get(b)) {
-                Some(b) => format!("; gains in % relative to `{b}`, positive = better"),
-                None => String::new(),
-            }
-        );
+        s += &format!("\n{}\n", self.footnote());
         s
     }
 }
