@@ -53,6 +53,13 @@ tracker:
     max_pending: 10
     # Transforms kept for lookup by stamp.
     tf_buffer: 200
+    # Also publish the tracks as markers (visualization_msgs/MarkerArray) on markers_topic:
+    # boxes in the class colour, ids and scores, velocity arrows and the ego.
+    markers: true
+    # Markers of the tracks, for RViz and Foxglove.
+    markers_topic: "/tracks/markers"
+    # Seconds a marker stays on screen unless a newer frame replaces it (0: until replaced).
+    marker_lifetime_s: 1.0
 
 forecaster:
   ros__parameters:
@@ -78,6 +85,13 @@ forecaster:
     # Threads forecasting a frame, this node's own included (0: every core); forecasts do not
     # depend on it.
     threads: 0
+    # Also publish the forecasts as markers (visualization_msgs/MarkerArray) on markers_topic: a
+    # line strip per mode, wider and more opaque the more probable.
+    markers: true
+    # Markers of the forecast modes, for RViz and Foxglove.
+    markers_topic: "/predictions/markers"
+    # Seconds a marker stays on screen unless a newer frame replaces it (0: until replaced).
+    marker_lifetime_s: 1.0
 
 recorder:
   ros__parameters:

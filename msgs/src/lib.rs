@@ -5,7 +5,7 @@
 //!
 //! - `msgs/msg/<package>/<Type>.msg` — the single source of truth: upstream ROS 2 definitions
 //!   (copied verbatim from `shared/ros_msgs`; licences in `msgs/licenses/`). `sensor_msgs`
-//!   (CameraInfo, RegionOfInterest), which `shared/ros_msgs` lacks, has the upstream fields with
+//!   (CameraInfo, RegionOfInterest, CompressedImage), which `shared/ros_msgs` lacks, has the upstream fields with
 //!   shortened comments; `tests/rosbags_interop.rs` checks its encoding and RIHS01 hash against
 //!   rosbags' own definitions.
 //! - `msgs/build/` — our own small generator (`build.rs`): `parse.rs` reads `.msg` files,

@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
+use ppt_msgs::visualization_msgs::MarkerArray;
 use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, RosNode, SubId, TypedPublisher};
@@ -19,6 +20,10 @@ pub(super) struct ForecasterNode {
     stage: ForecasterStage,
     tracks: SubId,
     output: TypedPublisher<PredictedObjects>,
+    /// The markers publisher and the markers' lifetime, unless turned off.
+    markers: Option<(TypedPublisher<MarkerArray>, f64)>,
+    /// Forecasts left out of the markers, by reason.
+    marker_drops: ppt_pipeline::Counters,
     forecast_times: CallTimes,
     publish_times: CallTimes,
     /// Forecast superseded frames too (the `every_frame` parameter).
@@ -42,6 +47,14 @@ impl StageNode for ForecasterNode {
         let output = node
             .publisher::<PredictedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
+        let markers = match p.markers_output()? {
+            Some(m) => Some((
+                node.publisher::<MarkerArray>(&m.topic, &q)
+                    .map_err(node_err)?,
+                m.lifetime_s,
+            )),
+            None => None,
+        };
         node.info(&format!(
             "forecasting with {} (model `{}`)",
             stage.describe(),
@@ -51,6 +64,8 @@ impl StageNode for ForecasterNode {
             stage,
             tracks,
             output,
+            markers,
+            marker_drops: Default::default(),
             forecast_times: CallTimes::new("forecast"),
             publish_times: CallTimes::new("publish"),
             every_frame: p.every_frame,
@@ -70,6 +85,14 @@ impl StageNode for ForecasterNode {
             self.publish_times
                 .time(|| node.publish(output, &p))
                 .map_err(node_err)?;
+            if let Some((publisher, lifetime_s)) = &self.markers {
+                let markers = ppt_pipeline::markers::prediction_markers(
+                    &p,
+                    *lifetime_s,
+                    &mut self.marker_drops,
+                );
+                node.publish(publisher, &markers).map_err(node_err)?;
+            }
         }
         Ok(())
     }
@@ -97,8 +120,9 @@ impl StageNode for ForecasterNode {
 
     fn counters(&self) -> String {
         format!(
-            "forecaster: {} {} {}",
+            "forecaster: {} {} {} {}",
             self.stage.counters(),
+            self.marker_drops,
             self.forecast_times,
             self.publish_times
         )

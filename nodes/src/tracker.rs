@@ -8,6 +8,7 @@ use anyhow::Result;
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_msgs::visualization_msgs::MarkerArray;
 use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, RosNode, SubId, TypedPublisher};
@@ -23,6 +24,10 @@ pub(super) struct TrackerNode {
     detections: SubId,
     tf: SubId,
     output: TypedPublisher<TrackedObjects>,
+    /// The markers publisher and the markers' lifetime, unless turned off.
+    markers: Option<(TypedPublisher<MarkerArray>, f64)>,
+    /// Tracks left out of the markers, by reason.
+    marker_drops: ppt_pipeline::Counters,
     conversion_drops: ppt_pipeline::Counters,
     step_times: CallTimes,
 }
@@ -52,6 +57,14 @@ impl StageNode for TrackerNode {
         let output = node
             .publisher::<TrackedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
+        let markers = match p.markers_output()? {
+            Some(m) => Some((
+                node.publisher::<MarkerArray>(&m.topic, &q)
+                    .map_err(node_err)?,
+                m.lifetime_s,
+            )),
+            None => None,
+        };
         Ok(Self {
             stage: TrackerStage::new(
                 cfg,
@@ -62,6 +75,8 @@ impl StageNode for TrackerNode {
             detections,
             tf,
             output,
+            markers,
+            marker_drops: Default::default(),
             conversion_drops: Default::default(),
             step_times: CallTimes::new("step"),
         })
@@ -102,20 +117,15 @@ impl StageNode for TrackerNode {
         } else {
             vec![]
         };
-        for n in self.stage.take_notices() {
-            node.warn(&n);
-        }
-        for t in tracks {
-            node.publish(&self.output, &t).map_err(node_err)?;
-        }
-        Ok(())
+        self.publish(node, tracks)
     }
 
     fn counters(&self) -> String {
         format!(
-            "tracker: {} {} {}",
+            "tracker: {} {} {} {}",
             self.stage.counters(),
             self.conversion_drops,
+            self.marker_drops,
             self.step_times
         )
     }
@@ -124,14 +134,34 @@ impl StageNode for TrackerNode {
     /// published, so stopping loses no frame.
     fn finish(mut self, node: &mut RosNode) -> Result<()> {
         let tracks = self.stage.finish();
+        self.publish(node, tracks)?;
+        if !self.output.raw().wait_for_acks(Duration::from_secs(2)) {
+            node.warn("not every subscriber acknowledged the last tracks");
+        }
+        Ok(())
+    }
+}
+
+impl TrackerNode {
+    /// Logs the stage's notices and publishes each frame of tracks, then its markers.
+    fn publish(&mut self, node: &mut RosNode, tracks: Vec<TrackedObjects>) -> Result<()> {
         for n in self.stage.take_notices() {
             node.warn(&n);
         }
         for t in tracks {
             node.publish(&self.output, &t).map_err(node_err)?;
-        }
-        if !self.output.raw().wait_for_acks(Duration::from_secs(2)) {
-            node.warn("not every subscriber acknowledged the last tracks");
+            if let Some((publisher, lifetime_s)) = &self.markers {
+                let ego = self
+                    .stage
+                    .map_from_base_at(ppt_pipeline::convert::stamp_of(&t.header.stamp));
+                let markers = ppt_pipeline::markers::track_markers(
+                    &t,
+                    ego.as_ref(),
+                    *lifetime_s,
+                    &mut self.marker_drops,
+                );
+                node.publish(publisher, &markers).map_err(node_err)?;
+            }
         }
         Ok(())
     }

@@ -289,6 +289,13 @@ stage_params! {
         max_pending: usize = 10,
         /// Transforms kept for lookup by stamp.
         tf_buffer: usize = 200,
+        /// Also publish the tracks as markers (visualization_msgs/MarkerArray) on markers_topic:
+        /// boxes in the class colour, ids and scores, velocity arrows and the ego.
+        markers: bool = true,
+        /// Markers of the tracks, for RViz and Foxglove.
+        markers_topic: String = crate::names::TRACK_MARKERS_TOPIC.into(),
+        /// Seconds a marker stays on screen unless a newer frame replaces it (0: until replaced).
+        marker_lifetime_s: f64 = 1.0,
     }
 }
 
@@ -317,6 +324,13 @@ stage_params! {
         /// Threads forecasting a frame, this node's own included (0: every core); forecasts do
         /// not depend on it.
         threads: usize = 0,
+        /// Also publish the forecasts as markers (visualization_msgs/MarkerArray) on
+        /// markers_topic: a line strip per mode, wider and more opaque the more probable.
+        markers: bool = true,
+        /// Markers of the forecast modes, for RViz and Foxglove.
+        markers_topic: String = crate::names::PREDICTION_MARKERS_TOPIC.into(),
+        /// Seconds a marker stays on screen unless a newer frame replaces it (0: until replaced).
+        marker_lifetime_s: f64 = 1.0,
     }
 }
 
@@ -453,7 +467,41 @@ impl DetectionsParams {
     }
 }
 
+/// Where a stage publishes its markers, and how long they stay on screen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerOutput {
+    /// The `visualization_msgs/MarkerArray` topic.
+    pub topic: String,
+    /// Lifetime of each marker in seconds (0: until replaced).
+    pub lifetime_s: f64,
+}
+
+/// The markers output of a stage's `markers`, `markers_topic` and `marker_lifetime_s`: `None`
+/// when turned off or the topic is empty, an error for a negative or non-finite lifetime.
+fn marker_output(
+    stage: &'static str,
+    on: bool,
+    topic: &str,
+    lifetime_s: f64,
+) -> Result<Option<MarkerOutput>, ConfigError> {
+    seconds_ns(stage, "marker_lifetime_s", lifetime_s, true)?;
+    Ok((on && !topic.is_empty()).then(|| MarkerOutput {
+        topic: topic.to_string(),
+        lifetime_s,
+    }))
+}
+
 impl TrackerParams {
+    /// The markers these parameters ask for (see [`MarkerOutput`]).
+    pub fn markers_output(&self) -> Result<Option<MarkerOutput>, ConfigError> {
+        marker_output(
+            Self::STAGE,
+            self.markers,
+            &self.markers_topic,
+            self.marker_lifetime_s,
+        )
+    }
+
     /// The stage frames and buffering these parameters give.
     pub fn stage_config(&self) -> crate::TrackerStageConfig {
         crate::TrackerStageConfig {
@@ -466,6 +514,16 @@ impl TrackerParams {
 }
 
 impl ForecasterParams {
+    /// The markers these parameters ask for (see [`MarkerOutput`]).
+    pub fn markers_output(&self) -> Result<Option<MarkerOutput>, ConfigError> {
+        marker_output(
+            Self::STAGE,
+            self.markers,
+            &self.markers_topic,
+            self.marker_lifetime_s,
+        )
+    }
+
     /// `horizon_s`, checked: finite and not negative.
     pub fn horizon(&self) -> Result<f64, ConfigError> {
         seconds_ns(Self::STAGE, "horizon_s", self.horizon_s, true).map(|_| self.horizon_s)

@@ -9,7 +9,8 @@
 //! - [`names`]: the topic and frame names every driver uses by default;
 //! - [`convert`]: domain types to and from the wire messages;
 //! - [`tf`]: the `map <- base_link` transform buffer the tracker stage places frames with;
-//! - [`bagio`]: typed writing and decoding of rosbag2 messages.
+//! - [`bagio`]: typed writing and decoding of rosbag2 messages;
+//! - [`markers`]: `visualization_msgs/MarkerArray` views of the tracks and forecasts.
 
 #![deny(missing_docs)]
 
@@ -21,6 +22,7 @@ pub mod detections;
 pub mod driver;
 mod error;
 pub mod forecaster;
+pub mod markers;
 pub mod names;
 pub mod recorder;
 pub mod tf;

@@ -14,6 +14,10 @@ pub const CAMERA_INFO_TOPIC: &str = "/camera_info";
 pub const TRACKS_TOPIC: &str = "/tracks";
 /// Multi-modal forecasts (`autoware_perception_msgs/PredictedObjects`).
 pub const PREDICTIONS_TOPIC: &str = "/predictions";
+/// Markers of the tracks and the ego for RViz and Foxglove (`visualization_msgs/MarkerArray`).
+pub const TRACK_MARKERS_TOPIC: &str = "/tracks/markers";
+/// Markers of the forecast modes (`visualization_msgs/MarkerArray`).
+pub const PREDICTION_MARKERS_TOPIC: &str = "/predictions/markers";
 /// Ground-truth objects of simulated and imported bags (`autoware_perception_msgs/TrackedObjects`).
 pub const GROUND_TRUTH_TOPIC: &str = "/ground_truth";
 

@@ -10,11 +10,13 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
+use ppt_geometry::Pose;
 use ppt_kitti::devkit::KittiClass;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
 use ppt_pipeline::bagio::{offline_options, TypedBagWriter};
 use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::driver::{BagDriver, Output};
+use ppt_pipeline::markers::BagMarkers;
 use ppt_pipeline::{ForecasterStage, PipelineError, RecorderConfig, RecorderStage};
 use ppt_rosbag::BagReader;
 
@@ -56,7 +58,7 @@ pub struct RunArgs {
 
 /// A message for the bag-writing thread.
 enum ToBag {
-    Tracks(TrackedObjects),
+    Tracks(TrackedObjects, Option<Pose>),
     Predictions(PredictedObjects),
 }
 
@@ -96,36 +98,46 @@ impl RunArgs {
         )?)?;
         let mut driver = BagDriver::new(&cfg, tracker_cfg, Some(forecaster), Some(recorder))?;
         let writer = TypedBagWriter::create(&self.out.join("bag"), offline_options())?;
+        let mut markers = BagMarkers::new(&cfg, true)?;
         let (tracks_topic, predictions_topic) = (
             cfg.tracker.output_topic.clone(),
             cfg.forecaster.output_topic.clone(),
         );
-        // The bag is encoded, compressed and written on its own thread, beside the stages.
+        // The bag (with the markers) is encoded, compressed and written on its own thread,
+        // beside the stages.
         let (tx, rx) = sync_channel::<ToBag>(64);
         let bag_thread = {
             let (tracks_topic, predictions_topic) =
                 (tracks_topic.clone(), predictions_topic.clone());
-            thread::spawn(move || -> Result<TypedBagWriter> {
+            thread::spawn(move || -> Result<(TypedBagWriter, BagMarkers)> {
                 let mut writer = writer;
                 for m in rx {
                     match m {
-                        ToBag::Tracks(t) => {
-                            writer.write(&tracks_topic, stamp_of(&t.header.stamp), &t)?
+                        ToBag::Tracks(t, ego) => {
+                            let stamp = stamp_of(&t.header.stamp);
+                            writer.write(&tracks_topic, stamp, &t)?;
+                            markers.write_tracks(&mut writer, stamp, &t, ego.as_ref())?;
                         }
                         ToBag::Predictions(p) => {
-                            writer.write(&predictions_topic, stamp_of(&p.header.stamp), &p)?
+                            let stamp = stamp_of(&p.header.stamp);
+                            writer.write(&predictions_topic, stamp, &p)?;
+                            markers.write_predictions(&mut writer, stamp, &p)?;
                         }
                     }
                 }
-                Ok(writer)
+                Ok((writer, markers))
             })
         };
         let (mut tracks, mut forecasts) = (0u64, 0u64);
         let mut sink = |o: Output| -> ppt_pipeline::Result<()> {
             let m = match o {
-                Output::Tracks { tracks: t, .. } => {
+                Output::Tracks {
+                    tracks: t,
+                    map_from_base,
+                    ..
+                } => {
                     tracks += t.objects.len() as u64;
-                    ToBag::Tracks(t)
+                    ToBag::Tracks(t, map_from_base)
                 }
                 Output::Predictions { predictions: p, .. } => {
                     forecasts += p.objects.len() as u64;
@@ -146,7 +158,7 @@ impl RunArgs {
         })();
         drop(tx);
         // The writer's own error, if it stopped, explains a failed send best.
-        let writer = bag_thread
+        let (writer, markers) = bag_thread
             .join()
             .map_err(|_| anyhow!("the bag writer panicked"))??;
         let summary = driven?;
@@ -167,6 +179,9 @@ impl RunArgs {
             shards.len(),
             self.out.join("dataset").display()
         );
+        if markers.drops != Default::default() {
+            println!("  markers:               left out {}", markers.drops);
+        }
         for r in &summary.reports {
             let per_call = r.busy.as_secs_f64() * 1e3 / r.calls.max(1) as f64;
             println!(

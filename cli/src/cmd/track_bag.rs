@@ -20,6 +20,7 @@ use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_pipeline::config::PipelineConfig;
 use ppt_pipeline::driver::{BagDriver, Output};
+use ppt_pipeline::markers::BagMarkers;
 use ppt_pipeline::PipelineError;
 use ppt_rosbag::BagReader;
 use ppt_tracking::TrackerConfig;
@@ -178,6 +179,7 @@ pub fn track_bag(
         }
     }
     let mut writer = TypedBagWriter::create(out, offline_options())?;
+    let mut markers = BagMarkers::new(pipeline, false)?;
     let (mut frames, mut boxes) = (0u64, 0u64);
     let tracks_topic = pipeline.tracker.output_topic.as_str();
     let mut sink = |o: Output| -> ppt_pipeline::Result<()> {
@@ -189,14 +191,15 @@ pub fn track_bag(
         else {
             return Ok(());
         };
-        if let (Some(k), Some(pose)) = (kitti.as_mut(), map_from_base) {
-            k.add(&tracks, &pose);
+        if let (Some(k), Some(pose)) = (kitti.as_mut(), &map_from_base) {
+            k.add(&tracks, pose);
         }
         frames += 1;
         boxes += tracks.objects.len() as u64;
         let stamp = i64::try_from(log_time_ns)
             .map_err(|_| PipelineError::sink(format!("log time {log_time_ns} overflows i64")))?;
-        writer.write(tracks_topic, stamp, &tracks)
+        writer.write(tracks_topic, stamp, &tracks)?;
+        markers.write_tracks(&mut writer, stamp, &tracks, map_from_base.as_ref())
     };
     let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
     for raw in reader.messages(&topics) {
@@ -205,11 +208,14 @@ pub fn track_bag(
     }
     let summary = driver.finish(&mut sink)?;
     writer.finish()?;
-    let counters: Vec<String> = summary
+    let mut counters: Vec<String> = summary
         .reports
         .iter()
         .map(|r| format!("{}: {}", r.name, r.counters))
         .collect();
+    if markers.drops != Default::default() {
+        counters.push(format!("markers: {}", markers.drops));
+    }
     if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
         let path = k.write(dir)?;
         tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());

@@ -141,6 +141,7 @@ fn run_is_deterministic_and_matches_offline_tracking() {
         }
     }
     assert!(forecast_objects > 100, "{forecast_objects}");
+    markers_match_tracks_and_forecasts(&a.join("bag"), &online, &predictions);
 
     // 20 s at 10 s per shard: two committed shards, each a readable dataset.
     let shards: Vec<_> = std::fs::read_dir(a.join("dataset"))
@@ -153,6 +154,77 @@ fn run_is_deterministic_and_matches_offline_tracking() {
         "{shards:?}"
     );
     assert!(!shards.iter().any(|s| s.starts_with(".open-")));
+}
+
+/// The run's bag carries `/tracks/markers` and `/predictions/markers` that rosbags decodes with
+/// its own ROS 2 Jazzy definitions (as RViz and Foxglove would): per frame a DELETEALL first,
+/// then one box per track and one line strip per forecast mode, in `map`, with a lifetime.
+fn markers_match_tracks_and_forecasts(
+    bag: &Path,
+    tracks: &[(u64, Vec<u8>)],
+    predictions: &[(u64, Vec<u8>)],
+) {
+    let (track_topic, forecast_topic) = ("/tracks/markers", "/predictions/markers");
+    assert_eq!(topic_bytes(bag, track_topic).len(), tracks.len());
+    assert_eq!(topic_bytes(bag, forecast_topic).len(), predictions.len());
+    let Some(python) = common::python() else {
+        return;
+    };
+    const FRAMES: usize = 40;
+    let report: serde_json::Value = serde_json::from_str(&common::interop_script(
+        &python,
+        "rosbags_markers.py",
+        &[
+            bag,
+            Path::new(&FRAMES.to_string()),
+            Path::new(track_topic),
+            Path::new(forecast_topic),
+        ],
+    ))
+    .unwrap();
+    let count =
+        |frame: &serde_json::Value, key: &str| frame["by_ns_type"][key].as_u64().unwrap_or(0);
+    for topic in [track_topic, forecast_topic] {
+        let r = &report[topic];
+        assert_eq!(r["rihs01"], r["bag_type_hash"], "{topic}: type hash");
+        let frames = r["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), FRAMES, "{topic}");
+        for f in frames {
+            let f = &f[1];
+            assert_eq!(f["first_action"], 3, "{topic}: DELETEALL first: {f}");
+            assert_eq!(f["frame_ids"], serde_json::json!(["map"]), "{topic}: {f}");
+            // A frame with nothing to draw holds the DELETEALL only.
+            let lifetimes = f["lifetime_ns"].as_array().unwrap();
+            assert!(
+                lifetimes.is_empty() || *lifetimes == [serde_json::json!(1_000_000_000u64)],
+                "{topic}: {f}"
+            );
+            assert_eq!(f["finite"], true, "{topic}: {f}");
+        }
+    }
+    let frames = |topic: &str| report[topic]["frames"].as_array().unwrap().clone();
+    for (f, (time, raw)) in frames(track_topic).iter().zip(tracks) {
+        let t: TrackedObjects = cdr::from_bytes(raw).unwrap();
+        assert_eq!(f[0].as_u64(), Some(*time));
+        // CUBE = 1, TEXT_VIEW_FACING = 9: a box and a label per track, and the ego.
+        assert_eq!(count(&f[1], "tracks/1"), t.objects.len() as u64, "{f}");
+        assert_eq!(
+            count(&f[1], "track_labels/9"),
+            t.objects.len() as u64,
+            "{f}"
+        );
+        assert_eq!(count(&f[1], "ego/1"), 1, "{f}");
+    }
+    for (f, (_, raw)) in frames(forecast_topic).iter().zip(predictions) {
+        let p: PredictedObjects = cdr::from_bytes(raw).unwrap();
+        let modes: usize = p
+            .objects
+            .iter()
+            .map(|o| o.kinematics.predicted_paths.len())
+            .sum();
+        // LINE_STRIP = 4: one per mode.
+        assert_eq!(count(&f[1], "forecast_modes/4"), modes as u64, "{f}");
+    }
 }
 
 #[test]
