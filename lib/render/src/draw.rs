@@ -1,14 +1,14 @@
 //! [`render`]: a [`Scene`] into a [`Frame`] with tiny-skia.
 
 use tiny_skia::{
-    Color, FillRule, LineCap, LineJoin, Paint, PathBuilder, Pixmap, Rect, Stroke, StrokeDash,
-    Transform,
+    Color, FillRule, LineCap, LineJoin, Paint, PathBuilder, Pixmap, PixmapMut, Rect, Stroke,
+    StrokeDash, Transform,
 };
 
 use crate::text::{self, TextStyle};
 use crate::{
-    corners, BoxStyle, Frame, Rgb, Scene, SceneBox, ScenePath, View, BACKGROUND, EGO_COLOUR, GRID,
-    INK,
+    corners, BoxStyle, Frame, LegendEntry, LegendMark, Rgb, Scene, SceneBox, ScenePath, View,
+    BACKGROUND, EGO_COLOUR, GRID, INK,
 };
 
 /// How far outside the frame geometry is kept before clipping (pixels): enough for round caps
@@ -33,7 +33,7 @@ pub fn render(scene: &Scene, view: &View) -> Frame {
         };
     };
     let mut canvas = Canvas {
-        pixmap: &mut pixmap,
+        pixmap: pixmap.as_mut(),
         view,
         ui: (size as f32 / 800.0).max(0.5),
         text_scale: (size / 700).max(1),
@@ -58,7 +58,7 @@ pub fn render(scene: &Scene, view: &View) -> Frame {
     if !scene.title.is_empty() {
         let m = 6.0 * canvas.ui;
         let style = TextStyle::label(canvas.text_scale * 2);
-        text::draw(canvas.pixmap, m, m, &scene.title, &style);
+        text::draw(&mut canvas.pixmap, m, m, &scene.title, &style);
     }
     let skipped = canvas.skipped;
     Frame {
@@ -66,6 +66,76 @@ pub fn render(scene: &Scene, view: &View) -> Frame {
         height: size,
         rgba: pixmap.take(),
         skipped,
+    }
+}
+
+/// Draws `entries` as a legend in the top-right corner of `frame`: a mark of each entry's
+/// colour and style, then its label, one entry a line.
+pub(crate) fn legend(frame: &mut Frame, entries: &[LegendEntry]) {
+    let (w, h) = (frame.width, frame.height);
+    if entries.is_empty() || frame.check_size().is_err() {
+        return;
+    }
+    let Some(pixmap) = PixmapMut::from_bytes(&mut frame.rgba, w, h) else {
+        return;
+    };
+    let side = w.min(h);
+    let mut canvas = Canvas {
+        pixmap,
+        view: View::new((0.0, 0.0), 1.0, side),
+        ui: (side as f32 / 800.0).max(0.5),
+        text_scale: (side / 700).max(1),
+        labels: Vec::new(),
+        skipped: 0,
+    };
+    let th = text::height(canvas.text_scale) as f32;
+    let ui = canvas.ui;
+    let (m, gap, line) = (10.0 * ui, 6.0 * ui, th + 6.0 * ui);
+    let swatch = th.max(8.0 * ui) * 1.6;
+    let text_w = entries
+        .iter()
+        .map(|e| text::width(&e.label, canvas.text_scale))
+        .max()
+        .unwrap_or(0) as f32;
+    let x0 = (w as f32 - m - text_w - gap - swatch).round();
+    let backing = Rect::from_xywh(
+        x0 - gap,
+        m - gap,
+        swatch + gap + text_w + 2.0 * gap,
+        line * entries.len() as f32 + gap,
+    );
+    if let Some(r) = backing {
+        let p = paint(BACKGROUND, 0.8);
+        canvas.pixmap.fill_rect(r, &p, Transform::identity(), None);
+    }
+    for (i, e) in entries.iter().enumerate() {
+        let y = m + i as f32 * line;
+        let (cy, sh) = ((y + th / 2.0).round(), (th * 0.8).round());
+        let rect = Rect::from_xywh(x0, cy - (sh / 2.0).round(), swatch.round(), sh)
+            .map(PathBuilder::from_rect);
+        match (e.mark, rect) {
+            (LegendMark::Box(BoxStyle::Filled), Some(r)) => {
+                canvas.fill(&r, e.colour, 1.0);
+                canvas.stroke(&r, darker(e.colour), 1.0, ui, false);
+            }
+            (LegendMark::Box(style), Some(r)) => {
+                canvas.stroke(&r, e.colour, 1.0, 2.0, style == BoxStyle::Dashed)
+            }
+            (LegendMark::Line, _) => {
+                let mut pb = PathBuilder::new();
+                pb.move_to(x0, cy);
+                pb.line_to(x0 + swatch, cy);
+                if let Some(l) = pb.finish() {
+                    canvas.stroke(&l, e.colour, 1.0, 2.5 * ui, false);
+                }
+            }
+            (_, None) => {}
+        }
+        let style = TextStyle {
+            backing: 0.0,
+            ..TextStyle::label(canvas.text_scale)
+        };
+        text::draw(&mut canvas.pixmap, x0 + swatch + gap, y, &e.label, &style);
     }
 }
 
@@ -104,7 +174,7 @@ pub(crate) fn nice_step(x: f64) -> f64 {
 }
 
 struct Canvas<'a> {
-    pixmap: &'a mut Pixmap,
+    pixmap: PixmapMut<'a>,
     view: View,
     /// Stroke widths and margins scale with the frame: 1 at 800 pixels.
     ui: f32,
@@ -364,7 +434,7 @@ impl Canvas<'_> {
     fn labels(&mut self) {
         let style = TextStyle::label(self.text_scale);
         for (x, y, s) in std::mem::take(&mut self.labels) {
-            text::draw(self.pixmap, x, y, &s, &style);
+            text::draw(&mut self.pixmap, x, y, &s, &style);
         }
     }
 
@@ -392,7 +462,13 @@ impl Canvas<'_> {
         };
         let style = TextStyle::label(self.text_scale);
         let h = text::height(self.text_scale) as f32;
-        text::draw(self.pixmap, x0, y0 - 3.0 * thick - h - 2.0, &label, &style);
+        text::draw(
+            &mut self.pixmap,
+            x0,
+            y0 - 3.0 * thick - h - 2.0,
+            &label,
+            &style,
+        );
     }
 }
 

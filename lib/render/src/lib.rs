@@ -113,6 +113,26 @@ pub struct ScenePath {
     pub label: Option<String>,
 }
 
+/// One line of a legend ([`Frame::draw_legend`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LegendEntry {
+    /// The text.
+    pub label: String,
+    /// The mark's colour.
+    pub colour: Rgb,
+    /// The mark.
+    pub mark: LegendMark,
+}
+
+/// The mark drawn before a legend entry's label.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LegendMark {
+    /// A small box drawn in this style.
+    Box(BoxStyle),
+    /// A short line, as forecast paths are drawn.
+    Line,
+}
+
 /// What part of the map a frame shows: a square of side `extent_m` metres around `centre`,
 /// drawn as `size_px` x `size_px` pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -299,6 +319,12 @@ impl Frame {
             Some(p) => [p[0], p[1], p[2], p[3]],
             None => [0; 4],
         }
+    }
+
+    /// Draws a legend in the top-right corner: for each entry a mark of its colour (a box of
+    /// its style, or a line) and its label.
+    pub fn draw_legend(&mut self, entries: &[LegendEntry]) {
+        draw::legend(self, entries);
     }
 
     /// The RGB bytes, alpha dropped (every pixel is opaque).

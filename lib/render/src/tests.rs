@@ -412,3 +412,39 @@ fn mp4_through_ffmpeg_where_it_is_installed() {
     assert!(bytes.len() > 100 && &bytes[4..8] == b"ftyp", "not an MP4");
 }
 
+#[test]
+fn legend_is_drawn_top_right() {
+    let mut f = render(&Scene::default(), &View::new((0.0, 0.0), 40.0, 400));
+    let before = f.clone();
+    f.draw_legend(&[
+        LegendEntry {
+            label: "/detections/lidar_good".into(),
+            colour: [20, 150, 50],
+            mark: LegendMark::Box(BoxStyle::Outline),
+        },
+        LegendEntry {
+            label: "tracks".into(),
+            colour: CAR,
+            mark: LegendMark::Box(BoxStyle::Filled),
+        },
+    ]);
+    let region = |c: Rgb| (0..60).any(|y| (200..400).any(|x| rgb(&f, x, y) == c));
+    assert!(region([20, 150, 50]) && region(CAR) && region(INK));
+    // Nothing outside the top-right corner changed.
+    for y in 100..400 {
+        for x in 0..400 {
+            assert_eq!(f.pixel(x, y), before.pixel(x, y));
+        }
+    }
+    let mut empty = Frame {
+        width: 3,
+        height: 3,
+        rgba: vec![],
+        skipped: 0,
+    };
+    empty.draw_legend(&[LegendEntry {
+        label: "x".into(),
+        colour: CAR,
+        mark: LegendMark::Line,
+    }]);
+}

@@ -2,7 +2,7 @@
 //! drawn as `?`), scaled by whole pixels onto a translucent white box so that it stays legible
 //! over lines and boxes.
 
-use tiny_skia::Pixmap;
+use tiny_skia::PixmapMut;
 
 use crate::{Rgb, BACKGROUND, INK};
 
@@ -54,7 +54,7 @@ fn glyph(c: char) -> [u8; 8] {
 
 /// Draws `s` with its top-left corner at (`x`, `y`); whatever falls outside the pixmap is
 /// dropped.
-pub(crate) fn draw(pixmap: &mut Pixmap, x: f32, y: f32, s: &str, style: &TextStyle) {
+pub(crate) fn draw(pixmap: &mut PixmapMut<'_>, x: f32, y: f32, s: &str, style: &TextStyle) {
     if s.is_empty() || !(x.is_finite() && y.is_finite()) {
         return;
     }
