@@ -228,7 +228,8 @@ impl DetectionsStage {
     }
 }
 
-fn detected_object(o: &DetectedObject) -> Result<Detection, ConvertError> {
+/// An autoware `DetectedObject` as a detection: most probable class, finite values, a valid box.
+pub(crate) fn detected_object(o: &DetectedObject) -> Result<Detection, ConvertError> {
     let best = o
         .classification
         .iter()

@@ -13,9 +13,17 @@ use ppt_msgs::geometry_msgs::{Point, Quaternion, Vector3};
 use ppt_msgs::std_msgs::{ColorRGBA, Header};
 use ppt_msgs::visualization_msgs::{Marker, MarkerArray};
 
-use crate::bagio::TypedBagWriter;
+use ppt_geometry::Box3;
+use ppt_msgs::autoware_perception_msgs::DetectedObjects;
+use ppt_msgs::tf2_msgs::TFMessage;
+use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_rosbag::RawMessage;
+
+use crate::bagio::{decode, latched_qos_yaml, TypedBagWriter};
 use crate::config::{MarkerOutput, PipelineConfig};
-use crate::convert::{pose_msg, pose_of, tracked_state_of};
+use crate::convert::{detection_of, pose_msg, pose_of, tracked_state_of};
+use crate::detections::detected_object;
+use crate::names::{GROUND_TRUTH_TOPIC, TF_STATIC_TOPIC};
 use crate::{Counters, Result};
 
 /// Marker namespaces, one per kind of marker, so a display can hide any of them.
@@ -32,6 +40,10 @@ pub mod ns {
     pub const MODES: &str = "forecast_modes";
     /// Probability of each object's most likely mode, at its end.
     pub const PROBABILITIES: &str = "forecast_probabilities";
+    /// Box outlines of one detector's detections.
+    pub const DETECTIONS: &str = "detections";
+    /// Box outlines of the ground-truth objects.
+    pub const GROUND_TRUTH: &str = "ground_truth";
 }
 
 /// Length, width and height of the ego box: the ego's size is not on `/tf`, so a mid-size car.
@@ -194,6 +206,45 @@ pub fn track_markers(
     frame.finish()
 }
 
+/// The markers of a frame of boxes as outlines (the 12 edges, one `LINE_LIST` per box) in the
+/// frame of `header`: detections in their detector's colour, ground truth in the class colour.
+/// `None` items (objects that did not convert) are counted in `drops` as `marker_invalid`.
+pub fn outline_markers(
+    header: &Header,
+    ns: &str,
+    boxes: impl IntoIterator<Item = Option<(Box3, [u8; 3])>>,
+    lifetime_s: f64,
+    drops: &mut Counters,
+) -> MarkerArray {
+    let mut frame = Frame::new(header, lifetime_s);
+    for item in boxes {
+        let Some((b, [r, g, bl])) = item else {
+            drops.inc("marker_invalid");
+            continue;
+        };
+        let corners = b.bev_corners();
+        let (z0, z1) = b.z_range();
+        let at = |i: usize, z: f64| point(corners[i % 4][0], corners[i % 4][1], z);
+        let mut points = Vec::with_capacity(24);
+        for i in 0..4 {
+            points.extend([at(i, z0), at(i + 1, z0), at(i, z1), at(i + 1, z1)]);
+            points.extend([at(i, z0), at(i, z1)]);
+        }
+        frame.add(ns, Marker::LINE_LIST, |m| {
+            m.pose.orientation = Quaternion::default();
+            m.points = points;
+            m.scale.x = 0.06;
+            m.color = ColorRGBA {
+                r: r as f32 / 255.0,
+                g: g as f32 / 255.0,
+                b: bl as f32 / 255.0,
+                a: 1.0,
+            };
+        });
+    }
+    frame.finish()
+}
+
 /// A forecast mode: its probability and its points, from the object's current position on.
 type Mode = (f32, Vec<Point>);
 
@@ -261,12 +312,19 @@ pub fn prediction_markers(
     frame.finish()
 }
 
-/// The markers of the tracks and forecasts that the offline drivers (`ppt run`, `ppt track`)
-/// write into their output bag beside them, as the nodes publish them.
+/// What the offline drivers (`ppt run`, `ppt track`) add to their output bag so that a viewer
+/// opening it alone shows the scene: the markers of the tracks and forecasts, as the nodes
+/// publish them, and, from the input bag, the transforms (`/tf`, `/tf_static`, copied) and
+/// outlines of the tracked detections (`TOPIC/markers` per detections input, in the
+/// detections' frame) and of the ground truth (`/ground_truth/markers`). Turned off with the
+/// tracker's `markers` parameter, as the tracks' markers are.
 #[derive(Debug)]
 pub struct BagMarkers {
     tracks: Option<MarkerOutput>,
     predictions: Option<MarkerOutput>,
+    /// Detections inputs (topic, format, colour).
+    inputs: Vec<(String, crate::InputFormat, [u8; 3])>,
+    tf_topic: String,
     /// Objects left out of the markers, by reason.
     pub drops: Counters,
 }
@@ -275,6 +333,17 @@ impl BagMarkers {
     /// The markers `cfg`'s tracker and forecaster parameters ask for (the forecaster's only
     /// `with_forecasts`).
     pub fn new(cfg: &PipelineConfig, with_forecasts: bool) -> Result<Self> {
+        let inputs = cfg
+            .detections
+            .inputs()?
+            .into_iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let colour =
+                    ppt_geometry::DETECTOR_COLOURS[i % ppt_geometry::DETECTOR_COLOURS.len()];
+                (d.topic, d.format, colour)
+            })
+            .collect();
         Ok(Self {
             tracks: cfg.tracker.markers_output()?,
             predictions: if with_forecasts {
@@ -282,8 +351,90 @@ impl BagMarkers {
             } else {
                 None
             },
+            inputs,
+            tf_topic: cfg.tracker.tf_topic.clone(),
             drops: Counters::default(),
         })
+    }
+
+    /// Whether [`BagMarkers::write_input`] adds anything: the tracks' markers are on.
+    pub fn takes_inputs(&self) -> bool {
+        self.tracks.is_some()
+    }
+
+    /// The input topics besides the driver's that [`BagMarkers::write_input`] takes, among
+    /// those `present` in the input bag: the static transforms and the ground truth.
+    pub fn extra_input_topics(&self, present: &[String]) -> Vec<String> {
+        if !self.takes_inputs() {
+            return Vec::new();
+        }
+        [TF_STATIC_TOPIC, GROUND_TRUTH_TOPIC]
+            .into_iter()
+            .filter(|t| present.iter().any(|p| p == t))
+            .map(str::to_string)
+            .collect()
+    }
+
+    /// Adds what a message of the input bag shows: a transform is copied, a frame of
+    /// detections or ground truth becomes outline markers. Other topics are left out.
+    pub fn write_input(&mut self, writer: &mut TypedBagWriter, raw: &RawMessage) -> Result<()> {
+        let Some(out) = &self.tracks else {
+            return Ok(());
+        };
+        let lifetime_s = out.lifetime_s;
+        let Ok(stamp) = ppt_geometry::StampNs::try_from(raw.log_time_ns) else {
+            return Ok(());
+        };
+        let topic = &*raw.topic;
+        if topic == self.tf_topic {
+            let tf: TFMessage = decode(raw)?;
+            writer.write(topic, stamp, &tf)
+        } else if topic == TF_STATIC_TOPIC {
+            let tf: TFMessage = decode(raw)?;
+            writer.add_topic_with_qos::<TFMessage>(topic, &latched_qos_yaml())?;
+            writer.write(topic, stamp, &tf)
+        } else if topic == GROUND_TRUTH_TOPIC {
+            let gt: TrackedObjects = decode(raw)?;
+            let boxes = gt
+                .objects
+                .iter()
+                .map(|o| tracked_state_of(o).ok().map(|s| (s.bbox, s.class.colour())));
+            let markers = outline_markers(
+                &gt.header,
+                ns::GROUND_TRUTH,
+                boxes,
+                lifetime_s,
+                &mut self.drops,
+            );
+            writer.write(&format!("{topic}/markers"), stamp, &markers)
+        } else if let Some((_, format, colour)) = self.inputs.iter().find(|i| i.0 == topic) {
+            let (header, boxes): (Header, Vec<Option<Box3>>) = match format {
+                crate::InputFormat::Vision => {
+                    let d: Detection3DArray = decode(raw)?;
+                    let boxes = d
+                        .detections
+                        .iter()
+                        .map(|x| detection_of(x).ok().map(|d| d.bbox))
+                        .collect();
+                    (d.header, boxes)
+                }
+                crate::InputFormat::Autoware => {
+                    let d: DetectedObjects = decode(raw)?;
+                    let boxes = d
+                        .objects
+                        .iter()
+                        .map(|x| detected_object(x).ok().map(|d| d.bbox))
+                        .collect();
+                    (d.header, boxes)
+                }
+            };
+            let boxes = boxes.into_iter().map(|b| b.map(|b| (b, *colour)));
+            let markers =
+                outline_markers(&header, ns::DETECTIONS, boxes, lifetime_s, &mut self.drops);
+            writer.write(&format!("{topic}/markers"), stamp, &markers)
+        } else {
+            Ok(())
+        }
     }
 
     /// Writes the markers of a frame of tracks logged at `stamp`.
@@ -448,6 +599,46 @@ mod tests {
         let a = prediction_markers(&predictions, 1.0, &mut drops);
         assert_eq!(a.markers.iter().filter(|m| m.ns == ns::MODES).count(), 1);
         assert_eq!(drops.get("marker_invalid"), 1);
+    }
+
+    #[test]
+    fn an_outline_is_the_twelve_edges_of_the_box() {
+        let b = Box3::new(
+            Point3::new(10.0, 5.0, 1.0),
+            nalgebra::Vector3::new(4.0, 2.0, 2.0),
+            0.0,
+        );
+        let mut drops = Counters::default();
+        let header = Header {
+            frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        let a = outline_markers(
+            &header,
+            ns::DETECTIONS,
+            [Some((b, [1, 2, 3])), None],
+            1.0,
+            &mut drops,
+        );
+        assert_eq!(drops.get("marker_invalid"), 1);
+        assert_eq!(a.markers.len(), 2);
+        let m = &a.markers[1];
+        assert_eq!(
+            (m.r#type, m.header.frame_id.as_str()),
+            (Marker::LINE_LIST, "base_link")
+        );
+        assert_eq!(m.points.len(), 24);
+        let xs: std::collections::BTreeSet<i64> = m.points.iter().map(|p| p.x as i64).collect();
+        let ys: std::collections::BTreeSet<i64> = m.points.iter().map(|p| p.y as i64).collect();
+        let zs: std::collections::BTreeSet<i64> = m.points.iter().map(|p| p.z as i64).collect();
+        assert_eq!(xs.into_iter().collect::<Vec<_>>(), [8, 12]);
+        assert_eq!(ys.into_iter().collect::<Vec<_>>(), [4, 6]);
+        assert_eq!(zs.into_iter().collect::<Vec<_>>(), [0, 2]);
+        // Every edge joins two corners that differ in exactly one coordinate.
+        for e in m.points.chunks(2) {
+            let d = [e[0].x != e[1].x, e[0].y != e[1].y, e[0].z != e[1].z];
+            assert_eq!(d.iter().filter(|x| **x).count(), 1, "{e:?}");
+        }
     }
 
     #[test]

@@ -18,7 +18,7 @@ use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::driver::{BagDriver, Output};
 use ppt_pipeline::markers::BagMarkers;
 use ppt_pipeline::{ForecasterStage, PipelineError, RecorderConfig, RecorderStage};
-use ppt_rosbag::BagReader;
+use ppt_rosbag::{BagReader, RawMessage};
 
 use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
 use super::eval_tracking::{evaluate_bags, BagEvalOptions};
@@ -58,6 +58,8 @@ pub struct RunArgs {
 
 /// A message for the bag-writing thread.
 enum ToBag {
+    /// A message of the input bag, for the transforms and outlines the bag shows.
+    Input(RawMessage),
     Tracks(TrackedObjects, Option<Pose>),
     Predictions(PredictedObjects),
 }
@@ -99,6 +101,9 @@ impl RunArgs {
         let mut driver = BagDriver::new(&cfg, tracker_cfg, Some(forecaster), Some(recorder))?;
         let writer = TypedBagWriter::create(&self.out.join("bag"), offline_options())?;
         let mut markers = BagMarkers::new(&cfg, true)?;
+        let present: Vec<String> = reader.topics().iter().map(|t| t.name.to_string()).collect();
+        let extra = markers.extra_input_topics(&present);
+        let with_markers = markers.takes_inputs();
         let (tracks_topic, predictions_topic) = (
             cfg.tracker.output_topic.clone(),
             cfg.forecaster.output_topic.clone(),
@@ -106,6 +111,7 @@ impl RunArgs {
         // The bag (with the markers) is encoded, compressed and written on its own thread,
         // beside the stages.
         let (tx, rx) = sync_channel::<ToBag>(64);
+        let input_tx = tx.clone();
         let bag_thread = {
             let (tracks_topic, predictions_topic) =
                 (tracks_topic.clone(), predictions_topic.clone());
@@ -113,6 +119,7 @@ impl RunArgs {
                 let mut writer = writer;
                 for m in rx {
                     match m {
+                        ToBag::Input(raw) => markers.write_input(&mut writer, &raw)?,
                         ToBag::Tracks(t, ego) => {
                             let stamp = stamp_of(&t.header.stamp);
                             writer.write(&tracks_topic, stamp, &t)?;
@@ -147,16 +154,27 @@ impl RunArgs {
             tx.send(m)
                 .map_err(|_| PipelineError::sink("the bag writer stopped"))
         };
-        let topics = driver.topics();
-        let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
+        let driven_topics = driver.topics();
+        let topics: Vec<&str> = driven_topics
+            .iter()
+            .chain(&extra)
+            .map(String::as_str)
+            .collect();
         let driven: Result<_> = (|| {
             for raw in reader.messages(&topics) {
                 let raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
-                driver.handle(&raw, &mut sink)?;
+                if with_markers {
+                    input_tx
+                        .send(ToBag::Input(raw.clone()))
+                        .map_err(|_| PipelineError::sink("the bag writer stopped"))?;
+                }
+                if driven_topics.iter().any(|t| **t == *raw.topic) {
+                    driver.handle(&raw, &mut sink)?;
+                }
             }
             Ok(driver.finish(&mut sink)?)
         })();
-        drop(tx);
+        drop((tx, input_tx));
         // The writer's own error, if it stopped, explains a failed send best.
         let (writer, markers) = bag_thread
             .join()

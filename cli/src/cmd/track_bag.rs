@@ -21,7 +21,6 @@ use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_pipeline::config::PipelineConfig;
 use ppt_pipeline::driver::{BagDriver, Output};
 use ppt_pipeline::markers::BagMarkers;
-use ppt_pipeline::PipelineError;
 use ppt_rosbag::BagReader;
 use ppt_tracking::TrackerConfig;
 use rayon::prelude::*;
@@ -182,31 +181,52 @@ pub fn track_bag(
     let mut markers = BagMarkers::new(pipeline, false)?;
     let (mut frames, mut boxes) = (0u64, 0u64);
     let tracks_topic = pipeline.tracker.output_topic.as_str();
-    let mut sink = |o: Output| -> ppt_pipeline::Result<()> {
-        let Output::Tracks {
-            log_time_ns,
-            tracks,
-            map_from_base,
-        } = o
-        else {
-            return Ok(());
-        };
-        if let (Some(k), Some(pose)) = (kitti.as_mut(), &map_from_base) {
-            k.add(&tracks, pose);
+    // The driver's frames are collected per message, then written with their markers.
+    let mut pending: Vec<Output> = Vec::new();
+    let mut write_pending = |pending: &mut Vec<Output>,
+                             writer: &mut TypedBagWriter,
+                             markers: &mut BagMarkers|
+     -> Result<()> {
+        for o in pending.drain(..) {
+            let Output::Tracks {
+                log_time_ns,
+                tracks,
+                map_from_base,
+            } = o
+            else {
+                continue;
+            };
+            if let (Some(k), Some(pose)) = (kitti.as_mut(), &map_from_base) {
+                k.add(&tracks, pose);
+            }
+            frames += 1;
+            boxes += tracks.objects.len() as u64;
+            let stamp = i64::try_from(log_time_ns)
+                .map_err(|_| anyhow::anyhow!("log time {log_time_ns} overflows i64"))?;
+            writer.write(tracks_topic, stamp, &tracks)?;
+            markers.write_tracks(writer, stamp, &tracks, map_from_base.as_ref())?;
         }
-        frames += 1;
-        boxes += tracks.objects.len() as u64;
-        let stamp = i64::try_from(log_time_ns)
-            .map_err(|_| PipelineError::sink(format!("log time {log_time_ns} overflows i64")))?;
-        writer.write(tracks_topic, stamp, &tracks)?;
-        markers.write_tracks(&mut writer, stamp, &tracks, map_from_base.as_ref())
+        Ok(())
     };
-    let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
-    for raw in reader.messages(&topics) {
+    let present: Vec<String> = reader.topics().iter().map(|t| t.name.to_string()).collect();
+    let extra = markers.extra_input_topics(&present);
+    let all: Vec<&str> = topics.iter().chain(&extra).map(String::as_str).collect();
+    for raw in reader.messages(&all) {
         let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
-        driver.handle(&raw, &mut sink)?;
+        markers.write_input(&mut writer, &raw)?;
+        if topics.iter().any(|t| **t == *raw.topic) {
+            driver.handle(&raw, &mut |o| {
+                pending.push(o);
+                Ok(())
+            })?;
+            write_pending(&mut pending, &mut writer, &mut markers)?;
+        }
     }
-    let summary = driver.finish(&mut sink)?;
+    let summary = driver.finish(&mut |o| {
+        pending.push(o);
+        Ok(())
+    })?;
+    write_pending(&mut pending, &mut writer, &mut markers)?;
     writer.finish()?;
     let mut counters: Vec<String> = summary
         .reports

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
 use ppt_msgs::cdr;
+use ppt_msgs::vision_msgs::Detection3DArray;
 use ppt_rosbag::BagReader;
 
 fn sample() -> std::path::PathBuf {
@@ -141,7 +142,7 @@ fn run_is_deterministic_and_matches_offline_tracking() {
         }
     }
     assert!(forecast_objects > 100, "{forecast_objects}");
-    markers_match_tracks_and_forecasts(&a.join("bag"), &online, &predictions);
+    markers_match_tracks_and_forecasts(&bag, &a.join("bag"), &online, &predictions);
 
     // 20 s at 10 s per shard: two committed shards, each a readable dataset.
     let shards: Vec<_> = std::fs::read_dir(a.join("dataset"))
@@ -156,17 +157,31 @@ fn run_is_deterministic_and_matches_offline_tracking() {
     assert!(!shards.iter().any(|s| s.starts_with(".open-")));
 }
 
-/// The run's bag carries `/tracks/markers` and `/predictions/markers` that rosbags decodes with
-/// its own ROS 2 Jazzy definitions (as RViz and Foxglove would): per frame a DELETEALL first,
-/// then one box per track and one line strip per forecast mode, in `map`, with a lifetime.
+/// The run's bag shows the scene on its own: it carries the input's transforms, and markers
+/// that rosbags decodes with its own ROS 2 Jazzy definitions (as RViz and Foxglove would): per
+/// frame a DELETEALL first, then one box per track, one line strip per forecast mode, one
+/// outline per detection and per ground-truth object, with a lifetime.
 fn markers_match_tracks_and_forecasts(
+    input: &Path,
     bag: &Path,
     tracks: &[(u64, Vec<u8>)],
     predictions: &[(u64, Vec<u8>)],
 ) {
     let (track_topic, forecast_topic) = ("/tracks/markers", "/predictions/markers");
+    let (detection_topic, gt_topic) = ("/detections/markers", "/ground_truth/markers");
     assert_eq!(topic_bytes(bag, track_topic).len(), tracks.len());
     assert_eq!(topic_bytes(bag, forecast_topic).len(), predictions.len());
+    for copied in ["/tf", "/tf_static"] {
+        assert_eq!(
+            topic_bytes(bag, copied),
+            topic_bytes(input, copied),
+            "{copied}"
+        );
+    }
+    let detections = topic_bytes(input, "/detections");
+    let ground_truth = topic_bytes(input, "/ground_truth");
+    assert_eq!(topic_bytes(bag, detection_topic).len(), detections.len());
+    assert_eq!(topic_bytes(bag, gt_topic).len(), ground_truth.len());
     let Some(python) = common::python() else {
         return;
     };
@@ -179,12 +194,14 @@ fn markers_match_tracks_and_forecasts(
             Path::new(&FRAMES.to_string()),
             Path::new(track_topic),
             Path::new(forecast_topic),
+            Path::new(detection_topic),
+            Path::new(gt_topic),
         ],
     ))
     .unwrap();
     let count =
         |frame: &serde_json::Value, key: &str| frame["by_ns_type"][key].as_u64().unwrap_or(0);
-    for topic in [track_topic, forecast_topic] {
+    for topic in [track_topic, forecast_topic, detection_topic, gt_topic] {
         let r = &report[topic];
         assert_eq!(r["rihs01"], r["bag_type_hash"], "{topic}: type hash");
         let frames = r["frames"].as_array().unwrap();
@@ -192,7 +209,13 @@ fn markers_match_tracks_and_forecasts(
         for f in frames {
             let f = &f[1];
             assert_eq!(f["first_action"], 3, "{topic}: DELETEALL first: {f}");
-            assert_eq!(f["frame_ids"], serde_json::json!(["map"]), "{topic}: {f}");
+            let frame = if topic == detection_topic {
+                "base_link"
+            } else {
+                "map"
+            };
+            let ids = f["frame_ids"].as_array().unwrap();
+            assert!(ids.iter().all(|i| i == frame), "{topic}: {f}");
             // A frame with nothing to draw holds the DELETEALL only.
             let lifetimes = f["lifetime_ns"].as_array().unwrap();
             assert!(
@@ -214,6 +237,24 @@ fn markers_match_tracks_and_forecasts(
             "{f}"
         );
         assert_eq!(count(&f[1], "ego/1"), 1, "{f}");
+    }
+    for (f, (time, raw)) in frames(detection_topic).iter().zip(&detections) {
+        let d: Detection3DArray = cdr::from_bytes(raw).unwrap();
+        assert_eq!(f[0].as_u64(), Some(*time));
+        // LINE_LIST = 5: the 12 edges of each box.
+        assert_eq!(
+            count(&f[1], "detections/5"),
+            d.detections.len() as u64,
+            "{f}"
+        );
+    }
+    for (f, (_, raw)) in frames(gt_topic).iter().zip(&ground_truth) {
+        let g: TrackedObjects = cdr::from_bytes(raw).unwrap();
+        assert_eq!(
+            count(&f[1], "ground_truth/5"),
+            g.objects.len() as u64,
+            "{f}"
+        );
     }
     for (f, (_, raw)) in frames(forecast_topic).iter().zip(predictions) {
         let p: PredictedObjects = cdr::from_bytes(raw).unwrap();

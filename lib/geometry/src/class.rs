@@ -23,6 +23,18 @@ pub enum ObjectClass {
     Pedestrian,
 }
 
+/// Display colours of detectors (sRGB), by the detector's position in a list of inputs, for
+/// the same views as [`ObjectClass::colour`]; detectors past the last reuse them in turn.
+/// Muted and apart from the class hues, since detections are drawn as outlines beside tracks.
+pub const DETECTOR_COLOURS: [[u8; 3]; 6] = [
+    [90, 90, 90],
+    [200, 160, 0],
+    [0, 150, 90],
+    [150, 90, 40],
+    [100, 140, 200],
+    [170, 110, 170],
+];
+
 /// A class name or label number that no [`ObjectClass`] stands for.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("unknown object class {0:?} (known: unknown, car, truck, bus, trailer, motorcycle, bicycle, pedestrian)")]

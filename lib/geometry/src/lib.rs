@@ -11,7 +11,7 @@ mod pose;
 
 pub use angle::{angle_diff, wrap_angle};
 pub use bbox::{Box3, GeometryError};
-pub use class::{ObjectClass, UnknownClass};
+pub use class::{ObjectClass, UnknownClass, DETECTOR_COLOURS};
 pub use pose::{pose_from_xyz_yaw, yaw_of, Pose};
 
 /// A timestamp in nanoseconds since the Unix epoch (or since the start of a simulated run).
