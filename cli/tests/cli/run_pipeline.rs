@@ -143,6 +143,7 @@ fn run_is_deterministic_and_matches_offline_tracking() {
     }
     assert!(forecast_objects > 100, "{forecast_objects}");
     markers_match_tracks_and_forecasts(&bag, &a.join("bag"), &online, &predictions);
+    viewer_configs_show_the_runs_topics(&a.join("bag"));
 
     // 20 s at 10 s per shard: two committed shards, each a readable dataset.
     let shards: Vec<_> = std::fs::read_dir(a.join("dataset"))
@@ -266,6 +267,71 @@ fn markers_match_tracks_and_forecasts(
         // LINE_STRIP = 4: one per mode.
         assert_eq!(count(&f[1], "forecast_modes/4"), modes as u64, "{f}");
     }
+}
+
+/// The shipped Foxglove layout and RViz config draw what a run's bag holds: every topic they
+/// show is in it, the frames they use are on its `/tf`, and RViz uses stock displays only.
+fn viewer_configs_show_the_runs_topics(bag: &Path) {
+    let reader = BagReader::open(bag).unwrap();
+    let topics: Vec<String> = reader.topics().iter().map(|t| t.name.to_string()).collect();
+    let root = common::workspace_root().join("launch_scripts");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("foxglove_layout.json")).unwrap())
+            .unwrap();
+    let panels = layout["configById"].as_object().unwrap();
+    let three = &panels["3D!ppt"];
+    assert_eq!(three["followTf"], "base_link");
+    let shown: Vec<&String> = three["topics"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(_, v)| v["visible"] == true)
+        .map(|(k, _)| k)
+        .collect();
+    assert_eq!(shown.len(), 4, "{shown:?}");
+    for t in shown {
+        assert!(
+            topics.contains(t),
+            "the layout shows {t}, not in {topics:?}"
+        );
+    }
+    for (id, panel) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
+        for path in panel["paths"].as_array().unwrap() {
+            let topic = path["value"].as_str().unwrap().split('.').next().unwrap();
+            assert!(topics.iter().any(|t| t == topic), "{id} plots {topic}");
+        }
+    }
+    let rviz: serde_yaml::Value =
+        serde_yaml::from_str(&std::fs::read_to_string(root.join("ppt.rviz")).unwrap()).unwrap();
+    let manager = &rviz["Visualization Manager"];
+    assert_eq!(
+        manager["Global Options"]["Fixed Frame"].as_str(),
+        Some("map")
+    );
+    assert_eq!(
+        manager["Views"]["Current"]["Target Frame"].as_str(),
+        Some("base_link")
+    );
+    let displays = manager["Displays"].as_sequence().unwrap();
+    let mut marker_topics = Vec::new();
+    for d in displays {
+        let class = d["Class"].as_str().unwrap();
+        assert!(class.starts_with("rviz_default_plugins/"), "{class}");
+        if class == "rviz_default_plugins/MarkerArray" {
+            marker_topics.push(d["Topic"]["Value"].as_str().unwrap().to_string());
+        }
+    }
+    assert_eq!(marker_topics.len(), 4);
+    for t in &marker_topics {
+        assert!(topics.contains(t), "RViz shows {t}, not in {topics:?}");
+    }
+    // Both follow base_link in map: the bag's /tf must hold map -> base_link.
+    let tf = topic_bytes(bag, "/tf");
+    let first: ppt_msgs::tf2_msgs::TFMessage = cdr::from_bytes(&tf[0].1).unwrap();
+    assert!(first
+        .transforms
+        .iter()
+        .any(|t| t.header.frame_id == "map" && t.child_frame_id == "base_link"));
 }
 
 #[test]
