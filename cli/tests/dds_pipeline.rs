@@ -18,6 +18,7 @@ use std::path::Path;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
+use ppt_msgs::visualization_msgs::MarkerArray;
 use ppt_msgs::RosMessage;
 use ppt_rosbag::{BagReader, BagWriter, TopicInfo, WriterOptions};
 use support::*;
@@ -62,6 +63,22 @@ fn shards(dataset: &Path) -> BTreeMap<String, ppt_dataset::TrajectoryTable> {
         }
     }
     out
+}
+
+/// Every decoded marker array of `topic` in a bag, by the stamp of its markers.
+fn markers(bag: &Path, topic: &str) -> BTreeMap<i64, MarkerArray> {
+    BagReader::open(bag)
+        .expect("open bag")
+        .messages(&[topic])
+        .map(|m| {
+            let m = m.expect("reading markers");
+            let a: MarkerArray = ppt_msgs::cdr::from_bytes(&m.data).expect("decoding markers");
+            let s = a.markers.first().map_or(0, |x| {
+                x.header.stamp.sec as i64 * 1_000_000_000 + x.header.stamp.nanosec as i64
+            });
+            (s, a)
+        })
+        .collect()
 }
 
 /// Every decoded `/predictions` message of a bag, by stamp.
@@ -161,6 +178,19 @@ echo launch=$?
             "objects forecast at {s} ns"
         );
         assert_eq!(g, w, "predictions at {s} ns differ");
+    }
+
+    // The tracker and forecaster nodes publish the markers `ppt run` writes, frame by frame.
+    for topic in ["/tracks/markers", "/predictions/markers"] {
+        let (want_m, got_m) = (
+            markers(&offline.join("bag"), topic),
+            markers(&t.join("live"), topic),
+        );
+        assert_eq!(want_m.len(), 60, "{topic}: one array per frame");
+        assert_eq!(
+            got_m, want_m,
+            "{topic}: live and offline markers differ\n{logs}"
+        );
     }
 
     // The recorder node commits the same shards, row for row, as `ppt run`'s recorder.

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use ppt_nodes::launch::{stop_in_order, stop_order, LaunchSpec, Process};
+use ppt_pipeline::names;
 
 /// Arguments of `ppt launch`.
 #[derive(Args)]
@@ -30,7 +31,7 @@ pub struct LaunchArgs {
     /// file's, else `default`).
     #[arg(long, value_name = "default|cv|DIR")]
     model: Option<String>,
-    /// Also record /tracks and /predictions into this bag (`ppt node echo`).
+    /// Also record /tracks and /predictions, and their markers, into this bag (`ppt node echo`).
     #[arg(long)]
     record: Option<PathBuf>,
     /// Extra parameter of one node, `NODE.NAME:=VALUE` (repeatable), e.g.
@@ -105,16 +106,21 @@ impl LaunchArgs {
             use tokio::signal::unix::{signal, SignalKind};
             let mut interrupt = signal(SignalKind::interrupt()).context("handling SIGINT")?;
             let mut terminate = signal(SignalKind::terminate()).context("handling SIGTERM")?;
-            // Downstream first: the recorder of /tracks and /predictions, then the pipeline.
+            // Downstream first: the recorder of the outputs, then the pipeline.
             let mut echo = self
                 .record
                 .as_ref()
                 .map(|r| {
                     let mut p = vec![
                         format!("output:={}", r.display()),
-                        "topics:=[/tracks, /predictions]".into(),
+                        format!(
+                            "topics:=[/tracks, /predictions, {}, {}]",
+                            names::TRACK_MARKERS_TOPIC,
+                            names::PREDICTION_MARKERS_TOPIC
+                        ),
                         "types:=[autoware_perception_msgs/msg/TrackedObjects, \
-                         autoware_perception_msgs/msg/PredictedObjects]"
+                         autoware_perception_msgs/msg/PredictedObjects, \
+                         visualization_msgs/msg/MarkerArray, visualization_msgs/msg/MarkerArray]"
                             .into(),
                     ];
                     if self.bag.is_some() {
