@@ -1,6 +1,8 @@
 //! `ppt`: the command-line front of ppt-ros. Each subcommand lives in its own module under `cmd/`;
 //! this file only parses arguments and dispatches.
 
+#[macro_use]
+mod out;
 mod cmd;
 
 use clap::{Parser, Subcommand};

@@ -89,8 +89,14 @@ pub fn run(name: &str, help_params: bool, ros_args: &[String]) -> Result<()> {
             yaml_section(&mut out, name, &all, &[]);
             out
         };
-        print!("{text}");
-        return Ok(());
+        // A reader that stops early (`| head`) is not an error.
+        use std::io::Write;
+        return match std::io::stdout().write_all(text.as_bytes()) {
+            Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                Err(anyhow::Error::new(e).context("writing the parameters to stdout"))
+            }
+            _ => Ok(()),
+        };
     }
     match name {
         "detections" => run_stage::<detections::DetectionsNode>(ros_args),

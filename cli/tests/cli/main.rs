@@ -11,6 +11,7 @@ mod eval_forecast;
 mod experiments_av2;
 mod experiments_quick;
 mod kitti_import;
+mod reliability;
 mod run_pipeline;
 mod shipped_model;
 mod sim_bag;
