@@ -41,3 +41,58 @@ fn a_closed_stdout_is_not_a_panic_and_the_work_is_finished() {
     let n = tracks.messages(&["/tracks"]).count();
     assert_eq!(n, 200, "every frame of the sample tracked");
 }
+
+/// Runs `ppt args`, killing it after `limit` so that a hang fails the test instead of the suite.
+fn ppt_within(args: &[&str], limit: std::time::Duration) -> std::process::Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            child.kill().unwrap();
+            panic!("ppt {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn a_huge_frame_number_is_a_skipped_line_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let (gt, tracks) = (dir.path().join("gt"), dir.path().join("tracks"));
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::create_dir_all(&tracks).unwrap();
+    let line = "1 Car 0 0 0 100 100 200 200 1.5 1.6 4.0 1.0 1.5 10.0 0.0";
+    std::fs::write(
+        gt.join("0000.txt"),
+        format!("0 {line}\n1000000000 {line}\n"),
+    )
+    .unwrap();
+    std::fs::write(
+        tracks.join("0000.txt"),
+        format!("0 {line} 0.9\n1000000000 {line} 0.9\n"),
+    )
+    .unwrap();
+    let out = ppt_within(
+        &[
+            "eval",
+            "tracking",
+            "--gt",
+            gt.to_str().unwrap(),
+            "--tracks",
+            tracks.to_str().unwrap(),
+        ],
+        std::time::Duration::from_secs(60),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("0000.txt:2: frame number 1000000000 above the largest accepted"),
+        "{stderr}"
+    );
+}

@@ -23,6 +23,7 @@ pub use calib::{Calib, CamBox, IMAGE_HEIGHT, IMAGE_WIDTH};
 pub use error::{KittiError, Parsed, SkippedLine};
 pub use objects::{
     parse_detections, parse_tracking_file, write_tracking_results, KittiObject, KittiType,
+    MAX_FRAME,
 };
 pub use oxts::{parse_oxts, poses_from_oxts, OxtsRecord};
 pub use sequence::{KittiRoot, MapFrame, Sequence, LABELED_SEQUENCES};

@@ -191,9 +191,8 @@ pub fn parse_detections(path: &Path) -> Result<Parsed<KittiObject>, KittiError> 
                 continue;
             }
         };
-        if v[0] < 0.0 || v[0].fract() != 0.0 {
-            out.skipped
-                .push(skipped(path, i + 1, format!("bad frame number {}", v[0])));
+        if let Err(e) = check_frame(v[0]) {
+            out.skipped.push(skipped(path, i + 1, e));
             continue;
         }
         out.items.push(KittiObject {
@@ -217,6 +216,24 @@ pub fn parse_detections(path: &Path) -> Result<Parsed<KittiObject>, KittiError> 
         });
     }
     Ok(out)
+}
+
+/// The largest frame number accepted (28 hours at 10 Hz; KITTI's longest sequence has 1,176
+/// frames). Evaluations and imports index frames densely, so a larger number is a damaged line,
+/// not a frame to allocate for.
+pub const MAX_FRAME: u32 = 1_000_000;
+
+/// `v` as a frame number: a whole number in `0..=MAX_FRAME`.
+fn check_frame(v: f64) -> Result<(), String> {
+    if v < 0.0 || v.fract() != 0.0 {
+        return Err(format!("bad frame number {v}"));
+    }
+    if v > MAX_FRAME as f64 {
+        return Err(format!(
+            "frame number {v} above the largest accepted, {MAX_FRAME}"
+        ));
+    }
+    Ok(())
 }
 
 /// Parses a KITTI tracking label file (17 columns) or tracking result file (18, the last a score).
@@ -253,9 +270,13 @@ pub fn parse_tracking_file(path: &Path) -> Result<Parsed<KittiObject>, KittiErro
                 continue;
             }
         };
-        if v[0] < 0.0 || v[0].fract() != 0.0 || v[1].fract() != 0.0 {
+        if let Err(e) = check_frame(v[0]) {
+            out.skipped.push(skipped(path, i + 1, e));
+            continue;
+        }
+        if v[1].fract() != 0.0 || v[1].abs() > MAX_FRAME as f64 * 1e3 {
             out.skipped
-                .push(skipped(path, i + 1, "bad frame or track id"));
+                .push(skipped(path, i + 1, format!("bad track id {}", v[1])));
             continue;
         }
         // v: frame id trunc occ alpha x1 y1 x2 y2 h w l x y z ry [score]
@@ -351,6 +372,26 @@ mod tests {
             .ends_with(":2: expected 15 columns, found 5"));
         assert!(p.skipped[1].reason.contains("non-finite"));
         assert!(p.skipped[2].reason.contains("unknown detection type 9"));
+    }
+
+    #[test]
+    fn frame_numbers_past_the_limit_are_skipped_lines_not_allocations() {
+        let line = |frame: &str| {
+            format!("{frame} 1 Car 0 0 0 100 100 200 200 1.5 1.6 4.0 1.0 1.5 10.0 0.0\n")
+        };
+        let f = file(&(line("0") + &line("1000000000") + &line(&MAX_FRAME.to_string())));
+        let p = parse_tracking_file(f.path()).unwrap();
+        assert_eq!(p.items.len(), 2);
+        assert_eq!(p.skipped.len(), 1);
+        assert!(
+            p.skipped[0].reason.contains("above the largest"),
+            "{:?}",
+            p.skipped
+        );
+        let f = file("1e9,2,298.3,165.1,458.2,293.4,8.2,1.9,1.8,4.7,-4.5,1.8,13.5,-2.1,-1.7\n");
+        let p = parse_detections(f.path()).unwrap();
+        assert!(p.items.is_empty());
+        assert_eq!(p.skipped.len(), 1);
     }
 
     #[test]
