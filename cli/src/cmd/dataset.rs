@@ -109,6 +109,7 @@ impl DatasetCommand {
                 source,
                 class,
             } => {
+                super::fresh::ensure_fresh(&out, "--out")?;
                 let columns: ColumnSpec = columns.parse()?;
                 let log = file
                     .file_stem()
@@ -140,6 +141,7 @@ impl DatasetCommand {
                 sequences,
                 out,
             } => {
+                super::fresh::ensure_fresh(&out, "--out")?;
                 let kroot = ppt_kitti::KittiRoot::new(&root);
                 let seqs = if sequences.is_empty() {
                     kroot.sequences()?

@@ -69,6 +69,7 @@ impl TrackArgs {
             .kitti_out
             .as_deref()
             .context("--kitti needs --kitti-out DIR")?;
+        super::fresh::ensure_fresh(kitti_out, "--kitti-out")?;
         let cfg = match &self.config {
             Some(p) => TrackerConfig::from_file(p)?,
             None => TrackerConfig::ab3dmot()?,

@@ -16,6 +16,7 @@ pub mod eval_detections;
 pub mod eval_forecast;
 pub mod eval_tracking;
 pub mod experiment;
+pub mod fresh;
 pub mod import;
 pub mod kitti_tracking;
 pub mod launch;

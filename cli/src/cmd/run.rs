@@ -68,6 +68,9 @@ impl RunArgs {
     /// Runs the pipeline and prints a summary.
     pub fn run(self) -> Result<()> {
         let start = Instant::now();
+        for part in ["bag", "dataset"] {
+            super::fresh::ensure_fresh(&self.out.join(part), "--out")?;
+        }
         let mut cfg = ppt_nodes::pipeline_config(self.params_file.as_deref())?;
         if let Some(m) = &self.model {
             cfg.forecaster.model = m.clone();

@@ -260,6 +260,10 @@ pub fn run(
     all: bool,
     kitti_out: Option<&Path>,
 ) -> Result<()> {
+    super::fresh::ensure_fresh(out, "--out")?;
+    if let Some(k) = kitti_out {
+        super::fresh::ensure_fresh(k, "--kitti-out")?;
+    }
     let mut pipeline = ppt_nodes::pipeline_config(params_file)?;
     if let Some(c) = config {
         pipeline.tracker.config = c.display().to_string();

@@ -68,6 +68,7 @@ pub struct TrainArgs {
 
 /// Runs `ppt train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    super::fresh::ensure_fresh(&args.out, "--out")?;
     let table = read_datasets(&args.data)?;
     let val_logs = if args.val_logs.is_empty() {
         pick_val_logs(&table, 0.2, args.seed)

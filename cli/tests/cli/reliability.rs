@@ -96,3 +96,78 @@ fn a_huge_frame_number_is_a_skipped_line_not_a_hang() {
         "{stderr}"
     );
 }
+
+/// Every file under `dir` with its bytes.
+fn snapshot(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((p.clone(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn outputs_that_hold_something_are_refused_not_overwritten() {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    common::ppt(&[
+        "run",
+        sample.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--model",
+        "cv",
+    ]);
+    let before = snapshot(&run);
+    let refused = |args: &[&str], what: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .args(args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr.contains(what) && stderr.contains("not empty: nothing is overwritten"),
+            "{args:?}: {stderr}"
+        );
+    };
+    let run_s = run.to_str().unwrap();
+    refused(
+        &["run", sample.to_str().unwrap(), "--out", run_s],
+        "run/bag",
+    );
+    let table = dir.path().join("t.csv");
+    std::fs::write(&table, "frame,id,x,y\n0,1,0,0\n1,1,1,0\n").unwrap();
+    let dataset = run.join("dataset");
+    let dataset_s = dataset.to_str().unwrap();
+    refused(
+        &[
+            "dataset",
+            "from-table",
+            table.to_str().unwrap(),
+            "--columns",
+            "frame,id,x,y",
+            "--hz",
+            "10",
+            "--out",
+            dataset_s,
+        ],
+        "run/dataset",
+    );
+    refused(&["train", "--data", dataset_s, "--out", run_s], "--out");
+    refused(
+        &["track", sample.to_str().unwrap(), "--out", run_s],
+        "--out",
+    );
+    assert_eq!(snapshot(&run), before, "the first run's files changed");
+}
