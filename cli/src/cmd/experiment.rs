@@ -109,11 +109,13 @@ fn run_one(config: &Path, out: &Path, quick: bool) -> anyhow::Result<()> {
 }
 
 /// A study's report as a section of the index: headings one level down, a link to the study's
-/// own report, and plot paths made relative to the index.
+/// own report, and plot and scene paths made relative to the index.
 fn nested_report(text: &str, stem: &str) -> String {
     let mut out = String::new();
     for (i, line) in text.lines().enumerate() {
-        let line = line.replace("](table", &format!("]({stem}/table"));
+        let line = line
+            .replace("](table", &format!("]({stem}/table"))
+            .replace("](scene", &format!("]({stem}/scene"));
         if line.starts_with('#') {
             out += "#";
         }
@@ -132,11 +134,14 @@ mod tests {
 
     #[test]
     fn nesting_demotes_headings_and_rebases_plots() {
-        let got = nested_report("# Study\n\n### T\n\n![T](table1.png) x\n", "quality");
+        let got = nested_report(
+            "# Study\n\n### T\n\n![T](table1.png) x\n![S](scene1.png)\n",
+            "quality",
+        );
         assert_eq!(
             got,
             "## Study\n\n([report](quality/report.md), [numbers](quality/results.json))\n\n\
-             #### T\n\n![T](quality/table1.png) x\n"
+             #### T\n\n![T](quality/table1.png) x\n![S](quality/scene1.png)\n"
         );
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod data;
+pub mod examples;
 pub mod html;
 pub mod report;
 pub mod run;

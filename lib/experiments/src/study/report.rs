@@ -1,7 +1,8 @@
 //! Writing a study: `report.md` (tables in the paper's layout, gains in %, noise flags),
 //! `report.html` (the same as one self-contained page, see [`crate::study::html`]),
-//! `results.json` (every per-seed number and the configuration) and one text-free PNG per table
-//! (first column, mean ± std per row, rows in table order).
+//! `results.json` (every per-seed number and the configuration), one text-free PNG per table
+//! (first column, mean ± std per row, rows in table order) and one PNG per example scene
+//! (`sceneN.png`, see [`crate::study::examples`]).
 
 use std::path::{Path, PathBuf};
 
@@ -100,8 +101,8 @@ fn intro(cfg: &StudyConfig, seconds: f64) -> Vec<String> {
     out
 }
 
-/// Writes the report into `dir` (`report.md`, `report.html`, `results.json`, one PNG per table)
-/// and returns the paths written.
+/// Writes the report into `dir` (`report.md`, `report.html`, `results.json`, one PNG per table
+/// and per example scene) and returns the paths written.
 pub fn write_report(
     dir: &Path,
     cfg: &StudyConfig,
@@ -134,6 +135,20 @@ pub fn write_report(
         page += &html::table(t);
         page += &html::figure(&bytes, &t.title, &caption);
         written.push(png);
+    }
+    if !result.examples.is_empty() {
+        md += "## Example scenes\n\n";
+        page += "<h2>Example scenes</h2>\n<div class=\"scenes\">\n";
+        for (i, ex) in result.examples.iter().enumerate() {
+            let name = format!("scene{}.png", i + 1);
+            let path = dir.join(&name);
+            let png = ex.png()?;
+            std::fs::write(&path, &png).map_err(|e| io_err(&path, e))?;
+            md += &format!("![{}]({name})\n{}\n\n", ex.scene.title, ex.caption);
+            page += &html::figure(&png, &ex.scene.title, &ex.caption);
+            written.push(path);
+        }
+        page += "</div>\n";
     }
     if !result.notes.is_empty() {
         md += "## Data\n\n";

@@ -21,6 +21,7 @@ use crate::quality::{pseudo_label_quality, tracking_metrics, QualityConfig};
 use crate::smoothing::{smooth_table, SmootherConfig, SmoothingMode};
 use crate::study::config::{Domain, SimData, StudyConfig, StudyKind};
 use crate::study::data::{build_sim, tracker_config, SeedData};
+use crate::study::examples::{forecast_examples, pick_scene, pseudo_label_examples, Example};
 use crate::study::table::{Better, Table};
 use crate::ExperimentError;
 
@@ -107,6 +108,9 @@ pub struct StudyResult {
     pub notes: Vec<String>,
     /// Anything else worth keeping, per seed.
     pub extra: BTreeMap<String, serde_json::Value>,
+    /// Example scenes of the first seed, drawn into the report (not in `results.json`).
+    #[serde(skip)]
+    pub examples: Vec<Example>,
 }
 
 fn sim_section(cfg: &StudyConfig) -> Result<&SimData, ExperimentError> {
@@ -139,6 +143,47 @@ fn load_kitti(cfg: &StudyConfig) -> Result<SeedData, ExperimentError> {
         .map(|n| tracker_config(n).map(|c| (n.clone(), c)))
         .collect::<Result<Vec<_>, _>>()?;
     build_kitti(root, &k.val_sequences, &trackers)
+}
+
+/// The example scenes of a study, drawn for its first seed only: ground truth next to the
+/// pseudo-labels of the best source (by pseudo-label miss rate) in a training world, and each of
+/// `forecasters` on the validation scene with the most targets, next to its true future.
+fn add_examples(
+    cfg: &StudyConfig,
+    setup: &ForecastSetup,
+    data: &SeedData,
+    val: &[Scene],
+    seed: u64,
+    forecasters: &[(&str, &dyn ppt_forecast::Forecaster)],
+    result: &mut StudyResult,
+) -> Result<(), ExperimentError> {
+    if cfg.seeds.first() != Some(&seed) {
+        return Ok(());
+    }
+    if let Some(best) = ranked_sources(cfg, data).first() {
+        result
+            .examples
+            .extend(pseudo_label_examples(data, best, &setup.sample));
+    }
+    if let Some(scene) = pick_scene(val) {
+        result.examples.extend(forecast_examples(
+            scene,
+            &data.val_gt,
+            &setup.sample,
+            forecasters,
+        )?);
+    }
+    Ok(())
+}
+
+/// A trained model as a [`ppt_forecast::Forecaster`].
+fn forecaster<'a>(model: &'a ForecastModel, setup: &ForecastSetup) -> ModelForecaster<'a> {
+    ModelForecaster {
+        model,
+        sample: setup.sample,
+        batch_scenes: 32,
+        pool: None,
+    }
 }
 
 /// Progress messages of a study, callable from the threads that run its seeds.
@@ -191,7 +236,23 @@ fn run_seed(
         data.pseudo.values().map(|t| t.tracks.len()).sum::<usize>()
     ));
     match cfg.kind {
-        StudyKind::Quality => quality(cfg, &data, &mut result),
+        StudyKind::Quality => {
+            quality(cfg, &data, &mut result);
+            // No forecaster is trained: the examples show constant velocity.
+            let cv = ConstantVelocity {
+                sample: setup.sample,
+            };
+            let val = scenes(&data.val_gt, setup);
+            add_examples(
+                cfg,
+                setup,
+                &data,
+                &val,
+                seed,
+                &[("constant velocity", &cv)],
+                &mut result,
+            )?;
+        }
         StudyKind::AnnotationEfficiency => annotation(cfg, setup, &data, seed, &mut result, log)?,
         StudyKind::Diversity => diversity(cfg, setup, &data, seed, &mut result, log)?,
         StudyKind::Postprocessing => postprocessing(cfg, setup, &data, seed, &mut result, log)?,
@@ -211,6 +272,7 @@ impl StudyResult {
     fn absorb(&mut self, other: StudyResult) {
         self.notes.extend(other.notes);
         self.extra.extend(other.extra);
+        self.examples.extend(other.examples);
         for t in other.tables {
             match self.tables.iter_mut().find(|x| x.title == t.title) {
                 Some(mine) => mine.absorb(&t),
@@ -317,15 +379,35 @@ fn annotation(
         &val,
     )?
     .overall;
-    for &fraction in &cfg.fractions {
+    for (i, &fraction) in cfg.fractions.iter().enumerate() {
         let labels = select_tracks(&data.train_gt, fraction, seed);
         log(&format!(
             "seed {seed}: {:.0}% labels ({} tracks)",
             fraction * 100.0,
             labels.tracks.len()
         ));
-        let scratch = score(&train_on(&labels, setup, None, seed)?, setup, &val)?;
-        let ppt = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
+        let scratch_model = train_on(&labels, setup, None, seed)?;
+        let ppt_model = train_on(&labels, setup, Some(&pre), seed)?;
+        let scratch = score(&scratch_model, setup, &val)?;
+        let ppt = score(&ppt_model, setup, &val)?;
+        if i == 0 {
+            let share = format!("{:.0}% of labels", fraction * 100.0);
+            add_examples(
+                cfg,
+                setup,
+                data,
+                &val,
+                seed,
+                &[
+                    (
+                        &format!("no pretraining ({share})"),
+                        &forecaster(&scratch_model, setup),
+                    ),
+                    (&format!("PPT ({share})"), &forecaster(&ppt_model, setup)),
+                ],
+                result,
+            )?;
+        }
         let title = format!(
             "Annotation efficiency, {:.0}% of the labels",
             fraction * 100.0
@@ -429,19 +511,38 @@ fn diversity(
     result.notes.push(format!("seed {seed}: sources best to worst by pseudo-label miss rate: {}; {n} pretraining tracks per configuration", ranked.join(", ")));
     let val = scenes(&data.val_gt, setup);
     let labels = select_tracks(&data.train_gt, cfg.finetune_fraction, seed);
-    let scratch = score(&train_on(&labels, setup, None, seed)?, setup, &val)?;
+    let scratch_model = train_on(&labels, setup, None, seed)?;
+    let scratch = score(&scratch_model, setup, &val)?;
     let title = format!(
         "Diversity: equal-size pretraining sets, finetuned on {:.0}% of the labels",
         cfg.finetune_fraction * 100.0
     );
     table_mut(result, &title, &FORECAST_COLUMNS, Some(0))
         .push("no pretraining", &forecast_values(&scratch));
-    for (name, sources) in &configs {
+    for (i, (name, sources)) in configs.iter().enumerate() {
         log(&format!("seed {seed}: diversity {name}"));
         let pre = train_on(&sample_tracks(data, sources, n, seed), setup, None, seed)?;
-        let ft = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
+        let ft_model = train_on(&labels, setup, Some(&pre), seed)?;
+        let ft = score(&ft_model, setup, &val)?;
         let t = table_mut(result, &title, &FORECAST_COLUMNS, Some(0));
         t.push(name, &forecast_values(&ft));
+        if i == 0 {
+            add_examples(
+                cfg,
+                setup,
+                data,
+                &val,
+                seed,
+                &[
+                    ("no pretraining", &forecaster(&scratch_model, setup)),
+                    (
+                        &format!("pretrained on {name}"),
+                        &forecaster(&ft_model, setup),
+                    ),
+                ],
+                result,
+            )?;
+        }
     }
     Ok(())
 }
@@ -462,6 +563,7 @@ fn postprocessing(
         ("causal CV-Kalman smoothing", Some(SmoothingMode::Causal)),
         ("offline CV-RTS smoothing", Some(SmoothingMode::Offline)),
     ];
+    let mut finetuned = Vec::new();
     for (name, mode) in variants {
         log(&format!("seed {seed}: post-processing {name}"));
         let table = match mode {
@@ -470,7 +572,11 @@ fn postprocessing(
         };
         let pre = train_on(&table, setup, None, seed)?;
         let zero = score(&pre, setup, &val)?;
-        let ft = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
+        let ft_model = train_on(&labels, setup, Some(&pre), seed)?;
+        let ft = score(&ft_model, setup, &val)?;
+        if mode != Some(SmoothingMode::Causal) {
+            finetuned.push((name, ft_model));
+        }
         let t1 = "Post-processing: pretrained only";
         table_mut(result, t1, &FORECAST_COLUMNS, Some(0)).push(name, &forecast_values(&zero));
         let t2 = format!(
@@ -479,7 +585,20 @@ fn postprocessing(
         );
         table_mut(result, &t2, &FORECAST_COLUMNS, Some(0)).push(name, &forecast_values(&ft));
     }
-    Ok(())
+    let names: Vec<String> = finetuned
+        .iter()
+        .map(|(name, _)| format!("{name}, finetuned"))
+        .collect();
+    let models: Vec<ModelForecaster<'_>> = finetuned
+        .iter()
+        .map(|(_, m)| forecaster(m, setup))
+        .collect();
+    let shown: Vec<(&str, &dyn ppt_forecast::Forecaster)> = names
+        .iter()
+        .zip(&models)
+        .map(|(n, f)| (n.as_str(), f as &dyn ppt_forecast::Forecaster))
+        .collect();
+    add_examples(cfg, setup, data, &val, seed, &shown, result)
 }
 
 fn end_to_end(
@@ -527,6 +646,19 @@ fn end_to_end(
         batch_scenes: 32,
         pool: None,
     };
+    let val = scenes(&data.val_gt, setup);
+    add_examples(
+        cfg,
+        setup,
+        data,
+        &val,
+        seed,
+        &[
+            ("trained on labels", &labels_f),
+            ("trained on pseudo-labels only", &pseudo_f),
+        ],
+        result,
+    )?;
     let rows: [(&str, &dyn ppt_forecast::Forecaster, &TrajectoryTable); 4] = [
         ("trained on labels, tracked pasts", &labels_f, tracked),
         (
@@ -578,7 +710,9 @@ fn end_to_end(
     Ok(())
 }
 
-/// Pretraining on the pseudo-labels of `source` domain, finetuning and scoring on `target`.
+/// Pretraining on the pseudo-labels of `source` domain, finetuning and scoring on `target`;
+/// with `examples`, the report's example scenes come from `target`, with the model trained
+/// from scratch and the one pretrained on the last of `pretrainings`.
 #[allow(clippy::too_many_arguments)]
 fn transfer_rows(
     cfg: &StudyConfig,
@@ -587,6 +721,7 @@ fn transfer_rows(
     target_name: &str,
     pretrainings: &[(&str, &SeedData)],
     seed: u64,
+    examples: bool,
     result: &mut StudyResult,
     log: &Log,
 ) -> Result<(), ExperimentError> {
@@ -596,9 +731,11 @@ fn transfer_rows(
         "Cross-domain: evaluated on {target_name}, finetuned on {:.0}% of its labels",
         cfg.finetune_fraction * 100.0
     );
-    let scratch = score(&train_on(&labels, setup, None, seed)?, setup, &val)?;
+    let scratch_model = train_on(&labels, setup, None, seed)?;
+    let scratch = score(&scratch_model, setup, &val)?;
     table_mut(result, &title, &FORECAST_COLUMNS, Some(0))
         .push("no pretraining", &forecast_values(&scratch));
+    let mut last = None;
     for (name, source) in pretrainings {
         log(&format!("seed {seed}: {target_name} <- {name}"));
         let pre = train_on(
@@ -607,11 +744,25 @@ fn transfer_rows(
             None,
             seed,
         )?;
-        let ft = score(&train_on(&labels, setup, Some(&pre), seed)?, setup, &val)?;
-        table_mut(result, &title, &FORECAST_COLUMNS, Some(0)).push(
-            &format!("pretrained on {name} pseudo-labels"),
-            &forecast_values(&ft),
-        );
+        let ft_model = train_on(&labels, setup, Some(&pre), seed)?;
+        let ft = score(&ft_model, setup, &val)?;
+        let row = format!("pretrained on {name} pseudo-labels");
+        table_mut(result, &title, &FORECAST_COLUMNS, Some(0)).push(&row, &forecast_values(&ft));
+        last = Some((row, ft_model));
+    }
+    if let (true, Some((row, model))) = (examples, &last) {
+        add_examples(
+            cfg,
+            setup,
+            target,
+            &val,
+            seed,
+            &[
+                ("no pretraining", &forecaster(&scratch_model, setup)),
+                (row.as_str(), &forecaster(model, setup)),
+            ],
+            result,
+        )?;
     }
     Ok(())
 }
@@ -632,6 +783,7 @@ fn cross_domain(
         "KITTI",
         &[("KITTI", kitti), ("simulated", sim)],
         seed,
+        true,
         result,
         log,
     )?;
@@ -642,6 +794,7 @@ fn cross_domain(
         "simulated worlds",
         &[("simulated", sim), ("KITTI", kitti)],
         seed,
+        false,
         result,
         log,
     )
