@@ -1,5 +1,6 @@
 //! Test-only helpers shared by every crate's integration tests, so that finding the interop
-//! Python (and deciding whether a missing one skips or fails) has one definition.
+//! Python (and deciding whether a missing one skips or fails) has one definition; and a PNG
+//! reader for the tests that look at pictures (a browser's screenshot of the study report).
 
 #![deny(missing_docs)]
 
@@ -58,4 +59,59 @@ pub fn interop_python(modules: &[&str]) -> Option<PathBuf> {
         }
     }
     Some(candidate)
+}
+
+/// A decoded image: `width` x `height` pixels, four bytes (R, G, B, A) each, row-major from the
+/// top-left.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rgba {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width * height * 4` bytes.
+    pub pixels: Vec<u8>,
+}
+
+impl Rgba {
+    /// The pixels as `[r, g, b, a]`.
+    pub fn iter(&self) -> impl Iterator<Item = [u8; 4]> + '_ {
+        self.pixels
+            .chunks_exact(4)
+            .map(|p| [p[0], p[1], p[2], p[3]])
+    }
+}
+
+/// Decodes an 8-bit (or expanded to 8-bit) PNG file of any colour type into RGBA, e.g. a
+/// browser's screenshot.
+pub fn read_png(path: &std::path::Path) -> Result<Rgba, String> {
+    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    let mut reader = decoder
+        .read_info()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let data = buf.get(..info.buffer_size()).unwrap_or_default();
+    let pixels: Vec<u8> = match info.color_type {
+        png::ColorType::Rgba => data.to_vec(),
+        png::ColorType::Rgb => data
+            .chunks_exact(3)
+            .flat_map(|p| [p[0], p[1], p[2], 255])
+            .collect(),
+        png::ColorType::GrayscaleAlpha => data
+            .chunks_exact(2)
+            .flat_map(|p| [p[0], p[0], p[0], p[1]])
+            .collect(),
+        png::ColorType::Grayscale => data.iter().flat_map(|&g| [g, g, g, 255]).collect(),
+        other => return Err(format!("{}: colour type {other:?}", path.display())),
+    };
+    Ok(Rgba {
+        width: info.width,
+        height: info.height,
+        pixels,
+    })
 }
