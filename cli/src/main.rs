@@ -137,7 +137,7 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", out::error_line(&e));
             std::process::ExitCode::FAILURE
         }
     }

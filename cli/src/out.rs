@@ -17,9 +17,13 @@ pub fn write(args: std::fmt::Arguments<'_>, newline: bool) {
         return;
     }
     let mut out = std::io::stdout().lock();
-    let written = out
-        .write_fmt(args)
-        .and_then(|()| if newline { out.write_all(b"\n") } else { Ok(()) });
+    let written = out.write_fmt(args).and_then(|()| {
+        if newline {
+            out.write_all(b"\n")
+        } else {
+            Ok(())
+        }
+    });
     if let Err(e) = written {
         CLOSED.store(true, Ordering::Relaxed);
         if e.kind() != ErrorKind::BrokenPipe {
@@ -43,4 +47,48 @@ macro_rules! print {
     ($($arg:tt)*) => {
         $crate::out::write(format_args!($($arg)*), false)
     };
+}
+
+/// An error and its causes on one line, as `{:#}` prints them but without a cause whose text
+/// the line already holds: many errors quote their source in their own message ("I/O error on
+/// X: entity not found") and also expose it as their source, which `{:#}` would print twice.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !line.contains(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("I/O error on {path}: {source}")]
+    struct Quoting {
+        path: String,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn a_cause_already_quoted_is_printed_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "entity not found");
+        let e = anyhow::Error::new(Quoting {
+            path: "/x".into(),
+            source: io,
+        })
+        .context("opening bag /x");
+        assert_eq!(format!("{e:#}").matches("entity not found").count(), 2);
+        assert_eq!(
+            error_line(&e),
+            "opening bag /x: I/O error on /x: entity not found"
+        );
+        let plain = anyhow::anyhow!("disk full").context("writing /tracks");
+        assert_eq!(error_line(&plain), "writing /tracks: disk full");
+    }
 }

@@ -171,3 +171,39 @@ fn outputs_that_hold_something_are_refused_not_overwritten() {
     );
     assert_eq!(snapshot(&run), before, "the first run's files changed");
 }
+
+/// A full disk names its cause once ("No space left on device"), in a private mount namespace
+/// with a 300 KB tmpfs (skipped where namespaces or tmpfs mounts are not allowed).
+#[test]
+fn a_full_disk_says_so_once() {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let dir = tempfile::tempdir().unwrap();
+    let script = format!(
+        "mount -t tmpfs -o size=300k tmpfs {d} || exit 77; {ppt} run {bag} --out {d}/r --model cv",
+        d = dir.path().display(),
+        ppt = env!("CARGO_BIN_EXE_ppt"),
+        bag = sample.display(),
+    );
+    let Ok(out) = Command::new("unshare")
+        .args(["--mount", "sh", "-c", &script])
+        .output()
+    else {
+        eprintln!("SKIP: unshare is not installed");
+        return;
+    };
+    if !matches!(out.status.code(), Some(1)) {
+        eprintln!(
+            "SKIP: no private tmpfs here ({:?}: {})",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        return;
+    }
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let error = stderr.lines().find(|l| l.starts_with("error: ")).unwrap();
+    assert!(error.contains("No space left on device"), "{stderr}");
+    let parts: Vec<&str> = error.trim_start_matches("error: ").split(": ").collect();
+    for (i, part) in parts.iter().enumerate() {
+        assert!(!parts[i + 1..].contains(part), "{part:?} repeated in {error}");
+    }
+}
