@@ -136,9 +136,15 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", out::error_line(&e));
-            std::process::ExitCode::FAILURE
-        }
+        Err(e) => match e.downcast_ref::<cmd::interrupt::Interrupted>() {
+            Some(stop) => {
+                eprintln!("ppt: {stop}");
+                std::process::ExitCode::from(stop.exit_code())
+            }
+            None => {
+                eprintln!("error: {}", out::error_line(&e));
+                std::process::ExitCode::FAILURE
+            }
+        },
     }
 }

@@ -18,6 +18,7 @@ pub mod eval_tracking;
 pub mod experiment;
 pub mod fresh;
 pub mod import;
+pub mod interrupt;
 pub mod kitti_tracking;
 pub mod launch;
 pub mod node;

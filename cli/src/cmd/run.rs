@@ -22,6 +22,7 @@ use ppt_rosbag::{BagReader, RawMessage};
 
 use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
 use super::eval_tracking::{evaluate_bags, BagEvalOptions};
+use super::interrupt;
 
 /// Arguments of `ppt run`.
 #[derive(Args)]
@@ -68,6 +69,7 @@ impl RunArgs {
     /// Runs the pipeline and prints a summary.
     pub fn run(self) -> Result<()> {
         let start = Instant::now();
+        interrupt::install();
         for part in ["bag", "dataset"] {
             super::fresh::ensure_fresh(&self.out.join(part), "--out")?;
         }
@@ -165,6 +167,9 @@ impl RunArgs {
             .collect();
         let driven: Result<_> = (|| {
             for raw in reader.messages(&topics) {
+                if interrupt::received().is_some() {
+                    break;
+                }
                 let raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
                 if with_markers {
                     input_tx
@@ -216,6 +221,9 @@ impl RunArgs {
             "  wall time:             {:.1} ms",
             elapsed.as_secs_f64() * 1e3
         );
+        if let Some(stop) = interrupt::received() {
+            return Err(stop.into());
+        }
         print_tracking_quality(&self.bag, &self.out.join("bag"), &tracks_topic);
         print_forecast_quality(&self.bag, &self.out.join("bag"), &predictions_topic);
         Ok(())

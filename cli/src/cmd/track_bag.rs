@@ -212,6 +212,9 @@ pub fn track_bag(
     let extra = markers.extra_input_topics(&present);
     let all: Vec<&str> = topics.iter().chain(&extra).map(String::as_str).collect();
     for raw in reader.messages(&all) {
+        if super::interrupt::received().is_some() {
+            break;
+        }
         let raw = raw.with_context(|| format!("reading {}", bag.display()))?;
         markers.write_input(&mut writer, &raw)?;
         if topics.iter().any(|t| **t == *raw.topic) {
@@ -260,6 +263,7 @@ pub fn run(
     all: bool,
     kitti_out: Option<&Path>,
 ) -> Result<()> {
+    super::interrupt::install();
     super::fresh::ensure_fresh(out, "--out")?;
     if let Some(k) = kitti_out {
         super::fresh::ensure_fresh(k, "--kitti-out")?;
@@ -286,7 +290,10 @@ pub fn run(
             out.display(),
             s.counters
         );
-        return Ok(());
+        return match super::interrupt::received() {
+            Some(stop) => Err(stop.into()),
+            None => Ok(()),
+        };
     }
     if kitti_out.is_some() {
         // One result file per sequence: two bags of the same number would overwrite each other.
@@ -310,6 +317,9 @@ pub fn run(
     let results: Vec<Result<(PathBuf, TrackBagSummary)>> = bags
         .par_iter()
         .map(|bag| {
+            if let Some(stop) = super::interrupt::received() {
+                return Err(stop.into());
+            }
             let name = bag
                 .file_name()
                 .with_context(|| format!("{} has no file name", bag.display()))?;
@@ -335,6 +345,9 @@ pub fn run(
                 eprintln!("{}: {e:#}", bag.display());
             }
         }
+    }
+    if let Some(stop) = super::interrupt::received() {
+        return Err(stop.into());
     }
     if failed > 0 {
         bail!("{failed} of {} bags failed", bags.len());

@@ -397,6 +397,83 @@ fn sigkill_leaves_committed_shards_readable() {
     assert!(committed >= 1);
 }
 
+/// SIGINT and SIGTERM stop `ppt run` cleanly: exit 130 / 143, the open shard committed, the
+/// bag finished with its summary and metadata, and every frame that was tracked recorded.
+#[test]
+fn sigint_and_sigterm_commit_the_open_shard_and_the_bag() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("long");
+    common::ppt(&[
+        "sim",
+        "--scenario",
+        "highway",
+        "--seconds",
+        "600",
+        "--seed",
+        "3",
+        "--agents",
+        "60",
+        "--detectors",
+        "lidar_good",
+        "--out",
+        bag.to_str().unwrap(),
+    ]);
+    for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
+        let out = dir.path().join(format!("run{signal}"));
+        let child = Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .args(["run", bag.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args(["--shard-seconds", "5"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let dataset = out.join("dataset");
+        for _ in 0..400 {
+            let committed = std::fs::read_dir(&dataset).is_ok_and(|d| {
+                d.filter_map(|e| e.ok())
+                    .any(|e| e.file_name().to_string_lossy().starts_with("shard_"))
+            });
+            if committed {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+        // SAFETY: kill(2) on our own child's pid.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+        let done = child.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&done.stdout);
+        let stderr = String::from_utf8_lossy(&done.stderr);
+        assert_eq!(done.status.code(), Some(code), "{stdout}\n{stderr}");
+        assert!(
+            stderr.contains("after committing what was done"),
+            "{stderr}"
+        );
+        // The bag is complete: its metadata counts what a reader finds.
+        let reader = BagReader::open(out.join("bag")).unwrap();
+        let tracks = reader.messages(&["/tracks"]).count() as u64;
+        let meta = std::fs::read_to_string(out.join("bag/metadata.yaml")).unwrap();
+        let total: u64 = reader.messages(&[]).count() as u64;
+        assert!(
+            tracks > 0 && tracks < 6000,
+            "stopped part way: {tracks} frames"
+        );
+        assert!(meta.contains(&format!("message_count: {total}")), "{meta}");
+        // Every tracked frame is in a committed shard, none left open.
+        let mut rows = 0;
+        for e in std::fs::read_dir(&dataset).unwrap() {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            assert!(!name.starts_with(".open"), "{name} left open");
+            let (manifest, table) = ppt_dataset::read_dataset(&dataset.join(&name)).unwrap();
+            assert_eq!(manifest.rows, table.num_rows());
+            rows += table.num_rows();
+        }
+        assert!(
+            stdout.contains(&format!("frames_in={tracks} rows={rows}")),
+            "{stdout}"
+        );
+    }
+}
+
 /// `ppt run --params-file` reads the nodes' params file: the shipped one (defaults for every
 /// stage parameter) changes nothing, and a stage parameter set there reaches the stage.
 #[test]
