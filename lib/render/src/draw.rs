@@ -14,6 +14,8 @@ use crate::{
 /// How far outside the frame geometry is kept before clipping (pixels): enough for round caps
 /// and strokes to end cleanly at the border, small enough for f32 and tiny-skia's fixed point.
 const CLIP_PAD: f64 = 64.0;
+/// Thinnest line drawn (pixels).
+const MIN_STROKE_PX: f32 = 1.1;
 
 /// Draws `scene` as seen through `view` (see [`View::sanitised`] for views that make no
 /// sense): background, grid, forecast paths, the ego, boxes (filled, then dashed, then
@@ -55,11 +57,7 @@ pub fn render(scene: &Scene, view: &View) -> Frame {
     }
     canvas.labels();
     canvas.scale_bar();
-    if !scene.title.is_empty() {
-        let m = 6.0 * canvas.ui;
-        let style = TextStyle::label(canvas.text_scale * 2);
-        text::draw(&mut canvas.pixmap, m, m, &scene.title, &style);
-    }
+    canvas.title(&scene.title);
     let skipped = canvas.skipped;
     Frame {
         width: size,
@@ -105,8 +103,7 @@ pub(crate) fn legend(frame: &mut Frame, entries: &[LegendEntry]) {
         line * entries.len() as f32 + gap,
     );
     if let Some(r) = backing {
-        let p = paint(BACKGROUND, 0.8);
-        canvas.pixmap.fill_rect(r, &p, Transform::identity(), None);
+        canvas.fill_px_rect(r, BACKGROUND, 0.8);
     }
     for (i, e) in entries.iter().enumerate() {
         let y = m + i as f32 * line;
@@ -240,11 +237,20 @@ impl Canvas<'_> {
     /// A polyline in map coordinates, clipped to the frame (plus a pad), possibly in pieces.
     fn polyline(&self, points: &[(f64, f64)]) -> Option<tiny_skia::Path> {
         let (lo, hi) = (-CLIP_PAD, self.size() + CLIP_PAD);
+        // Points closer than a pixel to the last one kept add nothing but stroking work.
+        let mut px: Vec<(f64, f64)> = Vec::with_capacity(points.len());
+        for (i, &p) in points.iter().enumerate() {
+            let q = self.px(p);
+            let last = i + 1 == points.len();
+            match px.last() {
+                Some(&l) if !last && (q.0 - l.0).hypot(q.1 - l.1) < 0.8 => {}
+                _ => px.push(q),
+            }
+        }
         let mut pb = PathBuilder::new();
         let mut pen: Option<(f64, f64)> = None;
-        for w in points.windows(2) {
-            let (a, b) = (self.px(w[0]), self.px(w[1]));
-            let Some((a, b)) = clip_segment(a, b, lo, hi) else {
+        for w in px.windows(2) {
+            let Some((a, b)) = clip_segment(w[0], w[1], lo, hi) else {
                 pen = None;
                 continue;
             };
@@ -257,11 +263,28 @@ impl Canvas<'_> {
         pb.finish()
     }
 
+    /// Strokes `path` with round caps and joins.
     fn stroke(&mut self, path: &tiny_skia::Path, c: Rgb, alpha: f32, width: f32, dash: bool) {
+        self.stroke_with(path, c, alpha, width, dash, LineJoin::Round, LineCap::Round);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn stroke_with(
+        &mut self,
+        path: &tiny_skia::Path,
+        c: Rgb,
+        alpha: f32,
+        width: f32,
+        dash: bool,
+        line_join: LineJoin,
+        line_cap: LineCap,
+    ) {
         let stroke = Stroke {
-            width,
-            line_cap: LineCap::Round,
-            line_join: LineJoin::Round,
+            // tiny-skia strokes lines of at most one pixel as anti-aliased hairlines, whose
+            // blitter trips a debug assertion on some clipped lines: never that thin.
+            width: width.max(MIN_STROKE_PX),
+            line_cap,
+            line_join,
             dash: if dash {
                 StrokeDash::new(vec![6.0 * self.ui, 4.0 * self.ui], 0.0)
             } else {
@@ -271,6 +294,41 @@ impl Canvas<'_> {
         };
         self.pixmap
             .stroke_path(path, &paint(c, alpha), &stroke, Transform::identity(), None);
+    }
+
+    /// A filled dot: a polygon of 8 to 32 sides (cheaper than tiny-skia's conic circles).
+    fn dot(&mut self, x: f64, y: f64, r: f64, c: Rgb, alpha: f32) {
+        let sides = ((r * 2.5) as usize).clamp(8, 32);
+        let mut pb = PathBuilder::new();
+        for k in 0..sides {
+            let a = k as f64 * std::f64::consts::TAU / sides as f64;
+            let (px, py) = ((x + r * a.cos()) as f32, (y + r * a.sin()) as f32);
+            if k == 0 {
+                pb.move_to(px, py);
+            } else {
+                pb.line_to(px, py);
+            }
+        }
+        pb.close();
+        if let Some(p) = pb.finish() {
+            self.fill(&p, c, alpha);
+        }
+    }
+
+    /// Fills `r` snapped to whole pixels, without anti-aliasing (tiny-skia's anti-aliased
+    /// rectangles trip a debug assertion on some fractional edges).
+    fn fill_px_rect(&mut self, r: Rect, c: Rgb, alpha: f32) {
+        let snapped = Rect::from_ltrb(
+            r.left().round(),
+            r.top().round(),
+            r.right().round().max(r.left().round() + 1.0),
+            r.bottom().round().max(r.top().round() + 1.0),
+        );
+        if let Some(r) = snapped {
+            let mut p = paint(c, alpha);
+            p.anti_alias = false;
+            self.pixmap.fill_rect(r, &p, Transform::identity(), None);
+        }
     }
 
     fn fill(&mut self, path: &tiny_skia::Path, c: Rgb, alpha: f32) {
@@ -297,7 +355,17 @@ impl Canvas<'_> {
         }
         let width = p.width_px.min(64.0);
         if let Some(line) = self.polyline(&p.points) {
-            self.stroke(&line, p.colour, p.alpha, width, false);
+            // Bevel joins and butt caps: at these widths they look the same as round ones and
+            // stroke several times faster; the end gets a dot.
+            self.stroke_with(
+                &line,
+                p.colour,
+                p.alpha,
+                width,
+                false,
+                LineJoin::Bevel,
+                LineCap::Butt,
+            );
         }
         let Some(&end) = p.points.last() else {
             return;
@@ -305,9 +373,7 @@ impl Canvas<'_> {
         let (ex, ey) = self.px(end);
         if self.near_frame(ex, ey) {
             let r = (width * 0.9).max(1.5 * self.ui);
-            if let Some(dot) = PathBuilder::from_circle(ex as f32, ey as f32, r) {
-                self.fill(&dot, p.colour, p.alpha);
-            }
+            self.dot(ex, ey, f64::from(r), p.colour, p.alpha);
             if let Some(label) = &p.label {
                 let h = text::height(self.text_scale) as f32;
                 self.labels
@@ -370,11 +436,13 @@ impl Canvas<'_> {
                 edge
             }
             BoxStyle::Outline => {
-                self.stroke(&outline, b.colour, 1.0, line, false);
+                let (j, c) = (LineJoin::Miter, LineCap::Butt);
+                self.stroke_with(&outline, b.colour, 1.0, line, false, j, c);
                 b.colour
             }
             BoxStyle::Dashed => {
-                self.stroke(&outline, b.colour, 1.0, line, true);
+                let (j, c) = (LineJoin::Miter, LineCap::Butt);
+                self.stroke_with(&outline, b.colour, 1.0, line, true, j, c);
                 b.colour
             }
         };
@@ -438,6 +506,24 @@ impl Canvas<'_> {
         }
     }
 
+    /// The title top-left: its first line twice the label size where that fits in 60% of the
+    /// frame's width, the other lines at the label size.
+    fn title(&mut self, title: &str) {
+        let m = 6.0 * self.ui;
+        let mut y = m;
+        for (i, line) in title.lines().enumerate() {
+            let double = self.text_scale * 2;
+            let fits = f64::from(text::width(line, double)) <= 0.6 * self.size();
+            let scale = if i == 0 && fits {
+                double
+            } else {
+                self.text_scale
+            };
+            text::draw(&mut self.pixmap, m, y, line, &TextStyle::label(scale));
+            y += text::height(scale) as f32 + 3.0 * self.ui;
+        }
+    }
+
     fn scale_bar(&mut self) {
         let mpp = self.view.extent_m / self.size();
         let metres = nice_step(self.view.extent_m / 5.0);
@@ -446,14 +532,13 @@ impl Canvas<'_> {
         let size = self.size() as f32;
         let (x0, y0) = (m, size - m);
         let thick = (3.0 * self.ui).max(1.0);
-        let ink = paint(INK, 1.0);
         let rects = [
             Rect::from_xywh(x0, y0 - thick, len, thick),
             Rect::from_xywh(x0, y0 - 3.0 * thick, thick, 3.0 * thick),
             Rect::from_xywh(x0 + len - thick, y0 - 3.0 * thick, thick, 3.0 * thick),
         ];
         for r in rects.into_iter().flatten() {
-            self.pixmap.fill_rect(r, &ink, Transform::identity(), None);
+            self.fill_px_rect(r, INK, 1.0);
         }
         let label = if metres >= 1.0 {
             format!("{metres:.0} m")

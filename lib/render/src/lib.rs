@@ -37,7 +37,8 @@ pub const INK: Rgb = [20, 20, 20];
 /// Everything drawn in one frame, in map coordinates (metres; x east = right, y north = up).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Scene {
-    /// Drawn top-left (e.g. the bag name and the stamp).
+    /// Drawn top-left (e.g. the bag name and the stamp): the first line large where it fits in
+    /// 60% of the frame's width, further lines (after `\n`) at the labels' size.
     pub title: String,
     /// The ego vehicle, drawn dark grey with a white heading chevron.
     pub ego: Option<Ego>,

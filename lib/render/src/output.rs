@@ -325,11 +325,13 @@ fn delta_frame(
                     let (w, h) = (right + 1 - left, bottom + 1 - top);
                     let mut buf = Vec::with_capacity(w * h);
                     for y in top..=bottom {
-                        let row = y * width;
-                        for x in left..=right {
-                            let v = current[row + x];
-                            buf.push(if v == prev[row + x] { TRANSPARENT } else { v });
-                        }
+                        let span = y * width + left..=y * width + right;
+                        let (c, p) = (&current[span.clone()], &prev[span]);
+                        buf.extend(
+                            c.iter()
+                                .zip(p)
+                                .map(|(&v, &q)| if v == q { TRANSPARENT } else { v }),
+                        );
                     }
                     let mut f =
                         gif::Frame::from_indexed_pixels(w as u16, h as u16, buf, Some(TRANSPARENT));

@@ -76,15 +76,15 @@ impl Quantiser {
 
     /// Palette indices of an RGBA buffer.
     pub(crate) fn indices(&self, rgba: &[u8]) -> Vec<u8> {
+        let mut last = (u32::MAX, 0u8);
         let mut out = Vec::with_capacity(rgba.len() / 4);
-        let mut last = ([0u8; 3], self.index(0, 0, 0));
-        for p in rgba.chunks_exact(4) {
-            let rgb = [p[0], p[1], p[2]];
-            if rgb != last.0 {
-                last = (rgb, self.index(rgb[0], rgb[1], rgb[2]));
+        out.extend(rgba.chunks_exact(4).map(|p| {
+            let key = u32::from_le_bytes([p[0], p[1], p[2], 0]);
+            if key != last.0 {
+                last = (key, self.index(p[0], p[1], p[2]));
             }
-            out.push(last.1);
-        }
+            last.1
+        }));
         out
     }
 }

@@ -448,3 +448,62 @@ fn legend_is_drawn_top_right() {
         mark: LegendMark::Line,
     }]);
 }
+
+/// Boxes, paths and labels at every size and zoom, straddling the borders: tiny-skia's debug
+/// assertions (hairlines, anti-aliased rectangles) must never fire.
+#[test]
+fn dense_scenes_at_many_sizes_and_zooms_draw_without_tripping_tiny_skia() {
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut rnd = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut scene = Scene {
+        title: "stress\nsecond line".into(),
+        ego: Some(Ego {
+            x: 0.3,
+            y: -0.2,
+            yaw: 1.0,
+            length: 4.6,
+            width: 1.9,
+        }),
+        ..Scene::default()
+    };
+    for i in 0..120 {
+        let style = [BoxStyle::Filled, BoxStyle::Outline, BoxStyle::Dashed][i % 3];
+        scene.boxes.push(SceneBox {
+            x: rnd() * 120.0 - 60.0,
+            y: rnd() * 120.0 - 60.0,
+            yaw: rnd() * 7.0,
+            length: 0.3 + rnd() * 6.0,
+            width: 0.3 + rnd() * 2.5,
+            colour: CAR,
+            style,
+            label: Some(format!("{i} 0.{i}")),
+            velocity: Some((rnd() * 30.0 - 15.0, rnd() * 30.0 - 15.0)),
+        });
+        let (x, y) = (rnd() * 120.0 - 60.0, rnd() * 120.0 - 60.0);
+        scene.paths.push(ScenePath {
+            points: (0..30)
+                .map(|k| (x + k as f64 * rnd(), y + k as f64 * (rnd() - 0.5)))
+                .collect(),
+            colour: MODE,
+            alpha: rnd() as f32,
+            width_px: 0.2 + 4.0 * rnd() as f32,
+            label: Some("0.5".into()),
+        });
+    }
+    for size in [16, 33, 100, 257, 333, 801] {
+        for extent in [0.7, 3.3, 17.0, 63.0, 250.0, 4000.0] {
+            let mut f = render(&scene, &View::new((0.1, 0.2), extent, size));
+            f.draw_legend(&[LegendEntry {
+                label: "legend".into(),
+                colour: CAR,
+                mark: LegendMark::Box(BoxStyle::Dashed),
+            }]);
+            assert_eq!(f.skipped, 0);
+        }
+    }
+}
