@@ -59,6 +59,9 @@ enum Command {
     Launch(cmd::launch::LaunchArgs),
     /// Publish a bag's topics on DDS with their original timing.
     Play(cmd::play::PlayArgs),
+    /// Draw bags as bird's-eye frames (ego, detections, tracks, forecasts, ground truth) into
+    /// PNGs, an animated GIF or an MP4.
+    Render(cmd::render::RenderArgs),
     /// Train (pretrain or finetune) the motion forecaster on trajectory datasets.
     Train(cmd::train::TrainArgs),
     /// Build trajectory datasets (Parquet + manifest) from KITTI or CSV/TSV tables.
@@ -130,6 +133,7 @@ fn main() -> std::process::ExitCode {
         Command::Node(c) => c.run(),
         Command::Launch(c) => c.run(),
         Command::Play(c) => c.run(),
+        Command::Render(c) => c.run(),
         Command::Train(c) => cmd::train::run(c),
         Command::Dataset(c) => c.run(),
         Command::Experiment(c) => c.run(),

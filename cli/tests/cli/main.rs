@@ -12,6 +12,7 @@ mod experiments_av2;
 mod experiments_quick;
 mod kitti_import;
 mod reliability;
+mod render;
 mod report_html;
 mod run_pipeline;
 mod shipped_model;
