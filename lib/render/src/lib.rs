@@ -432,4 +432,4 @@ pub enum RenderError {
 }
 
 #[cfg(test)]
-mod tests;
+mod render_tests;
