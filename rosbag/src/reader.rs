@@ -157,10 +157,12 @@ impl BagReader {
     }
 }
 
-/// Storage files of a bag directory: those listed in the metadata first (in order), then any
-/// other `.mcap` file (a writer killed before updating the metadata), by split index.
+/// Storage files of a bag directory: those listed in the metadata, in order and each once, then
+/// the `.mcap` files a writer killed after its last metadata update left unlisted (split index
+/// above every listed file's), by split index. Other unlisted `.mcap` files (a copy, another
+/// bag's file) are left out with a warning; without a metadata file every `.mcap` is read.
 fn storage_files(dir: &Path, metadata: Option<&BagMetadata>) -> Result<Vec<PathBuf>> {
-    let mut files = Vec::new();
+    let mut files: Vec<PathBuf> = Vec::new();
     if let Some(meta) = metadata {
         for rel in &meta.relative_file_paths {
             let name = Path::new(rel).file_name().unwrap_or_default();
@@ -174,15 +176,39 @@ fn storage_files(dir: &Path, metadata: Option<&BagMetadata>) -> Result<Vec<PathB
                     ),
                 });
             }
+            if files.contains(&path) {
+                tracing::warn!(
+                    "{} is listed twice in {}: read once",
+                    path.display(),
+                    dir.join(METADATA_FILE).display()
+                );
+                continue;
+            }
             files.push(path);
         }
     }
+    let last_listed = files.iter().filter_map(|p| split_index(p)).max();
     let mut extra = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(BagError::io(dir))? {
         let path = entry.map_err(BagError::io(dir))?.path();
         let is_mcap = path.extension().is_some_and(|e| e == "mcap");
-        if is_mcap && path.is_file() && !files.contains(&path) {
+        if !is_mcap || !path.is_file() || files.contains(&path) {
+            continue;
+        }
+        let after_listed = match (metadata, split_index(&path), last_listed) {
+            (None, _, _) => true,
+            (Some(_), Some(i), Some(last)) => i > last,
+            (Some(_), Some(_), None) => true,
+            (Some(_), None, _) => false,
+        };
+        if after_listed {
             extra.push(path);
+        } else {
+            tracing::warn!(
+                "{} is not listed in {} and is no later split of the bag: left out",
+                path.display(),
+                dir.join(METADATA_FILE).display()
+            );
         }
     }
     extra.sort_by_key(|p| (split_index(p), p.clone()));

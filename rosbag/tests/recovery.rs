@@ -203,3 +203,27 @@ fn killed_writer_leaves_every_flushed_message_readable() {
     assert!(got.last().unwrap().is_err());
     assert_eq!(reader.topics()[0].message_count, ok.len() as u64);
 }
+
+/// A file listed twice in `metadata.yaml` is read once, and an unlisted `.mcap` that is no
+/// later split of the bag (a copy) is left out; an unlisted later split (a writer killed after
+/// its last metadata update) is read.
+#[test]
+fn files_are_read_once_and_only_the_bags_own() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("b");
+    write_two_topics(&dir, 300, small_chunks(700));
+    let count = || BagReader::open(&dir).unwrap().messages(&[]).count();
+    let n = count();
+    assert!(n > 0);
+    let meta_path = dir.join("metadata.yaml");
+    let meta = std::fs::read_to_string(&meta_path).unwrap();
+    let listed = "  - b_0.mcap\n";
+    assert!(meta.contains(listed), "{meta}");
+    std::fs::write(&meta_path, meta.replace(listed, &listed.repeat(2))).unwrap();
+    assert_eq!(count(), n, "listed twice");
+    std::fs::copy(dir.join("b_0.mcap"), dir.join("b_0 copy.mcap")).unwrap();
+    std::fs::copy(dir.join("b_0.mcap"), dir.join("extra.mcap")).unwrap();
+    assert_eq!(count(), n, "unlisted copies");
+    std::fs::copy(dir.join("b_0.mcap"), dir.join("b_1.mcap")).unwrap();
+    assert_eq!(count(), 2 * n, "an unlisted later split");
+}
