@@ -204,6 +204,9 @@ fn a_full_disk_says_so_once() {
     assert!(error.contains("No space left on device"), "{stderr}");
     let parts: Vec<&str> = error.trim_start_matches("error: ").split(": ").collect();
     for (i, part) in parts.iter().enumerate() {
-        assert!(!parts[i + 1..].contains(part), "{part:?} repeated in {error}");
+        assert!(
+            !parts[i + 1..].contains(part),
+            "{part:?} repeated in {error}"
+        );
     }
 }
