@@ -133,6 +133,9 @@ fn import_sequence(root: &KittiRoot, seq: u32, out: &Path) -> anyhow::Result<Imp
     for line in &sequence.skipped {
         tracing::warn!("skipped {line}");
     }
+    for n in &sequence.notes {
+        tracing::warn!("{n}");
+    }
     let frames = sequence.num_frames();
     let mut detections: Vec<Vec<Detection>> = vec![Vec::new(); frames];
     for d in &sequence.detections {
@@ -141,10 +144,7 @@ fn import_sequence(root: &KittiRoot, seq: u32, out: &Path) -> anyhow::Result<Imp
         };
         let bbox = sequence.calib.cam_box_to_base(&d.cam);
         let Some(slot) = detections.get_mut(d.frame as usize) else {
-            tracing::warn!(
-                "sequence {seq:04}: detection at frame {} beyond the {frames} poses; dropped",
-                d.frame
-            );
+            // Past the last pose: counted, and said once in the sequence's notes.
             dropped += 1;
             continue;
         };

@@ -125,6 +125,9 @@ fn track_one(
     for s in &sequence.skipped {
         tracing::warn!("skipped {s}");
     }
+    for n in &sequence.notes {
+        tracing::warn!("{n}");
+    }
     let objects = track_sequence(&sequence, cfg, calibration)?;
     let path = out.join(format!("{seq:04}.txt"));
     std::fs::write(&path, write_tracking_results(&objects))

@@ -210,3 +210,50 @@ fn a_full_disk_says_so_once() {
         );
     }
 }
+
+/// `ppt track --kitti` says what it cannot use: the Car file of a sequence missing beside other
+/// sequences' (only pedestrians are tracked), detections past the last oxts pose.
+#[test]
+fn kitti_tracking_warns_about_missing_classes_and_poses() {
+    let Some(data) = common::kitti_data() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("kitti");
+    for sub in [
+        "calib",
+        "oxts",
+        "detections/pointrcnn/Car",
+        "detections/pointrcnn/Pedestrian",
+    ] {
+        std::fs::create_dir_all(root.join(sub)).unwrap();
+    }
+    std::fs::copy(data.join("calib/0000.txt"), root.join("calib/0000.txt")).unwrap();
+    let oxts = std::fs::read_to_string(data.join("oxts/0000.txt")).unwrap();
+    let first: String = oxts.lines().take(20).map(|l| format!("{l}\n")).collect();
+    std::fs::write(root.join("oxts/0000.txt"), first).unwrap();
+    std::fs::copy(
+        data.join("detections/pointrcnn/Pedestrian/0000.txt"),
+        root.join("detections/pointrcnn/Pedestrian/0000.txt"),
+    )
+    .unwrap();
+    // Another sequence has a Car file: this one's is missing, not the whole class.
+    std::fs::write(root.join("detections/pointrcnn/Car/0001.txt"), "").unwrap();
+    let out = dir.path().join("out");
+    let run = common::ppt(&[
+        "track",
+        "--kitti",
+        root.to_str().unwrap(),
+        "--kitti-out",
+        out.to_str().unwrap(),
+        "--seqs",
+        "0",
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("no Car detections"), "{stderr}");
+    assert!(
+        stderr.contains("past the last pose") && stderr.contains("has 20 poses"),
+        "{stderr}"
+    );
+    assert!(out.join("0000.txt").exists());
+}

@@ -35,6 +35,10 @@ pub struct Sequence {
     pub pc3t: Option<Vec<KittiObject>>,
     /// Lines of any file that could not be parsed and were skipped.
     pub skipped: Vec<SkippedLine>,
+    /// What of the sequence cannot be used, for the reader to warn about: a detection class
+    /// file missing beside the other sequences' (that class is not tracked), detections past
+    /// the last pose.
+    pub notes: Vec<String>,
 }
 
 /// One frame of a sequence as a tracker takes it: the scored detections of every class the
@@ -143,18 +147,50 @@ impl KittiRoot {
             ));
         }
         let mut skipped = Vec::new();
+        let mut notes = Vec::new();
         let mut detections = Vec::new();
         let det_root = self.root.join("detections").join("pointrcnn");
+        let mut found = 0;
         for class_dir in ["Car", "Pedestrian", "Cyclist"] {
             let path = det_root.join(class_dir).join(format!("{seq:04}.txt"));
             if !path.exists() {
+                // A class the dataset has no detections of at all (no folder) is no news.
+                if !det_root.join(class_dir).is_dir() {
+                    continue;
+                }
+                notes.push(format!(
+                    "sequence {seq:04}: no {class_dir} detections ({} is missing): no {class_dir} \
+                     is tracked",
+                    path.display()
+                ));
                 continue;
             }
+            found += 1;
             let parsed = parse_detections(&path)?;
             detections.extend(parsed.items);
             skipped.extend(parsed.skipped);
         }
+        if found == 0 {
+            return Err(KittiError::invalid(
+                &det_root,
+                format!(
+                    "no PointRCNN detection file of sequence {seq:04} (Car, Pedestrian, Cyclist)"
+                ),
+            ));
+        }
         detections.sort_by_key(|d| d.frame);
+        let poses = oxts.items.len();
+        let past = detections
+            .iter()
+            .filter(|d| d.frame as usize >= poses)
+            .count();
+        if past > 0 {
+            notes.push(format!(
+                "sequence {seq:04}: {past} detection(s) in frames past the last pose ({} has {poses} \
+                 poses): not used",
+                oxts_path.display()
+            ));
+        }
         let mut optional = |path: PathBuf| -> Result<Option<Vec<KittiObject>>, KittiError> {
             if !path.exists() {
                 return Ok(None);
@@ -178,6 +214,7 @@ impl KittiRoot {
             labels,
             pc3t,
             skipped,
+            notes,
         })
     }
 }
