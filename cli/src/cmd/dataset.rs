@@ -84,7 +84,7 @@ fn write_clean(
     let m = write_dataset(out, &clean, provenance, Some(report))
         .with_context(|| format!("writing dataset {}", out.display()))?;
     println!(
-        "wrote {}: {} rows, {} tracks, {} logs (cleaning: {} non-finite, {} duplicate stamps, {} jumps, {} short pieces dropped)",
+        "wrote {}: {} rows, {} tracks, {} logs (cleaning: {} non-finite, {} duplicate stamps, {} jumps, {} gaps, {} short pieces dropped)",
         out.display(),
         m.rows,
         m.tracks,
@@ -92,6 +92,7 @@ fn write_clean(
         report.non_finite_states,
         report.duplicate_stamps,
         report.jumps,
+        report.gaps,
         report.short_pieces_dropped
     );
     Ok(())

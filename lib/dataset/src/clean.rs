@@ -16,7 +16,13 @@ pub struct CleanBounds {
     pub max_speed_other: f64,
     /// Pieces with fewer states than this are dropped.
     pub min_states: usize,
+    /// Longest time between consecutive states of one piece, s: a track unseen for longer is
+    /// cut there (no tracker coasts that long, and a velocity across the gap means nothing).
+    pub max_gap_s: f64,
 }
+
+/// The default [`CleanBounds::max_gap_s`].
+pub const MAX_GAP_S: f64 = 5.0;
 
 impl Default for CleanBounds {
     fn default() -> Self {
@@ -24,6 +30,7 @@ impl Default for CleanBounds {
             max_speed_vehicle: 60.0,
             max_speed_other: 12.0,
             min_states: 2,
+            max_gap_s: MAX_GAP_S,
         }
     }
 }
@@ -45,6 +52,10 @@ pub struct CleanReport {
     pub duplicate_stamps: usize,
     /// Places where a track was cut because consecutive states implied an impossible speed.
     pub jumps: usize,
+    /// Places where a track was cut because consecutive states were more than `max_gap_s`
+    /// apart.
+    #[serde(default)]
+    pub gaps: usize,
     /// Tracks that were split into more than one piece.
     pub tracks_cut: usize,
     /// Pieces dropped for having fewer than `min_states` states.
@@ -77,7 +88,10 @@ fn pieces(track: &Track, bounds: &CleanBounds, report: &mut CleanReport) -> Vec<
             }
             let dt = (s.stamp_ns - prev.stamp_ns) as f64 * 1e-9;
             let speed = (s.x - prev.x).hypot(s.y - prev.y) / dt;
-            if speed > max_speed {
+            if dt > bounds.max_gap_s {
+                report.gaps += 1;
+                out.push(std::mem::take(&mut current));
+            } else if speed > max_speed {
                 report.jumps += 1;
                 out.push(std::mem::take(&mut current));
             }

@@ -102,9 +102,35 @@ fn split_fields(line: &str) -> Vec<&str> {
     }
 }
 
+/// The largest stamp a table row may have, ns (about 292 years, half of `i64`'s range, so that
+/// differences of stamps cannot overflow).
+const MAX_STAMP_NS: f64 = (i64::MAX / 2) as f64;
+
+/// Finite-difference velocities of each run of states no more than `max_gap_s` apart, so
+/// that no velocity spans a gap (cleaning cuts the track there).
+fn fill_velocities_within_gaps(track: &mut Track, max_gap_s: f64) {
+    let max_gap_ns = (max_gap_s * 1e9) as i64;
+    let mut start = 0;
+    let n = track.states.len();
+    for i in 1..=n {
+        let cut = i == n || track.states[i].stamp_ns - track.states[i - 1].stamp_ns > max_gap_ns;
+        if cut {
+            let mut run = Track {
+                states: track.states[start..i].to_vec(),
+                ..track.clone()
+            };
+            fill_velocities(&mut run);
+            track.states[start..i].clone_from_slice(&run.states);
+            start = i;
+        }
+    }
+}
+
 /// Parses a CSV/TSV/space-separated trajectory file. A first line whose frame is not a number
 /// is taken as a header; `#` lines and blank lines are skipped. Velocities come from finite
-/// differences; a missing heading follows the direction of motion.
+/// differences (never across more than [`crate::clean::MAX_GAP_S`]); a missing heading follows
+/// the direction of motion. A repeated (id, frame) and a stamp out of range are errors naming
+/// the line.
 pub fn parse_table(
     path: &Path,
     opts: &TableImportOptions,
@@ -122,6 +148,8 @@ pub fn parse_table(
         problem,
     };
     let mut tracks: BTreeMap<i64, (ObjectClass, Vec<(State, bool)>)> = BTreeMap::new();
+    // Line of each (id, stamp) seen, to name both lines of a repeated one.
+    let mut seen: BTreeMap<(i64, i64), usize> = BTreeMap::new();
     for (i, raw) in text.lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim();
@@ -179,7 +207,25 @@ pub fn parse_table(
             }
         }
         let id = id.ok_or_else(|| cell(line_no, "id is not an integer".into()))?;
-        let stamp_ns = (frame / opts.hz * 1e9).round() as i64;
+        let stamp = (frame / opts.hz * 1e9).round();
+        if !(0.0..=MAX_STAMP_NS).contains(&stamp) {
+            return Err(cell(
+                line_no,
+                format!(
+                    "frame {frame} at {} Hz is {:.3e} s, outside 0 ..= {:.1e} s",
+                    opts.hz,
+                    stamp * 1e-9,
+                    MAX_STAMP_NS * 1e-9
+                ),
+            ));
+        }
+        let stamp_ns = stamp as i64;
+        if let Some(first) = seen.insert((id, stamp_ns), line_no) {
+            return Err(cell(
+                line_no,
+                format!("id {id} at frame {frame} again (first on line {first})"),
+            ));
+        }
         let (l, w, h) = default_size(class);
         let state = State {
             stamp_ns,
@@ -211,7 +257,7 @@ pub fn parse_table(
             class,
             states: rows.into_iter().map(|(s, _)| s).collect(),
         };
-        fill_velocities(&mut track);
+        fill_velocities_within_gaps(&mut track, crate::clean::MAX_GAP_S);
         if !has_yaw {
             let mut last = 0.0;
             for s in &mut track.states {
@@ -261,6 +307,49 @@ mod tests {
         assert!((a.states[1].vy - 2.5).abs() < 1e-9, "{}", a.states[1].vy);
         assert!((a.states[1].yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
         assert_eq!(a.class, ObjectClass::Pedestrian);
+    }
+
+    fn import(text: &str, hz: f64) -> Result<TrajectoryTable, DatasetError> {
+        let mut f = tempfile::NamedTempFile::new().unwrap();
+        std::io::Write::write_all(&mut f, text.as_bytes()).unwrap();
+        let opts = TableImportOptions {
+            columns: "frame,id,x,y".parse().unwrap(),
+            hz,
+            source: "t".into(),
+            log: "l".into(),
+            default_class: ObjectClass::Pedestrian,
+        };
+        parse_table(f.path(), &opts)
+    }
+
+    #[test]
+    fn a_repeated_id_and_frame_is_an_error_naming_both_lines() {
+        let e = import("frame,id,x,y\n0,1,0,0\n1,1,1,0\n1,1,5,0\n", 10.0).unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains(":4: ") && e.contains("first on line 3"), "{e}");
+    }
+
+    #[test]
+    fn stamps_out_of_range_are_errors_not_saturated() {
+        let e = import("0,1,0,0\n1,1,1,0\n", 1e-12).unwrap_err().to_string();
+        assert!(e.contains("outside"), "{e}");
+        assert!(import("0,1,0,0\n1e300,1,1,0\n", 10.0).is_err());
+    }
+
+    #[test]
+    fn no_velocity_spans_a_gap() {
+        let t = import(
+            "0,1,0,0\n1,1,1,0\n100000000,1,50,0\n100000001,1,51,0\n",
+            10.0,
+        )
+        .unwrap();
+        let v: Vec<f64> = t.tracks[0].states.iter().map(|s| s.vx).collect();
+        for vx in v {
+            assert!((vx - 10.0).abs() < 1e-6, "{vx}");
+        }
+        let (clean, report) = crate::clean_table(&t, &crate::CleanBounds::default());
+        assert_eq!(report.gaps, 1);
+        assert_eq!(clean.tracks.len(), 2);
     }
 
     #[test]
