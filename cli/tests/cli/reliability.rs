@@ -257,3 +257,51 @@ fn kitti_tracking_warns_about_missing_classes_and_poses() {
     );
     assert!(out.join("0000.txt").exists());
 }
+
+/// A zeroed 4 KB block inside a dataset's Parquet file is an error naming the file, not rows
+/// of zeros (#16 item 14).
+#[test]
+fn a_damaged_dataset_part_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("t.csv");
+    let mut text = String::from("frame,id,x,y\n");
+    for id in 0..40 {
+        for f in 0..100 {
+            text += &format!(
+                "{f},{id},{},{}\n",
+                f as f64 * 0.31 + id as f64,
+                id as f64 * 1.7
+            );
+        }
+    }
+    std::fs::write(&table, text).unwrap();
+    let out = dir.path().join("ds");
+    common::ppt(&[
+        "dataset",
+        "from-table",
+        table.to_str().unwrap(),
+        "--columns",
+        "frame,id,x,y",
+        "--hz",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    common::ppt(&["dataset", "info", out.to_str().unwrap()]);
+    let parquet = out.join("trajectories.parquet");
+    let mut bytes = std::fs::read(&parquet).unwrap();
+    assert!(bytes.len() > 12_288, "{} bytes", bytes.len());
+    let at = bytes.len() / 2 - 2048;
+    bytes[at..at + 4096].fill(0);
+    std::fs::write(&parquet, bytes).unwrap();
+    let info = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args(["dataset", "info", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&info.stderr);
+    assert!(!info.status.success());
+    assert!(
+        stderr.contains("trajectories.parquet") && stderr.contains("damaged"),
+        "{stderr}"
+    );
+}

@@ -44,6 +44,10 @@ pub struct Manifest {
     /// What cleaning removed before writing, when cleaning ran.
     #[serde(default)]
     pub cleaning: Option<CleanReport>,
+    /// SHA-256 of the table file as written, checked on every read (absent in datasets written
+    /// before it existed, which are read unchecked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table_sha256: Option<String>,
 }
 
 impl Manifest {

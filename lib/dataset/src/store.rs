@@ -18,7 +18,8 @@ pub fn write_dataset(
     cleaning: Option<CleanReport>,
 ) -> Result<Manifest, DatasetError> {
     std::fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))?;
-    write_parquet(&dir.join(TABLE_FILE), table)?;
+    let path = dir.join(TABLE_FILE);
+    write_parquet(&path, table)?;
     let manifest = Manifest {
         schema_version: SCHEMA_VERSION,
         provenance,
@@ -26,15 +27,29 @@ pub fn write_dataset(
         tracks: table.tracks.len(),
         logs: table.logs().len(),
         cleaning,
+        table_sha256: Some(crate::sha256_file(&path)?),
     };
     manifest.write(&dir.join(MANIFEST_FILE))?;
     Ok(manifest)
 }
 
-/// Reads a dataset folder, checking the schema version first and that the counts match.
+/// Reads a dataset folder, checking the schema version first, the table file against the
+/// manifest's SHA-256 (a damaged page would otherwise read as data), and that the counts match.
 pub fn read_dataset(dir: &Path) -> Result<(Manifest, TrajectoryTable), DatasetError> {
     let manifest = Manifest::read(&dir.join(MANIFEST_FILE))?;
     let path = dir.join(TABLE_FILE);
+    if let Some(want) = &manifest.table_sha256 {
+        let got = crate::sha256_file(&path)?;
+        if got != *want {
+            return Err(DatasetError::Column {
+                path,
+                column: "*".into(),
+                problem: format!(
+                    "the file is damaged: its SHA-256 is {got}, the manifest's {want}"
+                ),
+            });
+        }
+    }
     let table = read_parquet(&path)?;
     if table.num_rows() != manifest.rows || table.tracks.len() != manifest.tracks {
         return Err(DatasetError::Column {
@@ -63,6 +78,32 @@ pub fn read_datasets(dirs: &[std::path::PathBuf]) -> Result<TrajectoryTable, Dat
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_damaged_table_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let table = TrajectoryTable {
+            tracks: vec![Track {
+                source: "s".into(),
+                log: "l".into(),
+                track_id: 1,
+                class: ObjectClass::Car,
+                states: (0..50)
+                    .map(|i| state(i as f64 * 0.1, i as f64, 0.0))
+                    .collect(),
+            }],
+        };
+        let m = write_dataset(dir.path(), &table, Provenance::default(), None).unwrap();
+        assert_eq!(m.table_sha256.as_deref().map(str::len), Some(64));
+        assert_eq!(read_dataset(dir.path()).unwrap().1, table);
+        let path = dir.path().join(TABLE_FILE);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0xff;
+        std::fs::write(&path, bytes).unwrap();
+        let e = read_dataset(dir.path()).unwrap_err().to_string();
+        assert!(e.contains(TABLE_FILE) && e.contains("damaged"), "{e}");
+    }
+
     use super::*;
     use crate::track::tests::state;
     use crate::Track;
