@@ -6,7 +6,6 @@ use std::time::Duration;
 
 use anyhow::Result;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
-use ppt_msgs::visualization_msgs::MarkerArray;
 use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, RosNode, SubId, TypedPublisher};
@@ -21,7 +20,7 @@ pub(super) struct ForecasterNode {
     tracks: SubId,
     output: TypedPublisher<PredictedObjects>,
     /// The markers publisher and the markers' lifetime, unless turned off.
-    markers: Option<(TypedPublisher<MarkerArray>, f64)>,
+    markers: super::Markers,
     /// Forecasts left out of the markers, by reason.
     marker_drops: ppt_pipeline::Counters,
     forecast_times: CallTimes,
@@ -47,14 +46,7 @@ impl StageNode for ForecasterNode {
         let output = node
             .publisher::<PredictedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
-        let markers = match p.markers_output()? {
-            Some(m) => Some((
-                node.publisher::<MarkerArray>(&m.topic, &q)
-                    .map_err(node_err)?,
-                m.lifetime_s,
-            )),
-            None => None,
-        };
+        let markers = super::marker_publisher(node, p.markers_output()?)?;
         node.info(&format!(
             "forecasting with {} (model `{}`)",
             stage.describe(),

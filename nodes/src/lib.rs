@@ -413,6 +413,25 @@ fn node_err(e: ppt_ros::RosError) -> anyhow::Error {
     anyhow::Error::new(e)
 }
 
+/// A stage's markers publisher and the markers' lifetime (s), when its parameters ask for them.
+type Markers = Option<(
+    ppt_ros::TypedPublisher<ppt_msgs::visualization_msgs::MarkerArray>,
+    f64,
+)>;
+
+/// Opens the markers publisher `out` asks for (reliable, the node's depth), if any.
+fn marker_publisher(
+    node: &mut RosNode,
+    out: Option<ppt_pipeline::config::MarkerOutput>,
+) -> Result<Markers> {
+    let Some(m) = out else {
+        return Ok(None);
+    };
+    let q = ppt_ros::qos::reliable(node.depth());
+    let publisher = node.publisher(&m.topic, &q).map_err(node_err)?;
+    Ok(Some((publisher, m.lifetime_s)))
+}
+
 /// Durations of one kind of stage call (e.g. one tracker step), in 10 µs buckets up to 100 ms,
 /// shown in the diagnostics line as `NAME_p50_us=.. NAME_p99_us=.. NAME_max_us=..`.
 struct CallTimes {

@@ -8,7 +8,6 @@ use anyhow::Result;
 use ppt_msgs::autoware_perception_msgs::TrackedObjects;
 use ppt_msgs::tf2_msgs::TFMessage;
 use ppt_msgs::vision_msgs::Detection3DArray;
-use ppt_msgs::visualization_msgs::MarkerArray;
 use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, RosNode, SubId, TypedPublisher};
@@ -25,7 +24,7 @@ pub(super) struct TrackerNode {
     tf: SubId,
     output: TypedPublisher<TrackedObjects>,
     /// The markers publisher and the markers' lifetime, unless turned off.
-    markers: Option<(TypedPublisher<MarkerArray>, f64)>,
+    markers: super::Markers,
     /// Tracks left out of the markers, by reason.
     marker_drops: ppt_pipeline::Counters,
     conversion_drops: ppt_pipeline::Counters,
@@ -57,14 +56,7 @@ impl StageNode for TrackerNode {
         let output = node
             .publisher::<TrackedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
-        let markers = match p.markers_output()? {
-            Some(m) => Some((
-                node.publisher::<MarkerArray>(&m.topic, &q)
-                    .map_err(node_err)?,
-                m.lifetime_s,
-            )),
-            None => None,
-        };
+        let markers = super::marker_publisher(node, p.markers_output()?)?;
         Ok(Self {
             stage: TrackerStage::new(
                 cfg,

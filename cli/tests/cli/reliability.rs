@@ -97,24 +97,6 @@ fn a_huge_frame_number_is_a_skipped_line_not_a_hang() {
     );
 }
 
-/// Every file under `dir` with its bytes.
-fn snapshot(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push((p.clone(), std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 #[test]
 fn outputs_that_hold_something_are_refused_not_overwritten() {
     let sample = common::workspace_root().join("bags/sample_urban");
@@ -128,7 +110,7 @@ fn outputs_that_hold_something_are_refused_not_overwritten() {
         "--model",
         "cv",
     ]);
-    let before = snapshot(&run);
+    let before = common::files_under(&run);
     let refused = |args: &[&str], what: &str| {
         let out = Command::new(env!("CARGO_BIN_EXE_ppt"))
             .args(args)
@@ -169,7 +151,11 @@ fn outputs_that_hold_something_are_refused_not_overwritten() {
         &["track", sample.to_str().unwrap(), "--out", run_s],
         "--out",
     );
-    assert_eq!(snapshot(&run), before, "the first run's files changed");
+    assert_eq!(
+        common::files_under(&run),
+        before,
+        "the first run's files changed"
+    );
 }
 
 /// A full disk names its cause once ("No space left on device"), in a private mount namespace

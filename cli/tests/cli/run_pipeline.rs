@@ -27,26 +27,6 @@ fn topic_bytes(bag: &Path, topic: &str) -> Vec<(u64, Vec<u8>)> {
         .collect()
 }
 
-fn files_under(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push((
-                    p.strip_prefix(dir).unwrap().display().to_string(),
-                    std::fs::read(&p).unwrap(),
-                ));
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
 #[test]
 fn run_is_deterministic_and_matches_offline_tracking() {
     let dir = tempfile::tempdir().unwrap();
@@ -114,7 +94,11 @@ fn run_is_deterministic_and_matches_offline_tracking() {
         "--shard-seconds",
         "10",
     ]);
-    assert_eq!(files_under(&a), files_under(&b), "two runs differ");
+    assert_eq!(
+        common::files_under(&a),
+        common::files_under(&b),
+        "two runs differ"
+    );
 
     common::ppt(&["track", bag.to_str().unwrap(), "--out", t.to_str().unwrap()]);
     let online = topic_bytes(&a.join("bag"), "/tracks");
@@ -334,12 +318,8 @@ fn viewer_configs_show_the_runs_topics(bag: &Path) {
         .any(|t| t.header.frame_id == "map" && t.child_frame_id == "base_link"));
 }
 
-#[test]
-fn sigkill_leaves_committed_shards_readable() {
-    // A long simulated bag, small shards, and a kill after a moment: whatever was committed must
-    // read back as datasets; an open shard is never visible under a committed name.
-    let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("long");
+/// A 600 s highway drive with 60 agents (one detector) at `bag`, long enough to stop part way.
+fn long_sim(bag: &Path) {
     common::ppt(&[
         "sim",
         "--scenario",
@@ -355,6 +335,29 @@ fn sigkill_leaves_committed_shards_readable() {
         "--out",
         bag.to_str().unwrap(),
     ]);
+}
+
+/// Waits (up to 10 s) until `dataset` holds a committed shard.
+fn wait_for_a_committed_shard(dataset: &Path) {
+    for _ in 0..400 {
+        let committed = std::fs::read_dir(dataset).is_ok_and(|d| {
+            d.filter_map(|e| e.ok())
+                .any(|e| e.file_name().to_string_lossy().starts_with("shard_"))
+        });
+        if committed {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(25));
+    }
+}
+
+#[test]
+fn sigkill_leaves_committed_shards_readable() {
+    // A long simulated bag, small shards, and a kill after a moment: whatever was committed must
+    // read back as datasets; an open shard is never visible under a committed name.
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("long");
+    long_sim(&bag);
     let out = dir.path().join("run");
     let mut child = Command::new(env!("CARGO_BIN_EXE_ppt"))
         .args([
@@ -368,19 +371,7 @@ fn sigkill_leaves_committed_shards_readable() {
         .spawn()
         .unwrap();
     let dataset = out.join("dataset");
-    // Wait until at least one shard is committed, then kill.
-    for _ in 0..400 {
-        let committed = std::fs::read_dir(&dataset)
-            .map(|d| {
-                d.filter_map(|e| e.ok())
-                    .any(|e| e.file_name().to_string_lossy().starts_with("shard_"))
-            })
-            .unwrap_or(false);
-        if committed {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(25));
-    }
+    wait_for_a_committed_shard(&dataset);
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let mut committed = 0;
@@ -403,21 +394,7 @@ fn sigkill_leaves_committed_shards_readable() {
 fn sigint_and_sigterm_commit_the_open_shard_and_the_bag() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("long");
-    common::ppt(&[
-        "sim",
-        "--scenario",
-        "highway",
-        "--seconds",
-        "600",
-        "--seed",
-        "3",
-        "--agents",
-        "60",
-        "--detectors",
-        "lidar_good",
-        "--out",
-        bag.to_str().unwrap(),
-    ]);
+    long_sim(&bag);
     for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
         let out = dir.path().join(format!("run{signal}"));
         let child = Command::new(env!("CARGO_BIN_EXE_ppt"))
@@ -428,16 +405,7 @@ fn sigint_and_sigterm_commit_the_open_shard_and_the_bag() {
             .spawn()
             .unwrap();
         let dataset = out.join("dataset");
-        for _ in 0..400 {
-            let committed = std::fs::read_dir(&dataset).is_ok_and(|d| {
-                d.filter_map(|e| e.ok())
-                    .any(|e| e.file_name().to_string_lossy().starts_with("shard_"))
-            });
-            if committed {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(25));
-        }
+        wait_for_a_committed_shard(&dataset);
         // SAFETY: kill(2) on our own child's pid.
         assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
         let done = child.wait_with_output().unwrap();
@@ -497,8 +465,8 @@ fn params_file_configures_the_stages_as_the_nodes() {
         &["--params-file", shipped_params.to_str().unwrap()],
     );
     assert_eq!(
-        files_under(&plain.join("bag")),
-        files_under(&shipped.join("bag")),
+        common::files_under(&plain.join("bag")),
+        common::files_under(&shipped.join("bag")),
         "the shipped params file holds the defaults"
     );
 
