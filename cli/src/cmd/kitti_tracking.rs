@@ -48,6 +48,10 @@ pub struct TrackArgs {
     /// detections and tracker stage parameters (input topics, frames, tracker config, ...).
     #[arg(long, requires = "bags")]
     pub params_file: Option<PathBuf>,
+    /// Bag mode: fail on the first damaged part of a bag; by default damaged chunks are
+    /// skipped (warned about, what was lost summarised) and every intact message is used.
+    #[arg(long, requires = "bags")]
+    pub strict: bool,
 }
 
 impl TrackArgs {
@@ -55,15 +59,7 @@ impl TrackArgs {
     pub fn run(self) -> Result<()> {
         let Some(kitti) = &self.kitti else {
             let out = self.out.as_deref().context("bag mode needs --out DIR")?;
-            return super::track_bag::run(
-                &self.bags,
-                out,
-                self.params_file.as_deref(),
-                self.config.as_deref(),
-                self.detector.as_deref(),
-                self.all,
-                self.kitti_out.as_deref(),
-            );
+            return super::track_bag::run(&self, out);
         };
         let kitti_out = self
             .kitti_out

@@ -23,6 +23,7 @@ pub mod kitti_tracking;
 pub mod launch;
 pub mod node;
 pub mod play;
+pub mod recover;
 pub mod render;
 pub mod run;
 pub mod sim;

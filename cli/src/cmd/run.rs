@@ -23,6 +23,7 @@ use ppt_rosbag::{BagReader, RawMessage};
 use super::e2e_forecast::{evaluate_forecast_bags, E2eBagOptions};
 use super::eval_tracking::{evaluate_bags, BagEvalOptions};
 use super::interrupt;
+use super::recover::Recovering;
 
 /// Arguments of `ppt run`.
 #[derive(Args)]
@@ -55,6 +56,10 @@ pub struct RunArgs {
     /// Seconds of stamps per committed dataset shard (default 60).
     #[arg(long)]
     shard_seconds: Option<f64>,
+    /// Fail on the first damaged part of the input bag; by default damaged chunks are skipped
+    /// (warned about, and what was lost is summarised) and every intact message is used.
+    #[arg(long)]
+    strict: bool,
 }
 
 /// A message for the bag-writing thread.
@@ -165,8 +170,9 @@ impl RunArgs {
             .chain(&extra)
             .map(String::as_str)
             .collect();
+        let mut input = Recovering::new(reader.messages(&topics), self.strict);
         let driven: Result<_> = (|| {
-            for raw in reader.messages(&topics) {
+            for raw in &mut input {
                 if interrupt::received().is_some() {
                     break;
                 }
@@ -207,6 +213,9 @@ impl RunArgs {
         );
         if markers.drops != Default::default() {
             println!("  markers:               left out {}", markers.drops);
+        }
+        if let Some(lost) = input.summary() {
+            println!("  input:                 {lost}");
         }
         for r in &summary.reports {
             let per_call = r.busy.as_secs_f64() * 1e3 / r.calls.max(1) as f64;

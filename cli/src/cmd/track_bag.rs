@@ -161,6 +161,7 @@ pub fn track_bag(
     pipeline: &PipelineConfig,
     cfg: &TrackerConfig,
     kitti_out: Option<&Path>,
+    strict: bool,
 ) -> Result<TrackBagSummary> {
     let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
     let mut kitti = kitti_out
@@ -211,7 +212,8 @@ pub fn track_bag(
     let present: Vec<String> = reader.topics().iter().map(|t| t.name.to_string()).collect();
     let extra = markers.extra_input_topics(&present);
     let all: Vec<&str> = topics.iter().chain(&extra).map(String::as_str).collect();
-    for raw in reader.messages(&all) {
+    let mut input = super::recover::Recovering::new(reader.messages(&all), strict);
+    for raw in &mut input {
         if super::interrupt::received().is_some() {
             break;
         }
@@ -239,6 +241,9 @@ pub fn track_bag(
     if markers.drops != Default::default() {
         counters.push(format!("markers: {}", markers.drops));
     }
+    if let Some(lost) = input.summary() {
+        counters.push(format!("input: {lost}"));
+    }
     if let (Some(k), Some(dir)) = (&kitti, kitti_out) {
         let path = k.write(dir)?;
         tracing::info!(bag = %bag.display(), "KITTI results -> {}", path.display());
@@ -250,19 +255,18 @@ pub fn track_bag(
     })
 }
 
-/// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR`, with the stage parameters
-/// of `params_file` (the nodes' params file), the tracker configuration `config` (else the
-/// params file's, else the shipped default) and the detector profile `detector` (else the
-/// params file's `detector_profile`).
-pub fn run(
-    bags: &[PathBuf],
-    out: &Path,
-    params_file: Option<&Path>,
-    config: Option<&Path>,
-    detector: Option<&str>,
-    all: bool,
-    kitti_out: Option<&Path>,
-) -> Result<()> {
+/// `ppt track BAG --out DIR` or `ppt track --all BAGS... --out DIR` (`args`' bag mode), with
+/// the stage parameters of its params file (the nodes'), its tracker configuration (else the
+/// params file's, else the shipped default) and its detector profile (else the params file's
+/// `detector_profile`).
+pub fn run(args: &super::kitti_tracking::TrackArgs, out: &Path) -> Result<()> {
+    let (bags, all, strict) = (args.bags.as_slice(), args.all, args.strict);
+    let (params_file, config, detector, kitti_out) = (
+        args.params_file.as_deref(),
+        args.config.as_deref(),
+        args.detector.as_deref(),
+        args.kitti_out.as_deref(),
+    );
     super::interrupt::install();
     super::fresh::ensure_fresh(out, "--out")?;
     if let Some(k) = kitti_out {
@@ -281,7 +285,7 @@ pub fn run(
         let [bag] = bags else {
             bail!("ppt track takes one BAG (use --all for several)");
         };
-        let s = track_bag(bag, out, &pipeline, &cfg, kitti_out)?;
+        let s = track_bag(bag, out, &pipeline, &cfg, kitti_out, strict)?;
         println!(
             "{}: {} frames, {} track boxes -> {} ({})",
             bag.display(),
@@ -324,7 +328,7 @@ pub fn run(
                 .file_name()
                 .with_context(|| format!("{} has no file name", bag.display()))?;
             let dest = out.join(name);
-            let r = track_bag(bag, &dest, &pipeline, &cfg, kitti_out).map(|s| (dest, s));
+            let r = track_bag(bag, &dest, &pipeline, &cfg, kitti_out, strict).map(|s| (dest, s));
             bar.inc(1);
             r
         })

@@ -291,3 +291,57 @@ fn a_damaged_dataset_part_is_an_error_naming_it() {
         "{stderr}"
     );
 }
+
+/// A bag truncated at half its size (a recorder that died) is read up to the damage by `ppt
+/// run` and `ppt track`, which say what was lost; `--strict` refuses it (#16 item 11).
+#[test]
+fn a_truncated_bag_is_used_up_to_the_damage_unless_strict() {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("cut");
+    std::fs::create_dir_all(&bag).unwrap();
+    let whole = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
+    std::fs::write(bag.join("cut_0.mcap"), &whole[..whole.len() / 2]).unwrap();
+    let bag_s = bag.to_str().unwrap();
+    let out = dir.path().join("run");
+    let run = common::ppt(&[
+        "run",
+        bag_s,
+        "--out",
+        out.to_str().unwrap(),
+        "--model",
+        "cv",
+    ]);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        stdout.contains("1 damaged part(s) of the input skipped") && stdout.contains("lost after"),
+        "{stdout}"
+    );
+    let shards: Vec<_> = std::fs::read_dir(out.join("dataset")).unwrap().collect();
+    assert_eq!(shards.len(), 1);
+    let (manifest, _) = ppt_dataset::read_dataset(&shards[0].as_ref().unwrap().path()).unwrap();
+    assert!(manifest.rows > 1000, "{} rows", manifest.rows);
+    let tracked = ppt_rosbag::BagReader::open(out.join("bag")).unwrap();
+    let frames = tracked.messages(&["/tracks"]).count();
+    assert!(
+        (50..200).contains(&frames),
+        "{frames} frames of the first half"
+    );
+
+    let t = dir.path().join("track");
+    let track = common::ppt(&["track", bag_s, "--out", t.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&track.stdout).contains("damaged part(s)"));
+    for args in [
+        vec!["run", bag_s, "--out", "strict_run", "--strict"],
+        vec!["track", bag_s, "--out", "strict_track", "--strict"],
+    ] {
+        let strict = Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .current_dir(dir.path())
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&strict.stderr);
+        assert!(!strict.status.success(), "{args:?}");
+        assert!(stderr.contains("truncated"), "{stderr}");
+    }
+}
