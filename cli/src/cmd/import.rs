@@ -93,9 +93,13 @@ impl KittiArgs {
             ProgressStyle::with_template("{bar:30} {pos}/{len} sequences {elapsed}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
+        super::interrupt::install();
         let results: Vec<anyhow::Result<Imported>> = seqs
             .par_iter()
             .map(|&seq| {
+                if let Some(stop) = super::interrupt::received() {
+                    return Err(stop.into());
+                }
                 let r = import_sequence(&root, seq, &self.out.join(format!("kitti_{seq:04}")));
                 bar.inc(1);
                 r.with_context(|| format!("sequence {seq:04}"))
@@ -109,11 +113,16 @@ impl KittiArgs {
                     "kitti_{:04}: {} frames, {} detections, {} labels, {} dropped",
                     i.seq, i.frames, i.detections, i.labels, i.dropped
                 ),
+                // Not started because of a signal: said once below.
+                Err(e) if e.downcast_ref::<super::interrupt::Interrupted>().is_some() => {}
                 Err(e) => {
                     eprintln!("error: {e:#}");
                     failed += 1;
                 }
             }
+        }
+        if let Some(stop) = super::interrupt::received() {
+            return Err(stop.into());
         }
         if failed > 0 {
             bail!("{failed} of {} sequences failed", seqs.len());
@@ -195,6 +204,10 @@ fn import_sequence(root: &KittiRoot, seq: u32, out: &Path) -> anyhow::Result<Imp
     )?;
     let mut n_labels = 0;
     for (f, pose) in sequence.poses.iter().enumerate() {
+        // Stopped: the frames so far make a complete, shorter bag.
+        if super::interrupt::received().is_some() {
+            break;
+        }
         let stamp = frame_stamp(f);
         bag.write(
             TF_TOPIC,

@@ -129,7 +129,13 @@ impl SimArgs {
             },
         )?;
         let (mut n_gt, mut n_det, mut n_visible, mut max_visible) = (0usize, 0usize, 0usize, 0);
+        super::interrupt::install();
+        let mut written = 0usize;
         for _ in 0..frames {
+            if super::interrupt::received().is_some() {
+                break;
+            }
+            written += 1;
             let out = sim.step();
             let stamp = out.frame.stamp_ns;
             bag.write(
@@ -166,6 +172,7 @@ impl SimArgs {
             bag.write(GROUND_TRUTH_VISIBILITY_TOPIC, stamp, &visibility)?;
         }
         let summary = bag.finish()?;
+        let frames = written;
         println!(
             "{}: {} s of {} (seed {}), {} agents, {frames} frames, {n_gt} ground-truth boxes ({:.1} visible per frame, at most {max_visible}), {n_det} detections on /detections ({default}), {} messages",
             self.out.display(),
@@ -176,7 +183,10 @@ impl SimArgs {
             n_visible as f64 / frames.max(1) as f64,
             summary.metadata.message_count,
         );
-        Ok(())
+        match super::interrupt::received() {
+            Some(stop) => Err(stop.into()),
+            None => Ok(()),
+        }
     }
 }
 

@@ -345,3 +345,45 @@ fn a_truncated_bag_is_used_up_to_the_damage_unless_strict() {
         assert!(stderr.contains("truncated"), "{stderr}");
     }
 }
+
+/// SIGINT stops `ppt sim` with a complete, shorter bag (metadata counting what is in it) and
+/// exit 130 (#16, signals).
+#[test]
+fn sigint_leaves_ppt_sim_with_a_complete_shorter_bag() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("sim");
+    let child = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args([
+            "sim",
+            "--scenario",
+            "urban",
+            "--seconds",
+            "3600",
+            "--agents",
+            "40",
+        ])
+        .args(["--out", bag.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the writer to have started, then stop it.
+    for _ in 0..400 {
+        if bag.join("metadata.yaml").exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(25));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let done = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert_eq!(done.status.code(), Some(130), "{stderr}");
+    let reader = ppt_rosbag::BagReader::open(&bag).unwrap();
+    let total = reader.messages(&[]).map(|m| m.unwrap()).count();
+    let tf = reader.messages(&["/tf"]).count();
+    assert!(tf > 0 && tf < 36_000, "{tf} frames");
+    let meta = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
+    assert!(meta.contains(&format!("message_count: {total}")), "{meta}");
+}
