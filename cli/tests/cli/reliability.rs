@@ -381,7 +381,8 @@ fn sigint_leaves_ppt_sim_with_a_complete_shorter_bag() {
     let stderr = String::from_utf8_lossy(&done.stderr);
     assert_eq!(done.status.code(), Some(130), "{stderr}");
     let reader = ppt_rosbag::BagReader::open(&bag).unwrap();
-    let total = reader.messages(&[]).map(|m| m.unwrap()).count();
+    let total = reader.messages(&[]).filter(|m| m.is_ok()).count();
+    assert_eq!(total, reader.messages(&[]).count(), "every message reads back");
     let tf = reader.messages(&["/tf"]).count();
     assert!(tf > 0 && tf < 36_000, "{tf} frames");
     let meta = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
