@@ -18,6 +18,8 @@ pub(crate) struct ChunkRef {
     pub length: u64,
     /// Earliest message log time inside.
     pub start: u64,
+    /// Latest message log time inside.
+    pub end: u64,
     /// Channels with messages inside, when known (`None`: unknown, must be read).
     pub channels: Option<std::collections::BTreeSet<u16>>,
     /// Decompressed size according to the (CRC-checked) summary, when there is one.

@@ -65,6 +65,17 @@ pub enum BagError {
         /// What was missing.
         reason: String,
     },
+    /// A chunk that the file's index lists could not be read; its messages, logged between
+    /// `start_ns` and `end_ns`, are lost, and the reader goes on with the next chunk.
+    #[error("{source} (the chunk's messages, logged {start_ns}..={end_ns} ns, are lost)")]
+    DamagedChunk {
+        /// Earliest log time of the chunk's messages (from the index).
+        start_ns: u64,
+        /// Latest log time of the chunk's messages (from the index).
+        end_ns: u64,
+        /// Why the chunk could not be read.
+        source: Box<BagError>,
+    },
     /// The QoS text given for a topic is not YAML.
     #[error("offered QoS profiles of topic {topic} are not valid YAML: {source}")]
     InvalidQos {
@@ -99,7 +110,21 @@ impl BagError {
     /// everything before the cut was returned. Callers recovering a crashed recording can
     /// choose to continue past this error.
     pub fn is_truncation(&self) -> bool {
-        matches!(self, BagError::Truncated { .. })
+        match self {
+            BagError::Truncated { .. } => true,
+            BagError::DamagedChunk { source, .. } => source.is_truncation(),
+            _ => false,
+        }
+    }
+
+    /// The log times of the messages this error lost, when the index knows them.
+    pub fn lost_range(&self) -> Option<(u64, u64)> {
+        match self {
+            BagError::DamagedChunk {
+                start_ns, end_ns, ..
+            } => Some((*start_ns, *end_ns)),
+            _ => None,
+        }
     }
 
     /// Builds an [`BagError::Io`] for `path`; used with `map_err`.

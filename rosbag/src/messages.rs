@@ -133,7 +133,12 @@ impl<'a> Messages<'a> {
             Some(slot) => slot.insert(File::open(path).map_err(BagError::io(path))?),
             None => return Ok(()),
         };
-        let body = read_chunk_record(handle, path, chunk)?;
+        let lost = |source: BagError| BagError::DamagedChunk {
+            start_ns: chunk.start,
+            end_ns: chunk.end,
+            source: Box::new(source),
+        };
+        let body = read_chunk_record(handle, path, chunk).map_err(lost)?;
         self.chunks_decompressed += 1;
         let wanted = self.wanted.get(file_idx);
         let mut decoded = Vec::new();
@@ -144,7 +149,8 @@ impl<'a> Messages<'a> {
             &body,
             |_| {},
             |m| decoded.push(m),
-        )?;
+        )
+        .map_err(lost)?;
         for (pos, m) in decoded.iter().enumerate() {
             if let Some(message) = wanted.and_then(|w| to_raw(file, w, m)) {
                 self.heap.push(Reverse(Queued {

@@ -248,6 +248,7 @@ fn from_summary(index: &mut FileIndex, summary: &mcap::Summary) -> bool {
             offset: chunk.chunk_start_offset,
             length: chunk.chunk_length,
             start: chunk.message_start_time,
+            end: chunk.message_end_time,
             channels: (!chunk.message_index_offsets.is_empty())
                 .then(|| chunk.message_index_offsets.keys().copied().collect()),
             uncompressed_size: Some(chunk.uncompressed_size),
@@ -389,9 +390,11 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
                 index.damage = Some(Damage::corrupt(&path, offset, &err));
                 return Ok(());
             }
+            let mut end = 0;
             for m in &messages {
                 channels.insert(m.channel);
                 start = start.min(m.log_time);
+                end = end.max(m.log_time);
                 count(index, m);
             }
             if !messages.is_empty() {
@@ -399,6 +402,7 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
                     offset,
                     length: record_len,
                     start,
+                    end,
                     channels: Some(channels),
                     uncompressed_size: None,
                 });

@@ -9,6 +9,8 @@ use ppt_rosbag::{BagError, RawMessage};
 pub struct Skipped {
     /// The reader's error.
     pub error: String,
+    /// The log times of the lost messages, when the bag's index knows them.
+    pub lost_ns: Option<(u64, u64)>,
     /// Log time of the last message read before it, if any.
     pub after_ns: Option<u64>,
     /// Log time of the first message read after it (`None`: none came after).
@@ -48,11 +50,12 @@ impl<I> Recovering<I> {
         let ranges: Vec<String> = self
             .skipped
             .iter()
-            .map(|s| match (s.after_ns, s.before_ns) {
-                (Some(a), Some(b)) => format!("between {} and {}", at(a), at(b)),
-                (Some(a), None) => format!("after {}", at(a)),
-                (None, Some(b)) => format!("before {}", at(b)),
-                (None, None) => "everything".to_string(),
+            .map(|s| match (s.lost_ns, s.after_ns, s.before_ns) {
+                (Some((a, b)), _, _) => format!("from {} to {}", at(a), at(b)),
+                (None, Some(a), Some(b)) => format!("between {} and {}", at(a), at(b)),
+                (None, Some(a), None) => format!("after {}", at(a)),
+                (None, None, Some(b)) => format!("before {}", at(b)),
+                (None, None, None) => "everything".to_string(),
             })
             .collect();
         Some(format!(
@@ -84,6 +87,7 @@ impl<I: Iterator<Item = Result<RawMessage, BagError>>> Iterator for Recovering<I
                 Err(e) => {
                     tracing::warn!("skipping a damaged part of the bag: {e}");
                     self.skipped.push(Skipped {
+                        lost_ns: e.lost_range(),
                         error: e.to_string(),
                         after_ns: self.last_ok,
                         before_ns: None,
@@ -115,17 +119,25 @@ mod tests {
     #[test]
     fn damage_is_skipped_and_placed_between_the_messages_around_it() {
         let items = vec![msg(1_000_000_000), damage(), msg(3_000_000_000), damage()];
-        let mut r = Recovering::new(items.into_iter(), false);
+        let chunk = Err(BagError::DamagedChunk {
+            start_ns: 1_500_000_000,
+            end_ns: 2_500_000_000,
+            source: Box::new(BagError::NoStorageFiles { path: "x".into() }),
+        });
+        let items = std::iter::once(msg(500_000_000))
+            .chain(std::iter::once(chunk))
+            .chain(items);
+        let mut r = Recovering::new(items, false);
         let times: Vec<u64> = (&mut r).map(|m| m.unwrap().log_time_ns).collect();
-        assert_eq!(times, [1_000_000_000, 3_000_000_000]);
-        assert_eq!(r.skipped.len(), 2);
-        assert_eq!(r.skipped[0].before_ns, Some(3_000_000_000));
-        assert_eq!(r.skipped[1].after_ns, Some(3_000_000_000));
+        assert_eq!(times, [500_000_000, 1_000_000_000, 3_000_000_000]);
+        assert_eq!(r.skipped.len(), 3);
+        assert_eq!(r.skipped[1].before_ns, Some(3_000_000_000));
+        assert_eq!(r.skipped[2].after_ns, Some(3_000_000_000));
+        // Times from the first message read (0.5 s); the chunk's own range where it is known.
         let s = r.summary().unwrap();
-        assert!(
-            s.contains("between 0.00 s and 2.00 s") && s.contains("after 2.00 s"),
-            "{s}"
-        );
+        assert!(s.contains("from 1.00 s to 2.00 s"), "{s}");
+        assert!(s.contains("between 0.50 s and 2.50 s"), "{s}");
+        assert!(s.contains("after 2.50 s"), "{s}");
     }
 
     #[test]

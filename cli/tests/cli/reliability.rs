@@ -382,9 +382,58 @@ fn sigint_leaves_ppt_sim_with_a_complete_shorter_bag() {
     assert_eq!(done.status.code(), Some(130), "{stderr}");
     let reader = ppt_rosbag::BagReader::open(&bag).unwrap();
     let total = reader.messages(&[]).filter(|m| m.is_ok()).count();
-    assert_eq!(total, reader.messages(&[]).count(), "every message reads back");
+    assert_eq!(
+        total,
+        reader.messages(&[]).count(),
+        "every message reads back"
+    );
     let tf = reader.messages(&["/tf"]).count();
     assert!(tf > 0 && tf < 36_000, "{tf} frames");
     let meta = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
     assert!(meta.contains(&format!("message_count: {total}")), "{meta}");
+}
+
+/// A chunk damaged in the middle of a bag whose summary is intact: `bag info` says its counts
+/// come from the summary, `--verify` reads what is really there and when messages were lost,
+/// and `ppt run` uses the chunks after the damage too (#16 items 10 and 11).
+#[test]
+fn a_damaged_chunk_is_reported_with_its_time_range_and_the_rest_is_used() {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("dmg");
+    std::fs::create_dir_all(&bag).unwrap();
+    let mut bytes = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
+    let at = bytes.len() / 3;
+    for b in &mut bytes[at..at + 2000] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(bag.join("dmg_0.mcap"), bytes).unwrap();
+    let bag_s = bag.to_str().unwrap();
+    let info = common::ppt(&["bag", "info", bag_s]);
+    assert!(String::from_utf8_lossy(&info.stdout).contains("counts from the files' summaries"));
+    let verified = common::ppt(&["bag", "info", bag_s, "--verify"]);
+    let text = String::from_utf8_lossy(&verified.stdout);
+    assert!(
+        text.contains("/tf: ") && text.contains("<- differs"),
+        "{text}"
+    );
+    assert!(text.contains("messages lost from "), "{text}");
+    let out = dir.path().join("run");
+    let run = common::ppt(&[
+        "run",
+        bag_s,
+        "--out",
+        out.to_str().unwrap(),
+        "--model",
+        "cv",
+    ]);
+    assert!(String::from_utf8_lossy(&run.stdout).contains("messages lost from "));
+    let tracks = ppt_rosbag::BagReader::open(out.join("bag")).unwrap();
+    let last = tracks.messages(&["/tracks"]).last().unwrap().unwrap();
+    let first = tracks.messages(&["/tracks"]).next().unwrap().unwrap();
+    let span = (last.log_time_ns - first.log_time_ns) as f64 * 1e-9;
+    assert!(
+        span > 19.0,
+        "tracks span {span} s: the chunks after the damage are used"
+    );
 }
