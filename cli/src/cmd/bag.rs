@@ -66,7 +66,11 @@ fn verify_bag(reader: &BagReader) {
         let n = read.get(&*t.name).copied().unwrap_or(0);
         total += n;
         claimed += t.message_count;
-        let flag = if n == t.message_count { "" } else { "  <- differs" };
+        let flag = if n == t.message_count {
+            ""
+        } else {
+            "  <- differs"
+        };
         println!("  {}: {n} readable of {}{flag}", t.name, t.message_count);
     }
     println!("  total: {total} readable of {claimed}");
