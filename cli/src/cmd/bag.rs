@@ -18,12 +18,20 @@ pub enum BagCommand {
         #[arg(long)]
         verify: bool,
     },
+    /// Rebuild a bag whose writer died (as `ros2 bag reindex`): every readable message is
+    /// written again into complete files with their summary and a new `metadata.yaml`; the
+    /// original is kept beside it as `BAG.orig`.
+    Reindex {
+        /// Bag directory.
+        bag: PathBuf,
+    },
 }
 
 impl BagCommand {
     /// Runs the chosen bag command.
     pub fn run(self) -> anyhow::Result<()> {
         match self {
+            BagCommand::Reindex { bag } => reindex(&bag),
             BagCommand::Info { bag, verify } => {
                 let reader = BagReader::open(&bag)
                     .with_context(|| format!("opening bag {}", bag.display()))?;
@@ -78,4 +86,63 @@ fn verify_bag(reader: &BagReader) {
         Some(lost) => println!("  {lost}"),
         None => println!("  no damaged part"),
     }
+}
+
+/// `ppt bag reindex BAG`: writes every readable message of `bag` into `BAG.reindexing/NAME`
+/// (files named after the bag, as the writer names them), then moves `bag` to `BAG.orig` and the
+/// new bag into its place. Refuses when either name is taken.
+fn reindex(bag: &std::path::Path) -> anyhow::Result<()> {
+    let name = bag
+        .file_name()
+        .with_context(|| format!("{} has no folder name", bag.display()))?
+        .to_string_lossy()
+        .into_owned();
+    anyhow::ensure!(bag.is_dir(), "{} is not a bag folder", bag.display());
+    let (parent, orig) = (
+        bag.with_file_name(format!("{name}.reindexing")),
+        bag.with_file_name(format!("{name}.orig")),
+    );
+    let fresh = parent.join(&name);
+    for p in [&parent, &orig] {
+        anyhow::ensure!(
+            !p.exists(),
+            "{} exists: remove it first (nothing is overwritten)",
+            p.display()
+        );
+    }
+    let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
+    let mut writer = ppt_rosbag::BagWriter::create(&fresh, ppt_rosbag::WriterOptions::default())
+        .with_context(|| format!("creating {}", fresh.display()))?;
+    let mut ids = std::collections::BTreeMap::new();
+    for t in reader.topics() {
+        let mut info = ppt_rosbag::TopicInfo::new(&t.name, &t.ros_type, &t.definition);
+        info.type_hash = t.type_hash.clone();
+        info.qos = (!t.offered_qos_profiles.is_empty()).then(|| t.offered_qos_profiles.clone());
+        ids.insert(t.name.clone(), writer.add_topic(&info)?);
+    }
+    let mut input = super::recover::Recovering::new(reader.messages(&[]), false);
+    let mut written = 0u64;
+    for m in input.by_ref().flatten() {
+        if let Some(id) = ids.get(&*m.topic) {
+            writer.write(*id, m.log_time_ns, &m.data)?;
+            written += 1;
+        }
+    }
+    let summary = writer.finish()?;
+    std::fs::rename(bag, &orig)
+        .with_context(|| format!("moving {} to {}", bag.display(), orig.display()))?;
+    std::fs::rename(&fresh, bag)
+        .with_context(|| format!("moving {} to {}", fresh.display(), bag.display()))?;
+    std::fs::remove_dir(&parent).with_context(|| format!("removing {}", parent.display()))?;
+    println!(
+        "reindexed {}: {written} messages in {} topics ({} in metadata.yaml); the original is {}",
+        bag.display(),
+        ids.len(),
+        summary.metadata.message_count,
+        orig.display()
+    );
+    if let Some(lost) = input.summary() {
+        println!("  {lost}");
+    }
+    Ok(())
 }

@@ -437,3 +437,41 @@ fn a_damaged_chunk_is_reported_with_its_time_range_and_the_rest_is_used() {
         "tracks span {span} s: the chunks after the damage are used"
     );
 }
+
+/// `ppt bag reindex` turns a bag whose writer died (truncated, no summary) into a complete one
+/// with every readable message, keeping the original as BAG.orig.
+#[test]
+fn reindex_rebuilds_a_truncated_bag_and_keeps_the_original() {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("cut");
+    std::fs::create_dir_all(&bag).unwrap();
+    let whole = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
+    std::fs::write(bag.join("cut_0.mcap"), &whole[..whole.len() * 2 / 3]).unwrap();
+    let readable = ppt_rosbag::BagReader::open(&bag)
+        .unwrap()
+        .messages(&[])
+        .filter(|m| m.is_ok())
+        .count();
+    assert!(readable > 500, "{readable}");
+    let out = common::ppt(&["bag", "reindex", bag.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("{readable} messages")), "{text}");
+    assert!(dir.path().join("cut.orig/cut_0.mcap").exists());
+    let again = ppt_rosbag::BagReader::open(&bag).unwrap();
+    assert!(again.problems().is_empty());
+    let all: Vec<_> = again.messages(&[]).collect();
+    assert_eq!(all.len(), readable);
+    assert!(all.iter().all(|m| m.is_ok()));
+    let meta = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
+    assert!(
+        meta.contains(&format!("message_count: {readable}")),
+        "{meta}"
+    );
+    // Reindexing twice refuses to overwrite the kept original.
+    let twice = Command::new(env!("CARGO_BIN_EXE_ppt"))
+        .args(["bag", "reindex", bag.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!twice.status.success());
+}
