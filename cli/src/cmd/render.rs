@@ -167,10 +167,32 @@ struct Skipped {
     duplicates: usize,
 }
 
+/// Log times of the messages worth decoding: the chosen `--from`/`--to` widened by
+/// [`WINDOW_MARGIN_NS`] (a frame takes the latest message at or before it), so that rendering a
+/// few seconds of a long bag does not hold all of it in memory.
+#[derive(Debug, Clone, Copy)]
+struct LogWindow {
+    from_ns: Option<StampNs>,
+    to_ns: Option<StampNs>,
+}
+
+/// How far outside `--from`/`--to` messages are still read (log and header times of a
+/// recorded message can differ by the recorder's latency).
+const WINDOW_MARGIN_NS: StampNs = 5_000_000_000;
+
+impl LogWindow {
+    fn holds(&self, log_time_ns: u64) -> bool {
+        let t = log_time_ns as StampNs;
+        self.from_ns.is_none_or(|f| t >= f - WINDOW_MARGIN_NS)
+            && self.to_ns.is_none_or(|e| t <= e + WINDOW_MARGIN_NS)
+    }
+}
+
 fn read_topic<M: RosMessage>(
     readers: &[BagReader],
     bags: &[PathBuf],
     topic: &TopicAt,
+    window: LogWindow,
     stamp: impl Fn(&M) -> StampNs,
     skipped: &mut Skipped,
 ) -> Result<BTreeMap<StampNs, M>> {
@@ -180,6 +202,9 @@ fn read_topic<M: RosMessage>(
             let raw = raw.with_context(|| {
                 format!("reading {} from bag {}", topic.name, bags[b].display())
             })?;
+            if !window.holds(raw.log_time_ns) {
+                continue;
+            }
             let msg: M = decode(&raw).with_context(|| format!("bag {}", bags[b].display()))?;
             match out.entry(stamp(&msg)) {
                 std::collections::btree_map::Entry::Occupied(_) => skipped.duplicates += 1,
@@ -443,7 +468,22 @@ impl RenderArgs {
             );
         }
 
-        // Read everything drawn.
+        // Read everything drawn (tracked objects and forecasts only around --from/--to).
+        let info_start = readers
+            .iter()
+            .filter_map(|r| r.info().start_ns)
+            .min()
+            .map(|s| s as StampNs);
+        let window = match info_start {
+            Some(start) if self.from.iter().chain(&self.to).all(|v| v.is_finite()) => LogWindow {
+                from_ns: self.from.map(|s| start + (s * 1e9).round() as StampNs),
+                to_ns: self.to.map(|s| start + (s * 1e9).round() as StampNs),
+            },
+            _ => LogWindow {
+                from_ns: None,
+                to_ns: None,
+            },
+        };
         let mut skipped = Skipped::default();
         let tf = match tf_topic {
             Some(t) => Some(self.read_tf(&readers, t, &mut skipped)?),
@@ -458,6 +498,7 @@ impl RenderArgs {
                     &readers,
                     &self.bags,
                     t,
+                    window,
                     |m: &Detection3DArray| stamp_of(&m.header.stamp),
                     &mut skipped,
                 )?),
@@ -465,6 +506,7 @@ impl RenderArgs {
                     &readers,
                     &self.bags,
                     t,
+                    window,
                     |m: &TrackedObjects| stamp_of(&m.header.stamp),
                     &mut skipped,
                 )?),
@@ -472,6 +514,7 @@ impl RenderArgs {
                     &readers,
                     &self.bags,
                     t,
+                    window,
                     |m: &PredictedObjects| stamp_of(&m.header.stamp),
                     &mut skipped,
                 )?),
@@ -509,11 +552,7 @@ impl RenderArgs {
             None if tf.is_some() => tf_stamps(&readers, &self.bags)?,
             None => BTreeSet::new(),
         };
-        let start_ns = readers
-            .iter()
-            .filter_map(|r| r.info().start_ns)
-            .min()
-            .map(|s| s as StampNs)
+        let start_ns = info_start
             .or_else(|| all_stamps.first().copied())
             .unwrap_or(0);
         let secs = |s: StampNs| (s - start_ns) as f64 * 1e-9;
@@ -545,6 +584,16 @@ impl RenderArgs {
                     secs(a),
                     secs(b)
                 ),
+                // Read around --from/--to only: say where the bags' messages are.
+                _ if self.from.is_some() || self.to.is_some() => {
+                    let end = readers.iter().filter_map(|r| r.info().end_ns).max();
+                    bail!(
+                        "no frames between --from {} s and --to {} s: the bags run from 0 s to {:.3} s after their start",
+                        self.from.map_or("start".into(), |v| v.to_string()),
+                        self.to.map_or("end".into(), |v| v.to_string()),
+                        end.map_or(0.0, |e| secs(e as StampNs)),
+                    )
+                }
                 _ => bail!("no frames to draw: the chosen topics of {bag_names} have no messages"),
             }
         }
