@@ -4,6 +4,7 @@
 pub mod bag;
 pub mod bench;
 pub mod bench_forecaster;
+pub mod bench_fuzz;
 pub mod bench_pipeline;
 pub mod bench_sim;
 pub mod bench_tracker;

@@ -97,7 +97,19 @@ impl Calib {
         let matrix =
             inv(&imu_velo, "Tr_imu_velo")? * inv(&velo_cam, "Tr_velo_cam")? * inv(&rect, "R_rect")?;
         let rotation: Matrix3<f64> = matrix.fixed_view::<3, 3>(0, 0).into_owned();
-        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&rotation));
+        // A calibration is rigid: its rotation part is orthonormal (to the few 1e-6 of the
+        // published numbers) with determinant +1. Anything else (a reflection, a scale, NaN) is
+        // refused; nalgebra's `from_matrix` would iterate forever on a reflection.
+        let orthonormal = (rotation.transpose() * rotation - Matrix3::identity()).amax() < 1e-2;
+        if !(orthonormal && rotation.determinant() > 0.0) || !matrix.iter().all(|v| v.is_finite()) {
+            return Err(KittiError::invalid(
+                path,
+                "Tr_imu_velo, Tr_velo_cam and R_rect do not make a rigid transform",
+            ));
+        }
+        let rotation =
+            Rotation3::from_matrix_eps(&rotation, f64::EPSILON, 1000, Rotation3::identity());
+        let rotation = UnitQuaternion::from_rotation_matrix(&rotation);
         let translation = Vector3::new(matrix[(0, 3)], matrix[(1, 3)], matrix[(2, 3)]);
         Ok(Self {
             cam_to_base: Pose::from_parts(translation.into(), rotation),
@@ -229,6 +241,41 @@ Tr_imu_velo 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.0867590
 
     fn calib() -> Calib {
         Calib::parse(CALIB_0003, Path::new("0003.txt")).unwrap()
+    }
+
+    /// Every KITTI calib file at hand passes the rigidity check (skipped without the data).
+    #[test]
+    fn the_kitti_calib_files_are_rigid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/kitti/calib");
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return;
+        };
+        for entry in entries {
+            let path = entry.unwrap().path();
+            Calib::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        }
+    }
+
+    /// Found by `ppt bench fuzz` (target kitti, variant calib): `Tr_velo_cam` with its middle
+    /// row negated is a reflection, not a rotation; nalgebra's `Rotation3::from_matrix` iterates
+    /// until it converges, which it never did for it, so `Calib::parse` never returned. It is
+    /// refused now, as a transform that is not rigid.
+    #[test]
+    fn a_reflection_in_the_calibration_is_refused_not_a_hang() {
+        let text = CALIB_0003.replace(
+            "1.480249000000e-02 7.280733000000e-04 -9.998902000000e-01 -7.631618000000e-02",
+            "-1.480249000000e-02 -7.280733000000e-04 9.998902000000e-01 7.631618000000e-02",
+        );
+        assert_ne!(text, CALIB_0003);
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(Calib::parse(&text, Path::new("0003.txt")).map(drop));
+        });
+        let parsed = rx.recv_timeout(std::time::Duration::from_secs(10));
+        let err = parsed
+            .expect("Calib::parse did not return within 10 s")
+            .unwrap_err();
+        assert!(err.to_string().contains("rigid"), "{err}");
     }
 
     #[test]
