@@ -49,6 +49,9 @@ pub const TARGETS: [&str; 7] = ["cdr", "mcap", "metadata", "kitti", "table", "to
 /// What one decoder call did with an input: `Ok` accepted it, `Err` rejected it (with the error).
 pub type Decoded = Result<(), String>;
 
+/// A target's decoder: decodes an input as the variant of the given index.
+pub type DecodeFn = Box<dyn FnMut(usize, &[u8]) -> Decoded>;
+
 /// One kind of input of a target (a message type, a file kind) with its valid seeds.
 pub struct Variant {
     /// Name, used in file names of saved inputs (`/` and `.` are replaced).
@@ -64,7 +67,7 @@ pub struct Target {
     /// Input kinds.
     pub variants: Vec<Variant>,
     /// Decodes `input` as variant `variant` (an index into `variants`).
-    pub decode: Box<dyn FnMut(usize, &[u8]) -> Decoded>,
+    pub decode: DecodeFn,
 }
 
 /// Counts of one target's run.

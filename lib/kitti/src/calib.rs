@@ -101,7 +101,8 @@ impl Calib {
         // published numbers) with determinant +1. Anything else (a reflection, a scale, NaN) is
         // refused; nalgebra's `from_matrix` would iterate forever on a reflection.
         let orthonormal = (rotation.transpose() * rotation - Matrix3::identity()).amax() < 1e-2;
-        if !(orthonormal && rotation.determinant() > 0.0) || !matrix.iter().all(|v| v.is_finite()) {
+        let finite = matrix.iter().all(|v| v.is_finite());
+        if !(finite && orthonormal && rotation.determinant() > 0.0) {
             return Err(KittiError::invalid(
                 path,
                 "Tr_imu_velo, Tr_velo_cam and R_rect do not make a rigid transform",
