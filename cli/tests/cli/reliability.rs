@@ -292,16 +292,23 @@ fn a_damaged_dataset_part_is_an_error_naming_it() {
     );
 }
 
+/// The sample bag cut to `num / den` of its file, as a recorder that died leaves it, in
+/// `dir/cut`.
+fn cut_sample(dir: &std::path::Path, num: usize, den: usize) -> std::path::PathBuf {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let bag = dir.join("cut");
+    std::fs::create_dir_all(&bag).unwrap();
+    let whole = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
+    std::fs::write(bag.join("cut_0.mcap"), &whole[..whole.len() * num / den]).unwrap();
+    bag
+}
+
 /// A bag truncated at half its size (a recorder that died) is read up to the damage by `ppt
 /// run` and `ppt track`, which say what was lost; `--strict` refuses it (#16 item 11).
 #[test]
 fn a_truncated_bag_is_used_up_to_the_damage_unless_strict() {
-    let sample = common::workspace_root().join("bags/sample_urban");
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("cut");
-    std::fs::create_dir_all(&bag).unwrap();
-    let whole = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
-    std::fs::write(bag.join("cut_0.mcap"), &whole[..whole.len() / 2]).unwrap();
+    let bag = cut_sample(dir.path(), 1, 2);
     let bag_s = bag.to_str().unwrap();
     let out = dir.path().join("run");
     let run = common::ppt(&[
@@ -442,12 +449,8 @@ fn a_damaged_chunk_is_reported_with_its_time_range_and_the_rest_is_used() {
 /// with every readable message, keeping the original as BAG.orig.
 #[test]
 fn reindex_rebuilds_a_truncated_bag_and_keeps_the_original() {
-    let sample = common::workspace_root().join("bags/sample_urban");
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("cut");
-    std::fs::create_dir_all(&bag).unwrap();
-    let whole = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
-    std::fs::write(bag.join("cut_0.mcap"), &whole[..whole.len() * 2 / 3]).unwrap();
+    let bag = cut_sample(dir.path(), 2, 3);
     let readable = ppt_rosbag::BagReader::open(&bag)
         .unwrap()
         .messages(&[])
