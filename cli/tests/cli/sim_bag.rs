@@ -127,7 +127,7 @@ fn shipped_sample_is_what_the_documented_command_writes() {
     ]);
     assert!(
         mcap_bytes(&sample) == mcap_bytes(&fresh),
-        "bags/sample_urban is stale: regenerate it with the command in the README"
+        "bags/sample_urban is stale: regenerate it with the command in docs/design.md (The sample bag)"
     );
 }
 
