@@ -77,20 +77,30 @@ impl TypedBagWriter {
 
     /// Writes one message with log time `stamp` (ns since the epoch; must not be negative).
     pub fn write<M: RosMessage>(&mut self, topic: &str, stamp: StampNs, msg: &M) -> Result<()> {
-        let id = self.register::<M>(topic, None)?;
-        let time = u64::try_from(stamp)
-            .map_err(|_| PipelineError::Message(format!("negative stamp {stamp} on {topic}")))?;
         let bytes = cdr::to_bytes(msg).map_err(|source| PipelineError::Cdr {
             what: format!("serializing {} for {topic}", M::ROS_TYPE),
             source,
         })?;
+        self.write_cdr::<M>(topic, stamp, &bytes)
+    }
+
+    /// Writes one message already encoded as `M`'s CDR (a message copied from another bag),
+    /// with log time `stamp`.
+    pub fn write_cdr<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        stamp: StampNs,
+        cdr: &[u8],
+    ) -> Result<()> {
+        let id = self.register::<M>(topic, None)?;
+        let time = u64::try_from(stamp)
+            .map_err(|_| PipelineError::Message(format!("negative stamp {stamp} on {topic}")))?;
         self.inner
-            .write(id, time, &bytes)
+            .write(id, time, cdr)
             .map_err(|source| PipelineError::Bag {
                 what: format!("writing {topic}"),
                 source,
-            })?;
-        Ok(())
+            })
     }
 
     /// Closes the files and writes `metadata.yaml`.

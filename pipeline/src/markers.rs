@@ -12,6 +12,7 @@ use ppt_msgs::builtin_interfaces::Duration;
 use ppt_msgs::geometry_msgs::{Point, Quaternion, Vector3};
 use ppt_msgs::std_msgs::{ColorRGBA, Header};
 use ppt_msgs::visualization_msgs::{Marker, MarkerArray};
+use ppt_msgs::RosMessage;
 
 use ppt_geometry::Box3;
 use ppt_msgs::autoware_perception_msgs::DetectedObjects;
@@ -292,21 +293,24 @@ pub fn prediction_markers(
             continue;
         };
         let top = paths.iter().map(|(p, _)| *p).fold(0.0f32, f32::max);
-        for (p, points) in &paths {
+        // The most likely mode's probability, placed at its end.
+        let label = paths
+            .iter()
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .and_then(|(p, points)| Some((*p, points.last()?.clone())));
+        for (p, points) in paths {
             let p = p.clamp(0.0, 1.0);
             let relative = if top > 0.0 { p / top } else { 1.0 };
             frame.add(ns::MODES, Marker::LINE_STRIP, |m| {
                 m.pose.orientation = Quaternion::default();
-                m.points = points.clone();
+                m.points = points;
                 m.scale.x = 0.05 + 0.25 * p as f64;
                 m.color = colour(class, 0.2 + 0.8 * relative);
             });
         }
-        if let Some((p, points)) = paths.iter().max_by(|a, b| a.0.total_cmp(&b.0)) {
-            if let Some(end) = points.last() {
-                let at = point(end.x, end.y, end.z + TEXT_HEIGHT);
-                frame.text(ns::PROBABILITIES, at, format!("{p:.2}"));
-            }
+        if let Some((p, end)) = label {
+            let at = point(end.x, end.y, end.z + TEXT_HEIGHT);
+            frame.text(ns::PROBABILITIES, at, format!("{p:.2}"));
         }
     }
     frame.finish()
@@ -386,13 +390,19 @@ impl BagMarkers {
             return Ok(());
         };
         let topic = &*raw.topic;
-        if topic == self.tf_topic {
-            let tf: TFMessage = decode(raw)?;
-            writer.write(topic, stamp, &tf)
-        } else if topic == TF_STATIC_TOPIC {
-            let tf: TFMessage = decode(raw)?;
-            writer.add_topic_with_qos::<TFMessage>(topic, &latched_qos_yaml())?;
-            writer.write(topic, stamp, &tf)
+        if topic == self.tf_topic || topic == TF_STATIC_TOPIC {
+            // Copied as they are: checked to be transforms, not decoded again.
+            if *raw.ros_type != *TFMessage::ROS_TYPE {
+                return Err(crate::PipelineError::Message(format!(
+                    "{topic} holds {}, expected {}",
+                    raw.ros_type,
+                    TFMessage::ROS_TYPE
+                )));
+            }
+            if topic == TF_STATIC_TOPIC {
+                writer.add_topic_with_qos::<TFMessage>(topic, &latched_qos_yaml())?;
+            }
+            writer.write_cdr::<TFMessage>(topic, stamp, &raw.data)
         } else if topic == GROUND_TRUTH_TOPIC {
             let gt: TrackedObjects = decode(raw)?;
             let boxes = gt

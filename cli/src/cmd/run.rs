@@ -177,13 +177,14 @@ impl RunArgs {
                     break;
                 }
                 let raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
-                if with_markers {
-                    input_tx
-                        .send(ToBag::Input(raw.clone()))
-                        .map_err(|_| PipelineError::sink("the bag writer stopped"))?;
-                }
                 if driven_topics.iter().any(|t| **t == *raw.topic) {
                     driver.handle(&raw, &mut sink)?;
+                }
+                // Then moved, not copied, to the bag thread for what the bag shows of it.
+                if with_markers {
+                    input_tx
+                        .send(ToBag::Input(raw))
+                        .map_err(|_| PipelineError::sink("the bag writer stopped"))?;
                 }
             }
             Ok(driver.finish(&mut sink)?)
