@@ -1,7 +1,7 @@
 """The dataset folder: its layout, and atomic writes to it.
 
     DEST/source=<source>/log=<log>/part-NNNNN.parquet        a shard's trajectories.parquet
-    DEST/source=<source>/log=<log>/part-NNNNN.manifest.json  that shard's manifest.json
+    DEST/source=<source>/log=<log>/_part-NNNNN.manifest.json that shard's manifest.json
     DEST/_commits/<source>/<log>.json                         the (bag, source) commit record
     DEST/_summary.json                                        the last job's summary
 
@@ -31,7 +31,9 @@ def part_name(n: int) -> str:
 
 
 def part_manifest_name(n: int) -> str:
-    return f"part-{n:05d}.manifest.json"
+    # `_` first: readers that discover a folder's files (pyarrow.dataset, Spark) skip names that
+    # start with `_` or `.`, and would otherwise try to read the manifest as Parquet.
+    return f"_part-{n:05d}.manifest.json"
 
 
 def commit_path(source: str, log: str) -> str:

@@ -80,11 +80,17 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float]:
         raise TaskError(f"bag not found: {bag}")
     if not os.access(bag, os.R_OK):
         raise TaskError(f"bag not readable: {bag}")
-    # ppt names the rows' `log` after the bag's folder: run it on a link named after the log,
-    # so the file's log column and the partition's agree.
-    os.makedirs(os.path.join(work, "in"))
-    link = os.path.join(work, "in", log + (".mcap" if os.path.isfile(bag) else ""))
-    os.symlink(bag, link)
+    # ppt names the rows' `log` after the bag's folder (an .mcap file's stem). When the log name
+    # is not that (unsafe characters, or a name taken by another bag), run it on a link named
+    # after the log, so the file's log column and the partition's agree.
+    link = bag
+    natural = os.path.basename(bag.rstrip("/"))
+    if os.path.isfile(bag) and natural.endswith(".mcap"):
+        natural = natural[: -len(".mcap")]
+    if natural != log:
+        os.makedirs(os.path.join(work, "in"))
+        link = os.path.join(work, "in", log + (".mcap" if os.path.isfile(bag) else ""))
+        os.symlink(bag, link)
     out = os.path.join(work, "out")
     cmd = [spec["ppt"], "run", link, "--out", out, *src["args"]]
     if src.get("topic"):
@@ -117,7 +123,7 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float]:
             f"no detection frames read: topic {topic} is missing or empty in the bag"
             + (f"; its detection topics: {have}" if have else "; it has no detection topic")
         )
-    return out, seconds
+    return out, seconds, (link if link != bag else None)
 
 
 def _commit(spec: dict, out: str, store) -> dict:
@@ -142,6 +148,11 @@ def _commit(spec: dict, out: str, store) -> dict:
         want = manifest.get("table_sha256")
         if want and want != digest:
             raise TaskError(f"{shard}: trajectories.parquet sha256 {digest} != manifest's {want}")
+        if spec.get("linked") and manifest.get("provenance", {}).get("source_bag") == spec["linked"]:
+            # ppt ran on a link named after the log: the provenance names the bag itself.
+            manifest["provenance"]["source_bag"] = spec["bag"]
+            with open(man_path, "w") as f:
+                f.write(json.dumps(manifest, indent=2) + "\n")
         # The manifest first, so that every visible part has its manifest beside it.
         store.put_file(man_path, f"{part_dir}/{layout.part_manifest_name(n)}")
         store.put_file(table, f"{part_dir}/{layout.part_name(n)}")
@@ -184,9 +195,9 @@ def run_task(spec: dict) -> dict:
         if tmp_root:
             os.makedirs(tmp_root, exist_ok=True)
         work = tempfile.mkdtemp(prefix="ppt-fleet-", dir=tmp_root)
-        out, ppt_seconds = _run_ppt(spec, work, env)
+        out, ppt_seconds, linked = _run_ppt(spec, work, env)
         wrote = True
-        committed = _commit(spec, out, store)
+        committed = _commit(dict(spec, linked=linked), out, store)
         finished = time.time()
         record = {
             "schema_version": 1,
