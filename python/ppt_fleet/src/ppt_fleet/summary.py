@@ -116,7 +116,8 @@ class Summary:
         if self.failures:
             lines.append(f"{len(self.failures)} failed:")
             for f in self.failures:
-                lines.append(f"  {f['source']} {f['log']} ({f['bag']}), {f['attempts']} attempt(s):")
+                tries = f"{f['attempts']} attempt(s)" if f["attempts"] else "not run"
+                lines.append(f"  {f['source']} {f['log']} ({f['bag']}), {tries}:")
                 lines += ["      " + l for l in f["error"].splitlines()]
         return "\n".join(lines)
 

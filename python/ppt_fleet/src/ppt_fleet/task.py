@@ -80,16 +80,14 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float]:
         raise TaskError(f"bag not found: {bag}")
     if not os.access(bag, os.R_OK):
         raise TaskError(f"bag not readable: {bag}")
-    # ppt names the rows' `log` after the bag's folder (an .mcap file's stem). When the log name
-    # is not that (unsafe characters, or a name taken by another bag), run it on a link named
-    # after the log, so the file's log column and the partition's agree.
+    # ppt names the rows' `log` after the name of the path it is given (a folder's name, an
+    # .mcap file's whole name). When the log name is not that (an .mcap file's stem, unsafe
+    # characters, a name taken by another bag), run it on a link named after the log, so the
+    # file's log column and the partition's agree.
     link = bag
-    natural = os.path.basename(bag.rstrip("/"))
-    if os.path.isfile(bag) and natural.endswith(".mcap"):
-        natural = natural[: -len(".mcap")]
-    if natural != log:
+    if os.path.basename(bag.rstrip("/")) != log:
         os.makedirs(os.path.join(work, "in"))
-        link = os.path.join(work, "in", log + (".mcap" if os.path.isfile(bag) else ""))
+        link = os.path.join(work, "in", log)
         os.symlink(bag, link)
     out = os.path.join(work, "out")
     cmd = [spec["ppt"], "run", link, "--out", out, *src["args"]]
