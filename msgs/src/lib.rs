@@ -24,7 +24,8 @@
 //! - [`RosMessage`] gives each type its ROS name, rosbag2 schema text, DDS type name and
 //!   RIHS01 hash; [`registry`] finds the same [`TypeInfo`] by name; [`for_each_message!`]
 //!   expands a macro once per type.
-//! - [`cdr`] encodes/decodes XCDR1 with the encapsulation header.
+//! - [`cdr`] encodes/decodes XCDR1 with the encapsulation header; [`retime`] shifts every
+//!   `builtin_interfaces/Time` of an encoded message in place.
 //! - Tests: `tests/fixtures/msg` is a test-only package that exercises generator features
 //!   the real messages do not use; `tests/rosbags_interop.rs` checks every type against the
 //!   independent Python `rosbags` (byte-identical re-encoding, same RIHS01).
@@ -53,6 +54,7 @@
 pub mod cdr;
 mod message;
 pub mod registry;
+pub mod retime;
 
 pub use message::{FieldInfo, RosMessage, TypeInfo};
 

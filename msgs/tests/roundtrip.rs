@@ -49,6 +49,21 @@ fn roundtrip<T: RosMessage>() -> &'static str {
             bytes.len()
         );
     }
+    // The time walk of `ppt play --loop` agrees with the encoder on the layout: it walks the
+    // whole message (every strict prefix is too short for it), and a zero shift changes nothing.
+    let mut walked = bytes.clone();
+    ppt_msgs::retime::shift_times(&T::INFO, &mut walked, 0)
+        .unwrap_or_else(|e| panic!("{}: {e}", T::ROS_TYPE));
+    assert_eq!(walked, bytes, "{}", T::ROS_TYPE);
+    for cut in (0..bytes.len()).step_by(step).chain([bytes.len() - 1]) {
+        let mut prefix = bytes[..cut].to_vec();
+        assert!(
+            ppt_msgs::retime::shift_times(&T::INFO, &mut prefix, 0).is_err(),
+            "{}: the time walk accepted a prefix of {cut}/{} bytes",
+            T::ROS_TYPE,
+            bytes.len()
+        );
+    }
     let info = registry::lookup(T::ROS_TYPE).expect("registered");
     assert_eq!(info, T::INFO);
     T::ROS_TYPE

@@ -722,7 +722,22 @@ fn err(e: impl std::fmt::Display) -> String {
 type CdrDecode = fn(&[u8]) -> Decoded;
 
 fn cdr_roundtrip<T: RosMessage>(bytes: &[u8]) -> Decoded {
+    // The time-shifting walk (`ppt play --loop`) sees the same input: it must never panic, and
+    // it must accept whatever the decoder accepts, changing nothing for a zero shift.
+    let mut walked = bytes.to_vec();
+    let walk = ppt_msgs::retime::shift_times(&T::INFO, &mut walked, 0);
     let value: T = ppt_msgs::cdr::from_bytes(bytes).map_err(err)?;
+    if let Err(e) = walk {
+        panic!(
+            "{}: decoded, but the time walk refused it: {e}",
+            T::ROS_TYPE
+        );
+    }
+    assert!(
+        walked == bytes,
+        "{}: a zero time shift changed bytes",
+        T::ROS_TYPE
+    );
     let again = ppt_msgs::cdr::to_bytes(&value)
         .unwrap_or_else(|e| panic!("{}: a decoded value does not encode: {e}", T::ROS_TYPE));
     let back: T = ppt_msgs::cdr::from_bytes(&again)

@@ -26,7 +26,10 @@ pub struct PlayArgs {
     /// Playback speed factor (2 = twice as fast).
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
-    /// Start again from the beginning when the bag ends (until SIGINT/SIGTERM).
+    /// Start again from the beginning when the bag ends (until SIGINT/SIGTERM). Each
+    /// repetition is moved forward in time by the bag's length plus one frame period: log
+    /// times, `/clock` and every `builtin_interfaces/Time` inside the messages (header and
+    /// transform stamps), so consumers see time keep going.
     #[arg(long = "loop")]
     pub repeat: bool,
     /// Publish the log time on /clock before each message time step.
@@ -55,7 +58,36 @@ pub struct PlayArgs {
 
 struct Played {
     name: String,
+    info: ppt_msgs::TypeInfo,
     publisher: RawPublisher,
+    /// Messages not played because their times could not be shifted (repetitions only).
+    unshifted: u64,
+}
+
+/// What one pass over the bag played.
+struct Pass {
+    messages: u64,
+    /// First and last log time (ns) of the pass, before any shift.
+    span: Option<(u64, u64)>,
+    /// Distinct log times of the pass.
+    steps: u64,
+}
+
+impl Pass {
+    /// How far the next repetition moves: the bag's length plus its mean step between log
+    /// times (so the first frame of the repetition follows the last one by one frame period).
+    fn length_ns(&self) -> i64 {
+        let Some((first, last)) = self.span else {
+            return 0;
+        };
+        let length = last.saturating_sub(first);
+        let step = if self.steps > 1 {
+            length / (self.steps - 1)
+        } else {
+            1_000_000
+        };
+        i64::try_from(length.saturating_add(step.max(1))).unwrap_or(i64::MAX)
+    }
 }
 
 impl PlayArgs {
@@ -103,7 +135,9 @@ impl PlayArgs {
             let publisher = node.raw_publisher(&t.name, info, &q)?;
             played.push(Played {
                 name: t.name.clone(),
+                info,
                 publisher,
+                unshifted: 0,
             });
         }
         for wanted in &self.topics {
@@ -117,13 +151,36 @@ impl PlayArgs {
             None
         };
         self.wait_for_subscribers(&played, &stop)?;
-        let names: Vec<&str> = played.iter().map(|p| p.name.as_str()).collect();
+        let topics: Vec<String> = played.iter().map(|p| p.name.clone()).collect();
+        let names: Vec<&str> = topics.iter().map(String::as_str).collect();
         let mut total = 0u64;
+        let mut shift_ns = 0i64;
         loop {
-            total += self.play_once(&mut node, &reader, &played, &names, clock.as_ref(), &stop)?;
-            if !self.repeat || stop.load(Ordering::SeqCst) {
+            let pass = self.play_once(
+                &mut node,
+                &reader,
+                &mut played,
+                &names,
+                clock.as_ref(),
+                &stop,
+                shift_ns,
+            )?;
+            total += pass.messages;
+            if !self.repeat || stop.load(Ordering::SeqCst) || pass.messages == 0 {
                 break;
             }
+            let length = pass.length_ns();
+            shift_ns = shift_ns.saturating_add(length);
+            // One frame period between the last frame of a pass and the first of the next.
+            let step = length.saturating_sub(pass.span.map_or(0, |(a, b)| (b - a) as i64));
+            std::thread::sleep(Duration::from_secs_f64(step as f64 * 1e-9 / self.rate));
+        }
+        for p in played.iter().filter(|p| p.unshifted > 0) {
+            node.warn(&format!(
+                "{}: {} message(s) of the repetitions not played: their times could not be \
+                 shifted",
+                p.name, p.unshifted
+            ));
         }
         for p in played.iter().map(|p| &p.publisher).chain(clock.as_ref()) {
             if !p.wait_for_acks(Duration::from_secs(5)) {
@@ -175,25 +232,39 @@ impl PlayArgs {
         Ok(())
     }
 
+    /// Plays the bag once, every time moved by `shift_ns` (log times, `/clock`, the times
+    /// inside the messages).
+    #[allow(clippy::too_many_arguments)]
     fn play_once(
         &self,
         node: &mut RosNode,
         reader: &BagReader,
-        played: &[Played],
+        played: &mut [Played],
         names: &[&str],
         clock: Option<&RawPublisher>,
         stop: &AtomicBool,
-    ) -> Result<u64> {
+        shift_ns: i64,
+    ) -> Result<Pass> {
         let start = Instant::now();
         let mut first: Option<u64> = None;
         let mut last_clock: Option<u64> = None;
-        let mut n = 0u64;
+        let mut pass = Pass {
+            messages: 0,
+            span: None,
+            steps: 0,
+        };
         for raw in reader.messages(names) {
-            let raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
+            let mut raw = raw.with_context(|| format!("reading {}", self.bag.display()))?;
             if stop.load(Ordering::SeqCst) {
                 break;
             }
             let t0 = *first.get_or_insert(raw.log_time_ns);
+            let span = pass.span.get_or_insert((t0, t0));
+            if raw.log_time_ns != span.1 || pass.steps == 0 {
+                pass.steps += 1;
+            }
+            span.1 = span.1.max(raw.log_time_ns);
+            let log_time = raw.log_time_ns.saturating_add_signed(shift_ns);
             let offset = Duration::from_secs_f64(
                 raw.log_time_ns.saturating_sub(t0) as f64 * 1e-9 / self.rate,
             );
@@ -201,9 +272,9 @@ impl PlayArgs {
                 std::thread::sleep(wait);
             }
             if let Some(c) = clock {
-                if last_clock != Some(raw.log_time_ns) {
-                    last_clock = Some(raw.log_time_ns);
-                    let stamp = i64::try_from(raw.log_time_ns).unwrap_or(i64::MAX);
+                if last_clock != Some(log_time) {
+                    last_clock = Some(log_time);
+                    let stamp = i64::try_from(log_time).unwrap_or(i64::MAX);
                     let msg = Clock {
                         clock: time_msg(stamp),
                     };
@@ -211,13 +282,22 @@ impl PlayArgs {
                     node.publish_raw(c, RawCdr(bytes))?;
                 }
             }
-            let Some(p) = played.iter().find(|p| *p.name == *raw.topic) else {
+            let Some(p) = played.iter_mut().find(|p| *p.name == *raw.topic) else {
                 continue;
             };
+            if shift_ns != 0 {
+                if let Err(e) = ppt_msgs::retime::shift_times(&p.info, &mut raw.data, shift_ns) {
+                    if p.unshifted == 0 {
+                        node.warn(&format!("{}: not shifting its times: {e}", p.name));
+                    }
+                    p.unshifted += 1;
+                    continue;
+                }
+            }
             node.publish_raw(&p.publisher, RawCdr(raw.data))?;
-            n += 1;
+            pass.messages += 1;
             node.tick("");
         }
-        Ok(n)
+        Ok(pass)
     }
 }
