@@ -113,7 +113,7 @@ impl<'a> Messages<'a> {
             pending,
             next_pending: 0,
             heap,
-            deferred: files.iter().filter_map(|f| f.damage.as_ref()).collect(),
+            deferred: files.iter().flat_map(|f| f.damage.iter()).collect(),
             chunks_decompressed: 0,
         }
     }

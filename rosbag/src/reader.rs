@@ -7,7 +7,7 @@ use crate::error::{BagError, Result};
 use crate::info::BagInfo;
 use crate::messages::Messages;
 use crate::metadata::{BagMetadata, METADATA_FILE};
-use crate::source::{index_file, FileIndex};
+use crate::source::{index_file, Damage, FileIndex};
 
 /// A topic as found in the bag's storage files.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -90,7 +90,7 @@ impl BagReader {
     pub fn problems(&self) -> Vec<BagError> {
         self.files
             .iter()
-            .filter_map(|f| f.damage.as_ref().map(|d| d.to_error()))
+            .flat_map(|f| f.damage.iter().map(Damage::to_error))
             .collect()
     }
 

@@ -43,9 +43,10 @@ pub(crate) struct FileIndex {
     pub loose: Vec<LooseMessage>,
     pub counts: BTreeMap<u16, u64>,
     pub time_range: Option<(u64, u64)>,
-    /// Problem found while indexing (truncation, corruption); complete records before it are
-    /// still indexed. Reported by the message iterator after all messages.
-    pub damage: Option<Damage>,
+    /// Problems found while indexing (corruption, then possibly truncation at the end), in
+    /// file order; every intact chunk before, between and after them is still indexed.
+    /// Reported by the message iterator after all messages.
+    pub damage: Vec<Damage>,
     /// True when the index came from the summary section.
     pub from_summary: bool,
 }
@@ -121,7 +122,7 @@ pub(crate) fn index_file(path: &Path) -> Result<FileIndex> {
         loose: Vec::new(),
         counts: BTreeMap::new(),
         time_range: None,
-        damage: None,
+        damage: Vec::new(),
         from_summary: false,
     };
     if !mcap::MAGIC.starts_with(&magic) {
@@ -132,7 +133,7 @@ pub(crate) fn index_file(path: &Path) -> Result<FileIndex> {
         });
     }
     if magic.len() < mcap::MAGIC.len() {
-        index.damage = Some(Damage::truncated(
+        index.damage.push(Damage::truncated(
             path,
             magic.len() as u64,
             "file ends inside the MCAP magic",
@@ -333,42 +334,81 @@ fn count(index: &mut FileIndex, message: &DecodedMessage) {
 }
 
 /// Walks the records after the magic until the data section ends, indexing every complete
-/// record. Stops at the first damaged record and records it in `index.damage`.
+/// record. At a damaged record it records the damage in `index.damage` and goes on from the
+/// next intact chunk ([`next_intact_chunk`]), if there is one.
 fn scan(index: &mut FileIndex, file: File) -> Result<()> {
     let path = index.path.clone();
     let size = index.size;
     let mut reader = BufReader::with_capacity(1 << 16, file);
-    reader
-        .seek(std::io::SeekFrom::Start(8))
-        .map_err(BagError::io(&path))?;
     let mut state = ScanState::default();
     let mut offset = 8u64;
     let truncated = |offset: u64, reason: String| Damage::truncated(&path, offset, reason);
+    'scan: loop {
+        reader
+            .seek(std::io::SeekFrom::Start(offset))
+            .map_err(BagError::io(&path))?;
+        let damage = scan_from(index, &mut reader, &mut state, offset, &truncated)?;
+        let Some(mut damage) = damage else {
+            return Ok(());
+        };
+        // Damage at the very end (nothing after it) is what a killed writer leaves.
+        if damage.truncated && damage.offset + 9 > size {
+            index.damage.push(damage);
+            return Ok(());
+        }
+        match next_intact_chunk(&path, reader.get_mut(), size, damage.offset + 1)? {
+            Some(next) => {
+                damage.reason = format!(
+                    "{}; {} bytes skipped to the next intact chunk at byte {next}",
+                    damage.reason,
+                    next - damage.offset
+                );
+                damage.truncated = false;
+                index.damage.push(damage);
+                offset = next;
+                continue 'scan;
+            }
+            None => {
+                index.damage.push(damage);
+                return Ok(());
+            }
+        }
+    }
+}
+
+/// Scans records from `offset` until the data section ends (`None`) or a damaged record
+/// (returned).
+fn scan_from(
+    index: &mut FileIndex,
+    reader: &mut BufReader<File>,
+    state: &mut ScanState,
+    mut offset: u64,
+    truncated: &dyn Fn(u64, String) -> Damage,
+) -> Result<Option<Damage>> {
+    let path = index.path.clone();
+    let size = index.size;
     loop {
         let remaining = size - offset;
         if remaining == 0 {
-            index.damage = Some(truncated(
+            return Ok(Some(truncated(
                 offset,
                 "file ends without a DataEnd record (writer did not finish)".into(),
-            ));
-            return Ok(());
+            )));
         }
         if remaining < 9 {
-            index.damage = Some(truncated(offset, "incomplete record header".into()));
-            return Ok(());
+            return Ok(Some(truncated(offset, "incomplete record header".into())));
         }
         let mut head = [0u8; 9];
         reader.read_exact(&mut head).map_err(BagError::io(&path))?;
         let [opcode, len @ ..] = head;
         let len = u64::from_le_bytes(len);
         if len > remaining - 9 {
-            index.damage = Some(truncated(
+            return Ok(Some(truncated(
                 offset,
                 format!(
                     "record (opcode {opcode:#04x}) of {len} bytes extends past the end of the file ({size} bytes)"
                 ),
-            ));
-            return Ok(());
+            )));
         }
         // `len` fits in the file, so this allocation is bounded by the file size.
         let mut body = vec![0u8; len as usize];
@@ -387,8 +427,7 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
                 |m| messages.push(m),
             );
             if let Err(err) = decoded {
-                index.damage = Some(Damage::corrupt(&path, offset, &err));
-                return Ok(());
+                return Ok(Some(Damage::corrupt(&path, offset, &err)));
             }
             let mut end = 0;
             for m in &messages {
@@ -416,8 +455,7 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
                         offset,
                         source,
                     };
-                    index.damage = Some(Damage::corrupt(&path, offset, &err));
-                    return Ok(());
+                    return Ok(Some(Damage::corrupt(&path, offset, &err)));
                 }
             };
             match record {
@@ -441,10 +479,54 @@ fn scan(index: &mut FileIndex, file: File) -> Result<()> {
                     count(index, &message);
                     index.loose.push(LooseMessage { offset, message });
                 }
-                Record::DataEnd(_) | Record::Footer(_) => return Ok(()),
+                Record::DataEnd(_) | Record::Footer(_) => return Ok(None),
                 _ => {}
             }
         }
         offset += record_len;
     }
+}
+
+/// The offset of the first chunk record at or after `from` that decodes whole (its records
+/// parse, its CRC matches where the writer stored one), searching the file byte by byte; `None`
+/// when no intact chunk follows. A random byte run passes for a chunk header only if it also
+/// has a length that fits the file and a body that decompresses to valid records.
+fn next_intact_chunk(path: &Path, file: &mut File, size: u64, from: u64) -> Result<Option<u64>> {
+    const BLOCK: usize = 1 << 20;
+    /// Smallest chunk body: three u64 times/sizes, the CRC, an empty compression string and
+    /// the records length.
+    const MIN_CHUNK_BODY: u64 = 8 + 8 + 8 + 4 + 4 + 8;
+    let mut block = vec![0u8; BLOCK];
+    let mut at = from;
+    while at + 9 <= size {
+        file.seek(std::io::SeekFrom::Start(at))
+            .map_err(BagError::io(path))?;
+        let want = usize::try_from((size - at).min(BLOCK as u64)).unwrap_or(BLOCK);
+        let got = &mut block[..want];
+        file.read_exact(got).map_err(BagError::io(path))?;
+        // Candidates whose 9-byte header lies inside this block; the next block starts at the
+        // first position not examined here.
+        let last = want.saturating_sub(9);
+        for i in 0..=last {
+            if got[i] != op::CHUNK {
+                continue;
+            }
+            let mut len = [0u8; 8];
+            len.copy_from_slice(&got[i + 1..i + 9]);
+            let len = u64::from_le_bytes(len);
+            let start = at + i as u64;
+            if len < MIN_CHUNK_BODY || len > size - start - 9 {
+                continue;
+            }
+            let mut body = vec![0u8; len as usize];
+            file.seek(std::io::SeekFrom::Start(start + 9))
+                .map_err(BagError::io(path))?;
+            file.read_exact(&mut body).map_err(BagError::io(path))?;
+            if decode_chunk(path, start, None, &body, |_| {}, |_| {}).is_ok() {
+                return Ok(Some(start));
+            }
+        }
+        at += (last + 1) as u64;
+    }
+    Ok(None)
 }

@@ -15,6 +15,8 @@ use rand::{Rng, SeedableRng};
 struct Reference {
     bytes: Vec<u8>,
     chunks: Vec<(u64, Vec<Expected>)>,
+    /// Where each chunk record starts.
+    starts: Vec<u64>,
     summary_start: u64,
     all: BTreeSet<Expected>,
 }
@@ -28,6 +30,11 @@ fn reference_bag(dir: &Path) -> Reference {
     .unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let mut chunks = Vec::new();
+    let starts = summary
+        .chunk_indexes
+        .iter()
+        .map(|i| i.chunk_start_offset)
+        .collect();
     for index in &summary.chunk_indexes {
         let messages: Vec<Expected> = summary
             .stream_chunk(&bytes, index)
@@ -45,6 +52,7 @@ fn reference_bag(dir: &Path) -> Reference {
     Reference {
         bytes,
         chunks,
+        starts,
         summary_start,
         all,
     }
@@ -226,4 +234,48 @@ fn files_are_read_once_and_only_the_bags_own() {
     assert_eq!(count(), n, "unlisted copies");
     std::fs::copy(dir.join("b_0.mcap"), dir.join("b_1.mcap")).unwrap();
     assert_eq!(count(), 2 * n, "an unlisted later split");
+}
+
+/// A bag whose writer died (no summary) with damage in the middle, as a bad disk block leaves
+/// it: the scan goes past the damage to the next intact chunk and keeps every chunk after it,
+/// whether the damage hits a chunk's body or the length in its record header.
+#[test]
+fn damage_inside_a_bag_without_summary_skips_to_the_next_intact_chunk() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = reference_bag(&tmp.path().join("full"));
+    let end = r.chunks.last().unwrap().0 as usize;
+    let file = tmp.path().join("damaged.mcap");
+    let k = 5;
+    let (start, stop) = (r.starts[k] as usize, r.starts[k + 1] as usize);
+    for (what, range) in [
+        ("body", start + 60..start + 124),
+        ("record length", start + 1..start + 9),
+    ] {
+        let mut bytes = r.bytes[..end].to_vec();
+        for b in &mut bytes[range] {
+            *b = 0xff;
+        }
+        std::fs::write(&file, &bytes).unwrap();
+        let (got, errors) = read_damaged(&file).unwrap();
+        let expected: Vec<Expected> = r
+            .chunks
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != k)
+            .flat_map(|(_, c)| c.1.clone())
+            .collect();
+        assert_eq!(got, expected, "{what}: every chunk but the damaged one");
+        assert_eq!(errors.len(), 2, "{what}: {errors:?}");
+        assert!(
+            errors[0].contains(&format!("byte {start}"))
+                && errors[0].contains(&format!("next intact chunk at byte {stop}")),
+            "{what}: {}",
+            errors[0]
+        );
+        assert!(
+            errors[1].contains("without a DataEnd"),
+            "{what}: {}",
+            errors[1]
+        );
+    }
 }
