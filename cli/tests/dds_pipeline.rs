@@ -688,3 +688,59 @@ echo left=$(pgrep -f '[p]pt node' | wc -l)
         .sum();
     assert!(rows > 0, "{logs}");
 }
+
+/// `ppt bench soak` for one minute (the CI budget of #16) on a 10 s drive looped six times:
+/// every link delivers everything it sent, every frame gets its forecast, and the looped
+/// drive's stamps keep increasing over the repetitions (`ppt play --loop` moves each one
+/// forward), so the probe sees six drives' worth of distinct frames.
+#[test]
+fn dds_soak_minute_loses_nothing_over_a_looped_drive() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_soak_minute_loses_nothing_over_a_looped_drive") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let work = dir.path().join("soak");
+    let out = std::process::Command::new(ppt())
+        .args(["bench", "soak", "--minutes", "1", "--agents", "30"])
+        .args([
+            "--drive-seconds",
+            "10",
+            "--window-minutes",
+            "0.25",
+            "--work",
+        ])
+        .arg(&work)
+        .env("PPT_LOG", "info,rustdds=warn,ros2_client=warn")
+        .output()
+        .expect("running ppt bench soak");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let logs = format!("{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{logs}");
+    let frames: usize = stdout
+        .split_once(" frames, 0 without predictions")
+        .and_then(|(head, _)| head.rsplit(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no frame count, or frames without predictions:\n{logs}"));
+    assert!(frames > 500, "{frames} frames in a minute at 10 Hz\n{logs}");
+    let links: Vec<&str> = stdout.lines().filter(|l| l.contains(" -> ")).collect();
+    assert_eq!(links.len(), 8, "{logs}");
+    for l in links {
+        let cells: Vec<&str> = l.split_whitespace().collect();
+        let (sent, lost) = (cells[cells.len() - 3], cells[cells.len() - 1]);
+        assert!(sent.parse::<u64>().unwrap() >= frames as u64, "{l}\n{logs}");
+        assert_eq!(lost, "0", "{l}\n{logs}");
+    }
+    // The probe received /detections with strictly increasing stamps across repetitions.
+    let csv = std::fs::read_to_string(work.join("soak/probe.csv")).unwrap();
+    let stamps: Vec<i64> = csv
+        .lines()
+        .filter(|l| l.starts_with("/detections,"))
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(stamps.len(), frames, "{logs}");
+    assert!(stamps.windows(2).all(|w| w[0] < w[1]), "stamps went back");
+    assert!(
+        stdout.contains("RSS (MB)") && stdout.contains("e2e p99"),
+        "{logs}"
+    );
+}

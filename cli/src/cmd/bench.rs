@@ -15,6 +15,8 @@ pub enum BenchCommand {
     Sim(super::bench_sim::BenchSimArgs),
     /// The four nodes as processes over DDS on loopback: latency, CPU and drops per load.
     Pipeline(super::bench_pipeline::BenchPipelineArgs),
+    /// The four nodes over DDS for an hour on a looped drive: losses, memory, p99 per window.
+    Soak(super::bench_soak::BenchSoakArgs),
     /// Random and mutated inputs to every decoder of outside bytes: inputs tried and failures.
     Fuzz(super::bench_fuzz::BenchFuzzArgs),
 }
@@ -28,6 +30,7 @@ impl BenchCommand {
             BenchCommand::Train(a) => super::bench_train::run(a),
             BenchCommand::Sim(a) => a.run(),
             BenchCommand::Pipeline(a) => a.run(),
+            BenchCommand::Soak(a) => a.run(),
             BenchCommand::Fuzz(a) => a.run(),
         }
     }

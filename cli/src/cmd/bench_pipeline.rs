@@ -36,10 +36,10 @@ const PROFILE_NAME: &str = "bench";
 /// DDS domain of the benchmark's processes (the namespace is private anyway).
 const DOMAIN: &str = "42";
 /// Topics the probe times.
-const T_DET: &str = "/detections";
+pub(crate) const T_DET: &str = "/detections";
 const T_VALID: &str = "/detections/valid/primary";
 const T_TRACKS: &str = "/tracks";
-const T_PRED: &str = "/predictions";
+pub(crate) const T_PRED: &str = "/predictions";
 
 /// Arguments of `ppt bench pipeline`.
 #[derive(Args)]
@@ -75,7 +75,6 @@ pub struct BenchPipelineArgs {
     netns: Option<PathBuf>,
 }
 
-/// One node process of a run.
 /// What one run measured.
 struct RunResult {
     agents: usize,
@@ -101,22 +100,15 @@ impl BenchPipelineArgs {
     /// Runs every object count and prints the table.
     pub fn run(self) -> Result<()> {
         if !only_loopback()? {
-            return self.reexec_in_netns();
+            return reexec_in_netns(self.netns.as_deref());
         }
         anyhow::ensure!(
             self.seconds.is_finite() && self.seconds >= 2.0,
             "--seconds must be at least 2"
         );
-        let work = match &self.work {
-            Some(w) => w.clone(),
-            None => std::env::temp_dir().join(format!("ppt-bench-pipeline-{}", std::process::id())),
-        };
-        std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-        let profile = work.join(format!("{PROFILE_NAME}.toml"));
-        std::fs::write(&profile, bench_profile())
-            .with_context(|| format!("writing {}", profile.display()))?;
-        let ppt = std::env::current_exe().context("finding the ppt binary")?;
         anyhow::ensure!(self.repeat >= 1, "--repeat must be at least 1");
+        let (work, profile) = prepare_work(self.work.as_deref(), "pipeline")?;
+        let ppt = std::env::current_exe().context("finding the ppt binary")?;
         let mut results = Vec::new();
         for (round, &n) in (0..self.repeat).flat_map(|r| self.agents.iter().map(move |n| (r, n))) {
             let dir = if self.repeat == 1 {
@@ -147,144 +139,40 @@ impl BenchPipelineArgs {
         Ok(())
     }
 
-    fn reexec_in_netns(&self) -> Result<()> {
-        if std::env::var_os(NETNS_MARK).is_some() {
-            bail!("still not in a loopback-only network namespace after scripts/netns");
+    fn harness<'a>(&'a self, ppt: &'a Path, profile: &'a Path) -> Harness<'a> {
+        Harness {
+            ppt,
+            profile,
+            scenario: &self.scenario,
+            qos_depth: self.qos_depth,
+            model: self.model.as_deref(),
+            forecaster_params: &self.forecaster_params,
         }
-        let netns = self
-            .netns
-            .clone()
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/netns"));
-        anyhow::ensure!(
-            netns.is_file(),
-            "this host has network interfaces besides loopback and {} is missing: run the \
-             benchmark as `scripts/netns ppt bench pipeline` (or pass --netns)",
-            netns.display()
-        );
-        eprintln!(
-            "bench pipeline: re-running inside a loopback-only namespace ({})",
-            netns.display()
-        );
-        let exe = std::env::current_exe().context("finding the ppt binary")?;
-        let status = Command::new(&netns)
-            .arg(exe)
-            .args(std::env::args_os().skip(1))
-            .env(NETNS_MARK, "1")
-            .status()
-            .with_context(|| format!("running {}", netns.display()))?;
-        anyhow::ensure!(
-            status.success(),
-            "the benchmark under {} failed ({status})",
-            netns.display()
-        );
-        Ok(())
     }
 
     fn run_one(&self, ppt: &Path, profile: &Path, dir: &Path, agents: usize) -> Result<RunResult> {
-        let bag = dir.join("bag");
-        let sim = Command::new(ppt)
-            .args(["sim", "--scenario", &self.scenario, "--seed", "1"])
-            .args(["--seconds", &self.seconds.to_string()])
-            .args(["--agents", &agents.to_string()])
-            .arg("--profile")
-            .arg(profile)
-            .args(["--default-detector", PROFILE_NAME, "--out"])
-            .arg(&bag)
-            .output()
-            .context("running ppt sim")?;
-        anyhow::ensure!(
-            sim.status.success(),
-            "ppt sim failed: {}",
-            String::from_utf8_lossy(&sim.stderr)
-        );
-
-        let depth = format!("qos_depth:={}", self.qos_depth);
-        let mut forecaster = Vec::new();
-        if let Some(m) = &self.model {
-            forecaster.push(format!("model:={m}"));
-        }
-        forecaster.extend(self.forecaster_params.iter().cloned());
-        let csv = dir.join("probe.csv");
-        let dataset = dir.join("dataset");
-        let spec = LaunchSpec {
-            ppt: ppt.to_path_buf(),
-            params_file: None,
-            params: vec![depth.clone()],
-            env: [
-                ("ROS_DOMAIN_ID", DOMAIN),
-                ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
-                ("PPT_LOG", "info,rustdds=warn,ros2_client=warn"),
-                ("NO_COLOR", "1"),
-            ]
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect(),
-            log_dir: Some(dir.to_path_buf()),
-        };
-        // The probe first, then the pipeline as the launch description starts it.
-        let mut procs = vec![spec.start_node("probe", &[format!("output:={}", csv.display())])?];
-        let mut per_node: Vec<(&str, String)> = vec![
-            ("recorder", format!("output:={}", dataset.display())),
-            ("detections", "use_sim_time:=true".into()),
-        ];
-        per_node.extend(forecaster.into_iter().map(|p| ("forecaster", p)));
-        procs.extend(spec.start_pipeline(&per_node)?);
-        let play_log = dir.join("play.log");
-        let mut play = spec.start(
-            "play",
-            &[
-                "play".into(),
-                bag.display().to_string(),
-                "--clock".into(),
-                "--topics".into(),
-                "/tf,/detections".into(),
-                "--wait-subscribers".into(),
-                "1".into(),
-                "--start-delay".into(),
-                "3".into(),
-                "--".into(),
-                "-p".into(),
-                depth.clone(),
-            ],
-        )?;
-
+        let harness = self.harness(ppt, profile);
+        let bag = harness.simulate(dir, agents, self.seconds)?;
+        let mut running = harness.start(dir, &bag, &[])?;
         // Sample the nodes' CPU time until playback ends.
-        let pids: Vec<u32> = procs.iter().map(|p| p.child.id()).collect();
-        let mut samples: Vec<(i64, Vec<u64>)> = Vec::new();
         let limit = Instant::now() + Duration::from_secs_f64(self.seconds + 60.0);
+        let mut samples: Vec<(i64, Vec<u64>)> = Vec::new();
         let play_status = loop {
-            samples.push((
-                wall_ns(),
-                pids.iter().map(|&p| cpu_ticks(p).unwrap_or(0)).collect(),
-            ));
-            if let Some(s) = play.child.try_wait()? {
+            samples.push((wall_ns(), running.cpu_ticks()));
+            if let Some(s) = running.play.child.try_wait()? {
                 break Some(s);
             }
             if Instant::now() > limit {
-                play.child.kill().ok();
-                play.child.wait().ok();
                 break None;
             }
             std::thread::sleep(Duration::from_millis(100));
         };
-        // Let the last frames through the pipeline, then stop the nodes upstream first.
-        std::thread::sleep(Duration::from_millis(1500));
-        let mut stopping: Vec<Process> = std::mem::take(&mut procs);
-        stop_order(&mut stopping);
-        let stop_errors = stop_in_order(&mut stopping, Duration::from_secs(15));
-        // Back in start order (the CPU samples follow it).
-        stopping.sort_by_key(|p| pids.iter().position(|&id| id == p.child.id()));
-        let procs = stopping;
-        match play_status {
-            Some(s) if s.success() => {}
-            other => bail!(
-                "ppt play did not finish cleanly ({other:?}):\n{}",
-                tail(&play_log)
-            ),
-        }
-        anyhow::ensure!(stop_errors.is_empty(), "{}", stop_errors.join("\n"));
-
-        let probe = read_probe(&csv)?;
+        let Finished {
+            procs,
+            probe,
+            play_diag,
+            node_diag,
+        } = running.finish(play_status)?;
         let det = probe.get(T_DET).cloned().unwrap_or_default();
         let frames = det.len();
         anyhow::ensure!(
@@ -324,37 +212,11 @@ impl BenchPipelineArgs {
             .map(|(c, p)| (p.name.clone(), c))
             .collect();
 
-        let diag =
-            |log: &Path| parse_diagnostics(&std::fs::read_to_string(log).unwrap_or_default());
-        let play_diag = diag(&play_log);
-        let node_diag: BTreeMap<&str, Diag> = procs
-            .iter()
-            .map(|p| {
-                (
-                    p.name.as_str(),
-                    p.log.as_deref().map(diag).unwrap_or_default(),
-                )
-            })
-            .collect();
         let get = |name: &str| node_diag.get(name).cloned().unwrap_or_default();
-        let (d, t, f) = (get("detections"), get("tracker"), get("forecaster"));
-        let links: [(&Diag, &str, &str); 8] = [
-            (&play_diag, T_DET, "detections"),
-            (&play_diag, T_DET, "probe"),
-            (&d, T_VALID, "tracker"),
-            (&d, T_VALID, "probe"),
-            (&t, T_TRACKS, "forecaster"),
-            (&t, T_TRACKS, "recorder"),
-            (&t, T_TRACKS, "probe"),
-            (&f, T_PRED, "probe"),
-        ];
-        let drops = links
-            .iter()
-            .map(|(from, topic, to)| {
-                let sent = from.published.get(*topic).copied().unwrap_or(0);
-                let got = get(to).received.get(*topic).copied().unwrap_or(0);
-                (format!("{topic} -> {to}"), sent.saturating_sub(got))
-            })
+        let (t, f) = (get("tracker"), get("forecaster"));
+        let drops = links(&play_diag, &node_diag)
+            .into_iter()
+            .map(|l| (l.name, l.sent.saturating_sub(l.received)))
             .collect();
         Ok(RunResult {
             agents,
@@ -487,9 +349,284 @@ impl BenchPipelineArgs {
     }
 }
 
+/// What both pipeline benchmarks (`bench pipeline`, `bench soak`) run: a simulated drive, the
+/// probe and the four nodes as `ppt node` processes, and `ppt play` feeding them.
+pub(crate) struct Harness<'a> {
+    /// The `ppt` binary.
+    pub ppt: &'a Path,
+    /// The bench detector profile ([`prepare_work`]).
+    pub profile: &'a Path,
+    /// Scenario of the simulated drive.
+    pub scenario: &'a str,
+    /// Keep-last depth of every reliable topic.
+    pub qos_depth: usize,
+    /// The forecaster's `model` parameter, if given.
+    pub model: Option<&'a str>,
+    /// Further forecaster parameters `name:=value`.
+    pub forecaster_params: &'a [String],
+}
+
+/// The processes of a started run.
+pub(crate) struct Running {
+    /// The probe, then the pipeline's nodes as the launch description starts them.
+    pub procs: Vec<Process>,
+    /// `ppt play`.
+    pub play: Process,
+    csv: PathBuf,
+    play_log: PathBuf,
+}
+
+/// A run after every process stopped: what the probe saw and what each process counted.
+pub(crate) struct Finished {
+    /// The processes in start order (probe first), stopped.
+    pub procs: Vec<Process>,
+    /// Receive times per topic and stamp.
+    pub probe: ProbeTimes,
+    /// `ppt play`'s final counts.
+    pub play_diag: Diag,
+    /// Each node's final counts, by node name.
+    pub node_diag: BTreeMap<String, Diag>,
+}
+
+impl Harness<'_> {
+    /// Simulates `seconds` of the scenario with `agents` agents into `dir/bag`.
+    pub fn simulate(&self, dir: &Path, agents: usize, seconds: f64) -> Result<PathBuf> {
+        let bag = dir.join("bag");
+        let sim = Command::new(self.ppt)
+            .args(["sim", "--scenario", self.scenario, "--seed", "1"])
+            .args(["--seconds", &seconds.to_string()])
+            .args(["--agents", &agents.to_string()])
+            .arg("--profile")
+            .arg(self.profile)
+            .args(["--default-detector", PROFILE_NAME, "--out"])
+            .arg(&bag)
+            .output()
+            .context("running ppt sim")?;
+        anyhow::ensure!(
+            sim.status.success(),
+            "ppt sim failed: {}",
+            String::from_utf8_lossy(&sim.stderr)
+        );
+        Ok(bag)
+    }
+
+    /// Starts the probe and the pipeline with their logs in `dir`, then `ppt play bag` with
+    /// `play_args` added (e.g. `--loop`).
+    pub fn start(&self, dir: &Path, bag: &Path, play_args: &[&str]) -> Result<Running> {
+        let depth = format!("qos_depth:={}", self.qos_depth);
+        let csv = dir.join("probe.csv");
+        let dataset = dir.join("dataset");
+        let spec = LaunchSpec {
+            ppt: self.ppt.to_path_buf(),
+            params_file: None,
+            params: vec![depth.clone()],
+            env: [
+                ("ROS_DOMAIN_ID", DOMAIN),
+                ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+                ("PPT_LOG", "info,rustdds=warn,ros2_client=warn"),
+                ("NO_COLOR", "1"),
+            ]
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+            log_dir: Some(dir.to_path_buf()),
+        };
+        // The probe first, then the pipeline as the launch description starts it.
+        let mut procs = vec![spec.start_node("probe", &[format!("output:={}", csv.display())])?];
+        let mut per_node: Vec<(&str, String)> = vec![
+            ("recorder", format!("output:={}", dataset.display())),
+            ("detections", "use_sim_time:=true".into()),
+        ];
+        if let Some(m) = self.model {
+            per_node.push(("forecaster", format!("model:={m}")));
+        }
+        per_node.extend(
+            self.forecaster_params
+                .iter()
+                .map(|p| ("forecaster", p.clone())),
+        );
+        procs.extend(spec.start_pipeline(&per_node)?);
+        let mut args: Vec<String> = [
+            "play",
+            &bag.display().to_string(),
+            "--clock",
+            "--topics",
+            "/tf,/detections",
+            "--wait-subscribers",
+            "1",
+            "--start-delay",
+            "3",
+        ]
+        .iter()
+        .chain(play_args)
+        .map(|a| a.to_string())
+        .collect();
+        args.extend(["--".into(), "-p".into(), depth]);
+        let play = spec.start("play", &args)?;
+        Ok(Running {
+            procs,
+            play,
+            csv,
+            play_log: dir.join("play.log"),
+        })
+    }
+}
+
+impl Running {
+    /// utime + stime of each process of [`Running::procs`] (0 for one that is gone).
+    pub fn cpu_ticks(&self) -> Vec<u64> {
+        self.procs
+            .iter()
+            .map(|p| cpu_ticks(p.child.id()).unwrap_or(0))
+            .collect()
+    }
+
+    /// Each process's resident set size in kB (0 for one that is gone).
+    pub fn rss_kb(&self) -> Vec<u64> {
+        self.procs
+            .iter()
+            .map(|p| rss_kb(p.child.id()).unwrap_or(0))
+            .collect()
+    }
+
+    /// After playback ended (`play_status`; `None`: it overran and is killed here): lets the
+    /// last frames through, stops the nodes upstream first, and reads the probe and every
+    /// process's final diagnostics line. Fails when playback or a node did not end cleanly.
+    pub fn finish(mut self, play_status: Option<std::process::ExitStatus>) -> Result<Finished> {
+        if play_status.is_none() {
+            self.play.child.kill().ok();
+            self.play.child.wait().ok();
+        }
+        std::thread::sleep(Duration::from_millis(1500));
+        let pids: Vec<u32> = self.procs.iter().map(|p| p.child.id()).collect();
+        let mut procs = std::mem::take(&mut self.procs);
+        stop_order(&mut procs);
+        let stop_errors = stop_in_order(&mut procs, Duration::from_secs(15));
+        // Back in start order.
+        procs.sort_by_key(|p| pids.iter().position(|&id| id == p.child.id()));
+        match play_status {
+            Some(s) if s.success() => {}
+            other => bail!(
+                "ppt play did not finish cleanly ({other:?}):\n{}",
+                tail(&self.play_log)
+            ),
+        }
+        anyhow::ensure!(stop_errors.is_empty(), "{}", stop_errors.join("\n"));
+        let diag =
+            |log: &Path| parse_diagnostics(&std::fs::read_to_string(log).unwrap_or_default());
+        Ok(Finished {
+            probe: read_probe(&self.csv)?,
+            play_diag: diag(&self.play_log),
+            node_diag: procs
+                .iter()
+                .map(|p| {
+                    (
+                        p.name.clone(),
+                        p.log.as_deref().map(diag).unwrap_or_default(),
+                    )
+                })
+                .collect(),
+            procs,
+        })
+    }
+}
+
+/// One publisher -> subscriber link of the pipeline and the messages counted at both ends.
+pub(crate) struct Link {
+    /// `topic -> subscriber`.
+    pub name: String,
+    /// Published by the upstream process.
+    pub sent: u64,
+    /// Received by the subscriber.
+    pub received: u64,
+}
+
+/// Every link of the pipeline (and to the probe), from the final diagnostics lines.
+pub(crate) fn links(play: &Diag, nodes: &BTreeMap<String, Diag>) -> Vec<Link> {
+    let get = |name: &str| nodes.get(name).cloned().unwrap_or_default();
+    let (d, t, f) = (get("detections"), get("tracker"), get("forecaster"));
+    let pairs: [(&Diag, &str, &str); 8] = [
+        (play, T_DET, "detections"),
+        (play, T_DET, "probe"),
+        (&d, T_VALID, "tracker"),
+        (&d, T_VALID, "probe"),
+        (&t, T_TRACKS, "forecaster"),
+        (&t, T_TRACKS, "recorder"),
+        (&t, T_TRACKS, "probe"),
+        (&f, T_PRED, "probe"),
+    ];
+    pairs
+        .iter()
+        .map(|(from, topic, to)| Link {
+            name: format!("{topic} -> {to}"),
+            sent: from.published.get(*topic).copied().unwrap_or(0),
+            received: get(to).received.get(*topic).copied().unwrap_or(0),
+        })
+        .collect()
+}
+
+/// The working folder (`work`, or a fresh temporary one named after `bench`) with the bench
+/// detector profile written into it; returns both paths.
+pub(crate) fn prepare_work(work: Option<&Path>, bench: &str) -> Result<(PathBuf, PathBuf)> {
+    let work = match work {
+        Some(w) => w.to_path_buf(),
+        None => std::env::temp_dir().join(format!("ppt-bench-{bench}-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let profile = work.join(format!("{PROFILE_NAME}.toml"));
+    std::fs::write(&profile, bench_profile())
+        .with_context(|| format!("writing {}", profile.display()))?;
+    Ok((work, profile))
+}
+
+/// Runs this same command again under `scripts/netns` (or `netns`), once.
+pub(crate) fn reexec_in_netns(netns: Option<&Path>) -> Result<()> {
+    if std::env::var_os(NETNS_MARK).is_some() {
+        bail!("still not in a loopback-only network namespace after scripts/netns");
+    }
+    let netns = netns
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/netns"));
+    anyhow::ensure!(
+        netns.is_file(),
+        "this host has network interfaces besides loopback and {} is missing: run the \
+         benchmark under scripts/netns (or pass --netns)",
+        netns.display()
+    );
+    eprintln!(
+        "bench: re-running inside a loopback-only namespace ({})",
+        netns.display()
+    );
+    let exe = std::env::current_exe().context("finding the ppt binary")?;
+    let status = Command::new(&netns)
+        .arg(exe)
+        .args(std::env::args_os().skip(1))
+        .env(NETNS_MARK, "1")
+        .status()
+        .with_context(|| format!("running {}", netns.display()))?;
+    anyhow::ensure!(
+        status.success(),
+        "the benchmark under {} failed ({status})",
+        netns.display()
+    );
+    Ok(())
+}
+
+/// Resident set size of a process in kB (`VmRSS` of `/proc/PID/status`).
+fn rss_kb(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 /// Whether this process sees no network interface but loopback (`/proc/self/net/dev` lists
 /// the interfaces of the calling process's namespace).
-fn only_loopback() -> Result<bool> {
+pub(crate) fn only_loopback() -> Result<bool> {
     let text =
         std::fs::read_to_string("/proc/self/net/dev").context("reading /proc/self/net/dev")?;
     Ok(text
@@ -516,8 +653,8 @@ fn bench_profile() -> String {
         .join("\n")
 }
 
-/// `ppt ARGS` with the benchmark's ROS environment, stdout and stderr to `log`.
-fn wall_ns() -> i64 {
+/// Wall-clock time in ns since the Unix epoch (the probe's clock).
+pub(crate) fn wall_ns() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .ok()
@@ -576,7 +713,7 @@ fn cpu_over(samples: &[(i64, Vec<u64>)], from: i64, to: i64) -> Vec<f64> {
 }
 
 /// Probe CSV as topic -> stamp -> (first receive time, objects).
-type ProbeTimes = BTreeMap<String, BTreeMap<i64, (i64, u64)>>;
+pub(crate) type ProbeTimes = BTreeMap<String, BTreeMap<i64, (i64, u64)>>;
 
 fn read_probe(csv: &Path) -> Result<ProbeTimes> {
     let text =
@@ -610,18 +747,20 @@ fn mean_objects(probe: &ProbeTimes, topic: &str) -> f64 {
     }
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
+pub(crate) fn quantile(sorted: &[f64], q: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * q).round() as usize;
     sorted.get(i).copied().unwrap_or(f64::NAN)
 }
 
 /// Counts of a final diagnostics line.
 #[derive(Debug, Clone, Default)]
-struct Diag {
-    received: BTreeMap<String, u64>,
-    published: BTreeMap<String, u64>,
+pub(crate) struct Diag {
+    /// Messages received per topic.
+    pub received: BTreeMap<String, u64>,
+    /// Messages published per topic.
+    pub published: BTreeMap<String, u64>,
     /// Stage call times (`NAME_p99_us=...`) of the stage counters.
-    times_us: BTreeMap<String, u64>,
+    pub times_us: BTreeMap<String, u64>,
 }
 
 /// The last `diagnostics: received ...; published ...; dropped ...` line of a node's log.

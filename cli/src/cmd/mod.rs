@@ -7,6 +7,7 @@ pub mod bench_forecaster;
 pub mod bench_fuzz;
 pub mod bench_pipeline;
 pub mod bench_sim;
+pub mod bench_soak;
 pub mod bench_tracker;
 pub mod bench_train;
 pub mod calibrate;
