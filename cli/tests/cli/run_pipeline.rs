@@ -351,41 +351,109 @@ fn wait_for_a_committed_shard(dataset: &Path) {
     }
 }
 
+/// SIGKILL at 100 random moments of a `ppt run` (#16): every time, each committed shard reads
+/// back whole (checksum, rows), no open shard is visible under a committed name, and the output
+/// bag, whose writer died without its summary, is rebuilt by `ppt bag reindex` into a bag that
+/// reads to the end and holds no more than the uninterrupted run.
 #[test]
-fn sigkill_leaves_committed_shards_readable() {
-    // A long simulated bag, small shards, and a kill after a moment: whatever was committed must
-    // read back as datasets; an open shard is never visible under a committed name.
+fn sigkill_at_100_random_moments_leaves_shards_readable_and_the_bag_reindexable() {
+    use rand::{Rng, SeedableRng};
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("long");
-    long_sim(&bag);
-    let out = dir.path().join("run");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ppt"))
-        .args([
-            "run",
-            bag.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--shard-seconds",
-            "5",
-        ])
-        .spawn()
-        .unwrap();
-    let dataset = out.join("dataset");
-    wait_for_a_committed_shard(&dataset);
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
-    let mut committed = 0;
-    for e in std::fs::read_dir(&dataset).unwrap() {
-        let e = e.unwrap();
-        let name = e.file_name().into_string().unwrap();
-        if name.starts_with("shard_") {
-            let (manifest, table) =
-                ppt_dataset::read_dataset(&e.path()).unwrap_or_else(|err| panic!("{name}: {err}"));
-            assert_eq!(manifest.rows, table.num_rows());
-            committed += 1;
+    let bag = dir.path().join("drive");
+    common::ppt(&[
+        "sim",
+        "--scenario",
+        "highway",
+        "--seconds",
+        "40",
+        "--seed",
+        "3",
+        "--agents",
+        "30",
+        "--detectors",
+        "lidar_good",
+        "--out",
+        bag.to_str().unwrap(),
+    ]);
+    let run = |out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .args(["run", bag.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args(["--shard-seconds", "2", "--model", "cv"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    // The uninterrupted run: its length sets the range of kill times, its bag the upper bound.
+    let whole = dir.path().join("whole");
+    let started = std::time::Instant::now();
+    assert!(run(&whole).wait().unwrap().success());
+    let span = started.elapsed();
+    let whole_count = BagReader::open(whole.join("bag"))
+        .unwrap()
+        .messages(&[])
+        .count();
+
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+    let (mut with_shards, mut with_bag) = (0, 0);
+    for i in 0..100 {
+        let out = dir.path().join(format!("kill{i}"));
+        let at = span.mul_f64(rng.random_range(0.0..1.0));
+        let mut child = run(&out);
+        std::thread::sleep(at);
+        child.kill().unwrap(); // SIGKILL (or nothing if the run already ended)
+        child.wait().unwrap();
+        let what = format!("kill {i} after {:.0} ms", at.as_secs_f64() * 1e3);
+
+        let dataset = out.join("dataset");
+        let mut shards = 0;
+        for e in std::fs::read_dir(&dataset).into_iter().flatten() {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            if name.starts_with("shard_") {
+                let (manifest, table) = ppt_dataset::read_dataset(&dataset.join(&name))
+                    .unwrap_or_else(|e| panic!("{what}: {name}: {e}"));
+                assert_eq!(manifest.rows, table.num_rows(), "{what}: {name}");
+                shards += 1;
+            } else {
+                assert!(name.starts_with(".open-"), "{what}: unexpected {name}");
+            }
+        }
+        with_shards += usize::from(shards > 0);
+
+        let out_bag = out.join("bag");
+        if out_bag.exists() {
+            with_bag += 1;
+            let re = Command::new(env!("CARGO_BIN_EXE_ppt"))
+                .args(["bag", "reindex", out_bag.to_str().unwrap()])
+                .output()
+                .unwrap();
+            assert!(
+                re.status.success(),
+                "{what}: reindex failed:\n{}",
+                String::from_utf8_lossy(&re.stderr)
+            );
+            let reader = BagReader::open(&out_bag).unwrap();
+            let mut n = 0;
+            for m in reader.messages(&[]) {
+                m.unwrap_or_else(|e| panic!("{what}: reindexed bag: {e}"));
+                n += 1;
+            }
+            let meta = std::fs::read_to_string(out_bag.join("metadata.yaml")).unwrap();
+            assert!(
+                meta.contains(&format!("message_count: {n}")),
+                "{what}: {meta}"
+            );
+            assert!(n <= whole_count, "{what}: {n} > {whole_count} messages");
+        }
+        if out.exists() {
+            std::fs::remove_dir_all(&out).unwrap();
         }
     }
-    assert!(committed >= 1);
+    // The kills spread over the run: some before anything was committed, most after.
+    assert!(
+        with_bag > 50 && with_shards > 30,
+        "{with_bag} bags, {with_shards} with shards"
+    );
 }
 
 /// SIGINT and SIGTERM stop `ppt run` cleanly: exit 130 / 143, the open shard committed, the
