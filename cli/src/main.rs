@@ -69,6 +69,9 @@ enum Command {
     Dataset(cmd::dataset::DatasetCommand),
     /// Run a PPT study (experiments/*.toml) and write its report.
     Experiment(cmd::experiment::ExperimentArgs),
+    /// Export a trajectory dataset for other forecasting frameworks (Argoverse 2 scenarios).
+    #[command(subcommand)]
+    Export(cmd::export::ExportCommand),
 }
 
 /// Candle runs single-threaded unless `CANDLE_NUM_THREADS` (its element-wise ops) and
@@ -137,6 +140,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(c) => cmd::train::run(c),
         Command::Dataset(c) => c.run(),
         Command::Experiment(c) => c.run(),
+        Command::Export(c) => c.run(),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -10,6 +10,7 @@ mod bag_interop;
 mod eval_forecast;
 mod experiments_av2;
 mod experiments_quick;
+mod export;
 mod fuzz;
 mod kitti_import;
 mod reliability;

@@ -5,6 +5,7 @@
 
 #![deny(missing_docs)]
 
+pub mod av2;
 mod clean;
 mod error;
 mod import_table;
@@ -14,6 +15,7 @@ mod parquet_io;
 mod shards;
 mod store;
 mod track;
+mod tree;
 
 pub use clean::{clean_table, CleanBounds, CleanReport};
 pub use error::DatasetError;
@@ -24,3 +26,4 @@ pub use parquet_io::{read_parquet, write_parquet};
 pub use shards::{ShardWriter, SHARD_PREFIX};
 pub use store::{read_dataset, read_datasets, write_dataset, MANIFEST_FILE, TABLE_FILE};
 pub use track::{fill_velocities, State, Track, TrajectoryTable};
+pub use tree::{read_dataset_tree, TreeReport};
