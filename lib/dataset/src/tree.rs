@@ -62,6 +62,13 @@ pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), D
     let mut table = TrajectoryTable::default();
     let mut report = TreeReport::default();
     walk(root, root, commits.as_deref(), &mut table, &mut report)?;
+    if report.tables() == 0 && !report.uncommitted_partitions.is_empty() {
+        return Err(DatasetError::Argument(format!(
+            "{} holds no committed table: its {} partitions have no commit record in _commits",
+            root.display(),
+            report.uncommitted_partitions.len()
+        )));
+    }
     if report.tables() == 0 {
         return Err(DatasetError::Argument(format!(
             "{} holds no trajectory table: expected {TABLE_FILE} with {MANIFEST_FILE}, shard_NNNNN \
@@ -214,6 +221,12 @@ mod tests {
         let (t, r) = read_dataset_tree(&hive).unwrap();
         assert_eq!((t.tracks.len(), r.parts), (1, 1));
         assert_eq!(r.uncommitted_partitions, [PathBuf::from("source=s/log=b")]);
+        std::fs::remove_file(hive.join("_commits/s/a.json")).unwrap();
+        let e = read_dataset_tree(&hive).unwrap_err().to_string();
+        assert!(
+            e.contains("no committed table") && e.contains("2 partitions"),
+            "{e}"
+        );
     }
 
     #[test]
