@@ -404,7 +404,7 @@ fn bag_samples(
     tf_topic: &str,
     iou: f64,
 ) -> Result<(Halves, String)> {
-    let gt = read_bag_tracks(bag, gt_topic)?;
+    let gt = read_bag_tracks(bag, gt_topic, false)?;
     let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
     let mut poses: BTreeMap<StampNs, ppt_geometry::Pose> = BTreeMap::new();
     let mut frames: Vec<DetectionFrame> = Vec::new();

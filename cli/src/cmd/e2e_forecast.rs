@@ -15,7 +15,7 @@ use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::names::{GROUND_TRUTH_TOPIC, PREDICTIONS_TOPIC};
 
 use super::eval_tracking::{
-    read_bag_tracks, read_bag_visibility, read_topic_in_one_frame, GtScope,
+    read_bag_tracks, read_bag_visibility, read_topic_in_one_frame, Gaps, GtScope,
 };
 use super::sim::GROUND_TRUTH_VISIBILITY_TOPIC;
 
@@ -32,6 +32,8 @@ pub struct E2eBagOptions {
     pub whole_world: bool,
     /// Matching radius and stamp tolerance.
     pub config: E2eConfig,
+    /// Fail on the first damaged part of either bag instead of skipping it.
+    pub strict: bool,
 }
 
 impl Default for E2eBagOptions {
@@ -42,6 +44,7 @@ impl Default for E2eBagOptions {
             predictions_topic: PREDICTIONS_TOPIC.into(),
             whole_world: false,
             config: E2eConfig::default(),
+            strict: false,
         }
     }
 }
@@ -61,6 +64,8 @@ pub struct BagForecasts {
     pub time_step_ns: i64,
     /// Most paths of one object.
     pub max_paths: usize,
+    /// Stamp ranges lost to damaged parts of the bag.
+    pub gaps: Gaps,
 }
 
 fn forecast_of(o: &PredictedObject) -> Option<ForecastObject> {
@@ -93,12 +98,14 @@ fn forecast_of(o: &PredictedObject) -> Option<ForecastObject> {
 }
 
 /// Reads every `PredictedObjects` message on `topic`; objects without a known class are counted
-/// and skipped, messages in another frame than the first one are an error.
-pub fn read_bag_forecasts(path: &Path, topic: &str) -> Result<BagForecasts> {
-    let (frame_id, messages) =
-        read_topic_in_one_frame(path, topic, |m: &PredictedObjects| &m.header)?;
+/// and skipped, messages in another frame than the first one are an error; damaged parts of
+/// the bag are skipped into [`BagForecasts::gaps`] unless `strict`.
+pub fn read_bag_forecasts(path: &Path, topic: &str, strict: bool) -> Result<BagForecasts> {
+    let (frame_id, messages, gaps) =
+        read_topic_in_one_frame(path, topic, |m: &PredictedObjects| &m.header, strict)?;
     let mut out = BagForecasts {
         frame_id,
+        gaps,
         ..BagForecasts::default()
     };
     for msg in messages {
@@ -135,6 +142,11 @@ pub struct E2eBagEvaluation {
     pub horizon: (usize, i64),
     /// Most paths of one object.
     pub max_paths: usize,
+    /// Forecast frames not scored because their stamp lies in a range of the ground truth or
+    /// its visibility lost to a damaged part of the bag.
+    pub frames_in_gaps: usize,
+    /// What each bag's reader skipped, one line per bag topic with damage.
+    pub damage: Vec<String>,
 }
 
 /// Bag against bag: the forecasts on `opts.predictions_topic` of `predictions_path` scored end
@@ -146,8 +158,8 @@ pub fn evaluate_forecast_bags(
     predictions_path: &Path,
     opts: &E2eBagOptions,
 ) -> Result<E2eBagEvaluation> {
-    let gt = read_bag_tracks(gt_path, &opts.gt_topic)?;
-    let forecasts = read_bag_forecasts(predictions_path, &opts.predictions_topic)?;
+    let gt = read_bag_tracks(gt_path, &opts.gt_topic, opts.strict)?;
+    let mut forecasts = read_bag_forecasts(predictions_path, &opts.predictions_topic, opts.strict)?;
     if gt.frame_id != forecasts.frame_id {
         bail!(
             "ground truth is in frame {:?} but forecasts are in {:?}",
@@ -158,11 +170,26 @@ pub fn evaluate_forecast_bags(
     let (visibility, scope) = if opts.whole_world {
         (None, GtScope::WholeWorld)
     } else {
-        match read_bag_visibility(gt_path, &opts.visibility_topic)? {
+        match read_bag_visibility(gt_path, &opts.visibility_topic, opts.strict)? {
             Some(v) => (Some(v), GtScope::Visible),
             None => (None, GtScope::WholeWorldNoVisibility),
         }
     };
+    // A forecast at a stamp whose ground truth (or visibility) was lost would score as
+    // unmatched: those frames are left out.
+    let mut gaps = vec![&gt.gaps];
+    gaps.extend(visibility.as_ref().map(|v| &v.gaps));
+    let before = forecasts.frames.len();
+    forecasts
+        .frames
+        .retain(|s, _| !gaps.iter().any(|g| g.contains(*s)));
+    let frames_in_gaps = before - forecasts.frames.len();
+    let damage: Vec<String> = gaps
+        .iter()
+        .copied()
+        .chain([&forecasts.gaps])
+        .filter_map(|g| g.summary.clone())
+        .collect();
     let agents: BTreeMap<StampNs, Vec<GtAgent>> = gt
         .frames
         .iter()
@@ -187,6 +214,8 @@ pub fn evaluate_forecast_bags(
         skipped_objects: gt.skipped_objects + forecasts.skipped_objects,
         horizon: (forecasts.max_steps, forecasts.time_step_ns),
         max_paths: forecasts.max_paths,
+        frames_in_gaps,
+        damage,
     })
 }
 
@@ -225,7 +254,17 @@ impl E2eBagEvaluation {
                 opts.visibility_topic
             ),
         };
-        let mut s = format!(
+        let mut s = String::new();
+        for d in &self.damage {
+            s.push_str(&format!("warning: {d}\n"));
+        }
+        if self.frames_in_gaps > 0 {
+            s.push_str(&format!(
+                "warning: {} forecast frames in the ground truth's lost ranges are not scored\n",
+                self.frames_in_gaps
+            ));
+        }
+        s += &format!(
             "matched: forecast centre to the nearest {scope} of its class within {} m; horizon {steps} steps x {:.3} s, best of up to {} paths (<= 6 most confident); minFDE and MR@2m over forecasts whose GT future covers the horizon\n",
             opts.config.match_radius_m,
             dt as f64 * 1e-9,
@@ -281,8 +320,8 @@ mod tests {
     #[test]
     fn sample_ground_truth_scores_itself_exactly() {
         let bag = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bags/sample_urban");
-        let gt = read_bag_tracks(&bag, GROUND_TRUTH_TOPIC).unwrap();
-        let vis = read_bag_visibility(&bag, GROUND_TRUTH_VISIBILITY_TOPIC)
+        let gt = read_bag_tracks(&bag, GROUND_TRUTH_TOPIC, true).unwrap();
+        let vis = read_bag_visibility(&bag, GROUND_TRUTH_VISIBILITY_TOPIC, true)
             .unwrap()
             .unwrap();
         let step = 100_000_000i64;

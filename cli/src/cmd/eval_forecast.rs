@@ -36,6 +36,11 @@ pub struct EvalForecastArgs {
     /// End to end: the predictions topic.
     #[arg(long, default_value = "/predictions")]
     predictions_topic: String,
+    /// With --gt/--predictions: fail on the first damaged part of either bag. By default
+    /// damaged chunks are skipped, what was lost is printed, and forecasts at stamps whose
+    /// ground truth was lost are not scored.
+    #[arg(long)]
+    strict: bool,
     /// Sampling rate of the windows, Hz, for `--model cv` (default 10, as `ppt train`). A model
     /// folder carries its own windows: with one, this flag may only repeat the model's value
     /// (so one command line can score the baseline and a model on the same protocol); a
@@ -151,6 +156,7 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
     if let (Some(predictions), Some(gt)) = (&args.predictions, &args.gt) {
         let opts = E2eBagOptions {
             predictions_topic: args.predictions_topic.clone(),
+            strict: args.strict,
             ..E2eBagOptions::default()
         };
         let e = evaluate_forecast_bags(gt, predictions, &opts)?;

@@ -31,6 +31,7 @@ use ppt_pipeline::bagio::decode;
 use ppt_pipeline::convert::{id_of_uuid, stamp_of, tracked_state_of, TrackedState};
 use ppt_pipeline::names::GROUND_TRUTH_TOPIC;
 
+use super::recover::Recovering;
 use super::sim::GROUND_TRUTH_VISIBILITY_TOPIC;
 
 /// Arguments of `ppt eval tracking`.
@@ -55,6 +56,11 @@ pub struct EvalTrackingArgs {
     /// Score every ground-truth object of a bag, visible to the ego's sensor or not.
     #[arg(long)]
     pub whole_world: bool,
+    /// Bags: fail on the first damaged part of either bag. By default damaged chunks are
+    /// skipped, what was lost is printed, and the ground-truth frames in the tracks' lost
+    /// stamp ranges are not scored. (Not the scoring rules: see --rules.)
+    #[arg(long)]
+    pub strict: bool,
     /// Tracks topic when `--tracks` is a bag.
     #[arg(long, default_value = "/tracks")]
     pub tracks_topic: String,
@@ -122,23 +128,56 @@ pub struct BagTracks {
     pub frames: BTreeMap<StampNs, Vec<TrackedState>>,
     /// Objects that could not be converted (bad box, unknown class, ...), skipped.
     pub skipped_objects: usize,
+    /// Stamp ranges lost to damaged parts of the bag.
+    pub gaps: Gaps,
+}
+
+/// Header-stamp ranges of a bag topic that damaged parts of the bag took away. Each lies
+/// strictly between the stamps of the messages read before and after the damage (`None`: the
+/// damage is at that end of the bag), so it holds exactly the stamps whose messages may have
+/// been lost.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Gaps {
+    /// `(after, before)` stamps of each gap.
+    pub ranges: Vec<(Option<StampNs>, Option<StampNs>)>,
+    /// The reader's account of what was lost (causes and log times), when something was.
+    pub summary: Option<String>,
+}
+
+impl Gaps {
+    /// Whether `stamp` lies in a gap.
+    pub fn contains(&self, stamp: StampNs) -> bool {
+        self.ranges
+            .iter()
+            .any(|(a, b)| a.is_none_or(|a| stamp > a) && b.is_none_or(|b| stamp < b))
+    }
 }
 
 /// Every message of type `M` on `topic`, in bag order, with the frame id they all share (`header`
 /// gives a message's header): messages in another frame than the first one, or no message at
-/// all, are an error.
+/// all, are an error. Damaged parts of the bag are skipped, and their stamp ranges returned,
+/// unless `strict` makes the first one an error.
 pub fn read_topic_in_one_frame<M: RosMessage>(
     path: &Path,
     topic: &str,
     header: impl Fn(&M) -> &Header,
-) -> Result<(String, Vec<M>)> {
+    strict: bool,
+) -> Result<(String, Vec<M>, Gaps)> {
     let reader =
         BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
     let mut frame_id: Option<String> = None;
     let mut out = Vec::new();
-    for raw in reader.messages(&[topic]) {
+    let mut input = Recovering::new(reader.messages(&[topic]), strict);
+    let mut gaps = Gaps::default();
+    let mut last: Option<StampNs> = None;
+    while let Some(raw) = input.next() {
         let raw = raw.with_context(|| format!("reading {topic} from {}", path.display()))?;
         let msg: M = decode(&raw)?;
+        let stamp = stamp_of(&header(&msg).stamp);
+        while gaps.ranges.len() < input.skipped.len() {
+            gaps.ranges.push((last, Some(stamp)));
+        }
+        last = Some(stamp);
         let this = &header(&msg).frame_id;
         match &frame_id {
             None => frame_id = Some(this.clone()),
@@ -150,19 +189,27 @@ pub fn read_topic_in_one_frame<M: RosMessage>(
         }
         out.push(msg);
     }
+    while gaps.ranges.len() < input.skipped.len() {
+        gaps.ranges.push((last, None));
+    }
+    gaps.summary = input
+        .summary()
+        .map(|s| format!("{} ({topic}): {s}", path.display()));
     match frame_id {
-        Some(f) => Ok((f, out)),
+        Some(f) => Ok((f, out, gaps)),
         None => bail!("no messages on {topic} in {}", path.display()),
     }
 }
 
 /// Reads every `TrackedObjects` message on `topic`; objects that do not convert are counted and
-/// skipped, messages in another frame than the first one are an error.
-pub fn read_bag_tracks(path: &Path, topic: &str) -> Result<BagTracks> {
-    let (frame_id, messages) =
-        read_topic_in_one_frame(path, topic, |m: &TrackedObjects| &m.header)?;
+/// skipped, messages in another frame than the first one are an error; damaged parts of the
+/// bag are skipped into [`BagTracks::gaps`] unless `strict`.
+pub fn read_bag_tracks(path: &Path, topic: &str, strict: bool) -> Result<BagTracks> {
+    let (frame_id, messages, gaps) =
+        read_topic_in_one_frame(path, topic, |m: &TrackedObjects| &m.header, strict)?;
     let mut out = BagTracks {
         frame_id,
+        gaps,
         ..BagTracks::default()
     };
     for msg in messages {
@@ -189,26 +236,45 @@ pub struct BagVisibility {
     /// Ground-truth objects without a visibility entry at their stamp (scored as visible);
     /// set by [`bag_frames`].
     pub missing: usize,
+    /// Stamp ranges lost to damaged parts of the bag.
+    pub gaps: Gaps,
 }
 
 /// Reads the visibility topic of the ground-truth bag; `None` when the bag has no such topic
-/// (an older simulated bag or a recorded one).
-pub fn read_bag_visibility(path: &Path, topic: &str) -> Result<Option<BagVisibility>> {
+/// (an older simulated bag or a recorded one). Damaged parts are skipped unless `strict`.
+pub fn read_bag_visibility(
+    path: &Path,
+    topic: &str,
+    strict: bool,
+) -> Result<Option<BagVisibility>> {
     let reader =
         BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
     if !reader.topics().iter().any(|t| t.name == topic) {
         return Ok(None);
     }
-    let mut out = BagVisibility::default();
-    for raw in reader.messages(&[topic]) {
-        let raw = raw.with_context(|| format!("reading {topic} from {}", path.display()))?;
-        let msg: GroundTruthVisibility = decode(&raw)?;
+    let (_, messages, gaps) =
+        read_topic_in_one_frame(path, topic, |m: &GroundTruthVisibility| &m.header, strict)?;
+    let mut out = BagVisibility {
+        gaps,
+        ..BagVisibility::default()
+    };
+    for msg in messages {
         let frame = out.frames.entry(stamp_of(&msg.header.stamp)).or_default();
         for o in &msg.objects {
             frame.insert(id_of_uuid(&o.object_id), o.visible);
         }
     }
     Ok(Some(out))
+}
+
+/// Leaves out of `gt` the frames whose stamp lies in one of `gaps` (the other bags' stamp
+/// ranges lost to damage: their tracks, forecasts or visibility may be missing, which would
+/// score as misses); returns how many were left out.
+pub fn drop_frames_in_gaps(gt: &mut BagTracks, gaps: &[&Gaps]) -> usize {
+    let before = gt.frames.len();
+    gt.frames
+        .retain(|s, _| !gaps.iter().any(|g| g.contains(*s)));
+    before - gt.frames.len()
 }
 
 /// Evaluation frames of one class from bag ground truth and tracks, one frame per ground-truth
@@ -312,6 +378,8 @@ pub struct BagEvalOptions {
     /// `Person` or DontCare, so the reference rules differ there by the re-averaged track
     /// scores and, with don't-care ground truth, by counting its matches).
     pub rules: EvalRules,
+    /// Fail on the first damaged part of either bag instead of skipping it.
+    pub strict: bool,
 }
 
 impl Default for BagEvalOptions {
@@ -323,6 +391,7 @@ impl Default for BagEvalOptions {
             iou: 0.25,
             whole_world: false,
             rules: EvalRules::Strict,
+            strict: false,
         }
     }
 }
@@ -374,12 +443,28 @@ pub struct BagEvaluation {
     pub skipped_objects: usize,
     /// Ground-truth objects of the evaluated classes without a visibility entry (scored).
     pub missing_visibility: usize,
+    /// Ground-truth frames not scored because they lie in a range lost to a damaged part of
+    /// the tracks or visibility (ground-truth frames lost to damage are simply absent).
+    pub frames_in_gaps: usize,
+    /// What each bag's reader skipped, one line per bag topic with damage.
+    pub damage: Vec<String>,
 }
 
 impl BagEvaluation {
-    /// One line saying what was scored, and a warning line when visibility was wanted but absent.
+    /// What was damaged and left out, one line saying what was scored, and a warning line when
+    /// visibility was wanted but absent.
     pub fn scope_lines(&self, visibility_topic: &str) -> String {
-        match self.scope {
+        let mut lines = String::new();
+        for d in &self.damage {
+            lines.push_str(&format!("warning: {d}\n"));
+        }
+        if self.frames_in_gaps > 0 {
+            lines.push_str(&format!(
+                "warning: {} ground-truth frames in those ranges are not scored\n",
+                self.frames_in_gaps
+            ));
+        }
+        lines + &match self.scope {
             GtScope::Visible => {
                 let mut s = format!(
                     "scored: ground truth visible to the ego's sensor ({visibility_topic}); the rest is don't-care\n"
@@ -431,8 +516,8 @@ pub fn evaluate_bags(
     classes: &[KittiClass],
     opts: &BagEvalOptions,
 ) -> Result<BagEvaluation> {
-    let gt = read_bag_tracks(gt_path, &opts.gt_topic)?;
-    let tracks = read_bag_tracks(tracks_path, &opts.tracks_topic)?;
+    let mut gt = read_bag_tracks(gt_path, &opts.gt_topic, opts.strict)?;
+    let tracks = read_bag_tracks(tracks_path, &opts.tracks_topic, opts.strict)?;
     if gt.frame_id != tracks.frame_id {
         bail!(
             "ground truth is in frame {:?} but tracks are in {:?}",
@@ -443,11 +528,18 @@ pub fn evaluate_bags(
     let (mut visibility, scope) = if opts.whole_world {
         (None, GtScope::WholeWorld)
     } else {
-        match read_bag_visibility(gt_path, &opts.visibility_topic)? {
+        match read_bag_visibility(gt_path, &opts.visibility_topic, opts.strict)? {
             Some(v) => (Some(v), GtScope::Visible),
             None => (None, GtScope::WholeWorldNoVisibility),
         }
     };
+    let mut gaps = vec![&tracks.gaps];
+    gaps.extend(visibility.as_ref().map(|v| &v.gaps));
+    let damage: Vec<String> = std::iter::once(&gt.gaps)
+        .chain(gaps.iter().copied())
+        .filter_map(|g| g.summary.clone())
+        .collect();
+    let frames_in_gaps = drop_frames_in_gaps(&mut gt, &gaps);
     // No image boxes in bags: no tracker box is ignored for its height.
     let cfg = EvalConfig {
         iou_threshold: opts.iou,
@@ -490,6 +582,8 @@ pub fn evaluate_bags(
         frame_id: gt.frame_id,
         skipped_objects: gt.skipped_objects + tracks.skipped_objects,
         missing_visibility: visibility.map_or(0, |v| v.missing),
+        frames_in_gaps,
+        damage,
     })
 }
 
@@ -600,6 +694,7 @@ impl EvalTrackingArgs {
             iou: self.iou,
             whole_world: self.whole_world,
             rules: self.rules.unwrap_or(EvalRules::Strict),
+            strict: self.strict,
         };
         let e = evaluate_bags(gt_path, &self.tracks, classes, &opts)?;
         println!(

@@ -478,3 +478,138 @@ fn reindex_rebuilds_a_truncated_bag_and_keeps_the_original() {
         .unwrap();
     assert!(!twice.status.success());
 }
+
+/// `ppt eval` on damaged bags (#16, recovery): a chunk of the tracks bag damaged is skipped,
+/// what was lost is printed, and the ground-truth frames in the lost stamp range are left out
+/// instead of scored as misses, so the scores stay those of the intact frames; a damaged
+/// ground-truth bag leaves out the forecasts at its lost stamps. `--strict` refuses both.
+#[test]
+fn eval_skips_damaged_chunks_and_the_ground_truth_frames_they_cover() {
+    let sample = common::workspace_root().join("bags/sample_urban");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    common::ppt(&[
+        "run",
+        sample.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--model",
+        "cv",
+    ]);
+    // The output bag with a block of one chunk in its first third flipped.
+    let damaged = dir.path().join("damaged");
+    std::fs::create_dir_all(&damaged).unwrap();
+    let mcap = std::fs::read_dir(out.join("bag"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .unwrap();
+    let mut bytes = std::fs::read(&mcap).unwrap();
+    let at = bytes.len() / 3;
+    for b in &mut bytes[at..at + 2000] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(damaged.join("damaged_0.mcap"), &bytes).unwrap();
+
+    let score = |tracks: &std::path::Path, extra: &[&str]| {
+        let json = dir.path().join("scores.json");
+        let mut args = vec![
+            "eval",
+            "tracking",
+            "--gt",
+            sample.to_str().unwrap(),
+            "--tracks",
+            tracks.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let o = common::ppt(&args);
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (String::from_utf8_lossy(&o.stdout).to_string(), v)
+    };
+    let frames = |text: &str| -> usize {
+        let (_, rest) = text.split_once(") against ").unwrap();
+        let (_, rest) = rest.split_once("), ").unwrap();
+        rest.split(' ').next().unwrap().parse().unwrap()
+    };
+    let (whole_text, whole) = score(&out.join("bag"), &[]);
+    let (text, part) = score(&damaged, &[]);
+    assert!(
+        text.contains("warning: ") && text.contains("messages lost from "),
+        "{text}"
+    );
+    let left_out: usize = text
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("warning: ")?
+                .strip_suffix(" ground-truth frames in those ranges are not scored")?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("no frames-left-out line: {text}"));
+    assert!(left_out > 0, "{text}");
+    assert_eq!(frames(&text) + left_out, frames(&whole_text), "{text}");
+    // The intact frames score as before: sAMOTA within 0.03 of the whole bag's.
+    for class in ["car", "pedestrian"] {
+        let (a, b) = (
+            whole[class]["samota"].as_f64().unwrap(),
+            part[class]["samota"].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() < 0.03,
+            "{class}: sAMOTA {a} whole, {b} damaged"
+        );
+    }
+
+    // A damaged ground-truth bag: the forecasts at its lost stamps are left out.
+    let gt_damaged = dir.path().join("gt_damaged");
+    std::fs::create_dir_all(&gt_damaged).unwrap();
+    let mut gt_bytes = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
+    let at = gt_bytes.len() / 3;
+    for b in &mut gt_bytes[at..at + 2000] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(gt_damaged.join("gt_damaged_0.mcap"), &gt_bytes).unwrap();
+    let e2e = common::ppt(&[
+        "eval",
+        "forecast",
+        "--gt",
+        gt_damaged.to_str().unwrap(),
+        "--predictions",
+        out.join("bag").to_str().unwrap(),
+    ]);
+    let e2e_text = String::from_utf8_lossy(&e2e.stdout);
+    assert!(
+        e2e_text.contains("forecast frames in the ground truth's lost ranges are not scored"),
+        "{e2e_text}"
+    );
+
+    for args in [
+        vec![
+            "eval".to_string(),
+            "tracking".into(),
+            "--gt".into(),
+            sample.display().to_string(),
+            "--tracks".into(),
+            damaged.display().to_string(),
+            "--strict".into(),
+        ],
+        vec![
+            "eval".to_string(),
+            "forecast".into(),
+            "--gt".into(),
+            gt_damaged.display().to_string(),
+            "--predictions".into(),
+            out.join("bag").display().to_string(),
+            "--strict".into(),
+        ],
+    ] {
+        let strict = Command::new(env!("CARGO_BIN_EXE_ppt"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(!strict.status.success(), "{args:?} accepted a damaged bag");
+    }
+}
