@@ -1,13 +1,40 @@
 //! `ppt export ...`: a trajectory dataset in the formats of the frameworks that train large
-//! forecasting models. The conversion is `ppt_dataset::av2`; this module reads the dataset,
+//! forecasting models. The conversion is `ppt_dataset::av2` and `ppt_dataset::scenarionet`; this module reads the dataset,
 //! checks the flags and prints what was written and skipped (docs/export.md).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use ppt_dataset::av2::{export_av2, Av2Options, Av2Report, TrackCategory, STEP_NS};
 use ppt_dataset::read_dataset_tree;
+use ppt_dataset::scenarionet::export_scenarionet;
+
+/// The flags both exports share: the dataset, the output and how scenarios are cut.
+#[derive(Args)]
+pub struct ScenarioArgs {
+    /// The dataset: a dataset folder, a folder of shards (`ppt run`'s `DIR/dataset`) or a
+    /// Hive-partitioned `source=S/log=L/part-N.parquet` tree.
+    dataset: PathBuf,
+    /// Output folder (must be absent or empty).
+    #[arg(long)]
+    out: PathBuf,
+    /// Seconds between the starts of consecutive scenarios of a log, a multiple of 0.1;
+    /// the default, 11, cuts non-overlapping scenarios.
+    #[arg(long, default_value_t = 11.0)]
+    stride_s: f64,
+    /// Longest interval between two states of a track interpolated over onto the 10 Hz
+    /// grid, seconds; longer gaps stay unobserved, and a log whose states are further apart
+    /// (median) is skipped.
+    #[arg(long, default_value_t = 0.3)]
+    max_gap_s: f64,
+    /// The `city` column (a ppt dataset records no city).
+    #[arg(long, default_value = "unknown")]
+    city: String,
+    /// Also write the summary (counts, skipped logs) as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
 
 /// Export formats.
 #[derive(Subcommand)]
@@ -15,29 +42,11 @@ pub enum ExportCommand {
     /// Argoverse 2 motion-forecasting scenarios: one `ID/scenario_ID.parquet` per 11 s window
     /// of a log (10 Hz, 50 observed steps), av2's columns, focal and scored tracks
     /// (docs/export.md).
-    Av2 {
-        /// The dataset: a dataset folder, a folder of shards (`ppt run`'s `DIR/dataset`) or a
-        /// Hive-partitioned `source=S/log=L/part-N.parquet` tree.
-        dataset: PathBuf,
-        /// Output folder (must be absent or empty).
-        #[arg(long)]
-        out: PathBuf,
-        /// Seconds between the starts of consecutive scenarios of a log, a multiple of 0.1;
-        /// the default, 11, cuts non-overlapping scenarios.
-        #[arg(long, default_value_t = 11.0)]
-        stride_s: f64,
-        /// Longest interval between two states of a track interpolated over onto the 10 Hz
-        /// grid, seconds; longer gaps stay unobserved, and a log whose states are further apart
-        /// (median) is skipped.
-        #[arg(long, default_value_t = 0.3)]
-        max_gap_s: f64,
-        /// The `city` column (a ppt dataset records no city).
-        #[arg(long, default_value = "unknown")]
-        city: String,
-        /// Also write the summary (counts, skipped logs) as JSON to this file.
-        #[arg(long)]
-        json: Option<PathBuf>,
-    },
+    Av2(ScenarioArgs),
+    /// The same scenarios as a ScenarioNet dataset (pickled MetaDrive `ScenarioDescription`s
+    /// with `dataset_summary.pkl` and `dataset_mapping.pkl`), the format UniTraj trains on
+    /// (docs/export.md).
+    Scenarionet(ScenarioArgs),
 }
 
 /// Seconds to nanoseconds for a flag that must be finite and non-negative.
@@ -64,9 +73,9 @@ fn av2_options(stride_s: f64, max_gap_s: f64, city: String) -> anyhow::Result<Av
     })
 }
 
-fn print_report(out: &Path, r: &Av2Report) {
+fn print_report(format: &str, out: &Path, r: &Av2Report) {
     println!(
-        "wrote {} av2 scenarios to {} ({} rows) from {} logs ({} windows)",
+        "wrote {} {format} scenarios to {} ({} rows) from {} logs ({} windows)",
         r.scenarios,
         out.display(),
         r.rows,
@@ -100,58 +109,56 @@ fn print_report(out: &Path, r: &Av2Report) {
 impl ExportCommand {
     /// Runs the chosen export.
     pub fn run(self) -> anyhow::Result<()> {
-        match self {
-            ExportCommand::Av2 {
-                dataset,
-                out,
-                stride_s,
-                max_gap_s,
-                city,
-                json,
-            } => {
-                super::fresh::ensure_fresh(&out, "--out")?;
-                let opts = av2_options(stride_s, max_gap_s, city)?;
-                let (table, tree) = read_dataset_tree(&dataset)
-                    .with_context(|| format!("reading dataset {}", dataset.display()))?;
-                if table.num_rows() == 0 {
-                    bail!(
-                        "dataset {} has no rows ({} tables read): nothing to export",
-                        dataset.display(),
-                        tree.tables()
-                    );
-                }
-                tracing::info!(
-                    "{}: {} rows in {} tracks from {} tables",
-                    dataset.display(),
-                    table.num_rows(),
-                    table.tracks.len(),
-                    tree.tables()
-                );
-                if !tree.uncommitted_partitions.is_empty() {
-                    println!(
-                        "skipped {} uncommitted partitions of {}",
-                        tree.uncommitted_partitions.len(),
-                        dataset.display()
-                    );
-                }
-                let report = export_av2(&table, &out, &opts)
-                    .with_context(|| format!("writing av2 scenarios to {}", out.display()))?;
-                print_report(&out, &report);
-                if let Some(path) = json {
-                    let text = serde_json::to_string_pretty(&report)?;
-                    std::fs::write(&path, text + "\n")
-                        .with_context(|| format!("writing {}", path.display()))?;
-                }
-                if report.scenarios == 0 {
-                    bail!(
-                        "no scenario could be cut from {}: every log was skipped or had no road \
-                         user observed for 11 s (see above)",
-                        dataset.display()
-                    );
-                }
-                Ok(())
-            }
+        let (args, format) = match self {
+            ExportCommand::Av2(a) => (a, "av2"),
+            ExportCommand::Scenarionet(a) => (a, "ScenarioNet"),
+        };
+        super::fresh::ensure_fresh(&args.out, "--out")?;
+        let opts = av2_options(args.stride_s, args.max_gap_s, args.city)?;
+        let dataset = &args.dataset;
+        let (table, tree) = read_dataset_tree(dataset)
+            .with_context(|| format!("reading dataset {}", dataset.display()))?;
+        if table.num_rows() == 0 {
+            bail!(
+                "dataset {} has no rows ({} tables read): nothing to export",
+                dataset.display(),
+                tree.tables()
+            );
         }
+        tracing::info!(
+            "{}: {} rows in {} tracks from {} tables",
+            dataset.display(),
+            table.num_rows(),
+            table.tracks.len(),
+            tree.tables()
+        );
+        if !tree.uncommitted_partitions.is_empty() {
+            println!(
+                "skipped {} uncommitted partitions of {}",
+                tree.uncommitted_partitions.len(),
+                dataset.display()
+            );
+        }
+        let out = &args.out;
+        let report = match format {
+            "av2" => export_av2(&table, out, &opts),
+            _ => export_scenarionet(&table, out, &opts).map(|(r, _)| r),
+        }
+        .with_context(|| format!("writing {format} scenarios to {}", out.display()))?;
+        print_report(format, out, &report);
+        if let Some(path) = &args.json {
+            let text = serde_json::to_string_pretty(&report)?;
+            std::fs::write(path, text + "\n")
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        if report.scenarios == 0 {
+            bail!(
+                "no scenario could be cut from {}: every log was skipped or had no road user \
+                 observed for 11 s (see above)",
+                dataset.display()
+            );
+        }
+        Ok(())
     }
 }
 

@@ -1,8 +1,10 @@
 //! `ppt export av2`: a simulated drive through `ppt run`, exported as Argoverse 2 scenarios,
 //! read back with the av2 layout checked and positions compared with the dataset to 1 mm; the
 //! bad inputs (missing, empty, short logs, non-finite values, a used --out) as clear errors or
-//! counted skips. With `PPT_AV2_PYTHON` (a Python with av2, testkit/python/requirements-av2.txt),
-//! av2's own loader reads every scenario too.
+//! counted skips; the same scenarios as a ScenarioNet dataset. With `PPT_AV2_PYTHON` (a Python
+//! with av2, testkit/python/requirements-av2.txt) av2's own loader reads every scenario too, with
+//! `PPT_SCENARIONET_PYTHON` (testkit/python/requirements-scenarionet.txt) MetaDrive checks the
+//! ScenarioNet ones.
 
 use crate::common;
 
@@ -13,6 +15,7 @@ use std::process::{Command, Output};
 use ppt_dataset::av2::{
     read_scenario_parquet, scenario_path, TrackCategory, OBSERVED_STEPS, SCENARIO_STEPS, STEP_NS,
 };
+use ppt_dataset::scenarionet::{scenario_file, MAPPING_FILE, SUMMARY_FILE};
 use ppt_dataset::{read_dataset_tree, write_dataset, Provenance, State, Track, TrajectoryTable};
 use ppt_geometry::ObjectClass;
 
@@ -206,6 +209,50 @@ fn run_dataset_exports_to_av2_and_positions_round_trip() {
     assert_eq!(scenario_ids(&av2), ids);
 
     av2_loader_check(&dataset, &av2);
+
+    // The same scenarios as a ScenarioNet dataset.
+    let sn = dir.path().join("scenarionet");
+    let out = common::ppt(&[
+        "export",
+        "scenarionet",
+        dataset.to_str().unwrap(),
+        "--out",
+        sn.to_str().unwrap(),
+        "--stride-s",
+        "2",
+    ]);
+    let summary = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        summary.contains(&format!("wrote {} ScenarioNet scenarios", ids.len())),
+        "{summary}"
+    );
+    let mut want: Vec<String> = ids.iter().map(|id| scenario_file(id)).collect();
+    want.extend([MAPPING_FILE.to_string(), SUMMARY_FILE.to_string()]);
+    want.sort();
+    assert_eq!(scenario_ids(&sn), want);
+    for name in &want {
+        let bytes = std::fs::read(sn.join(name)).unwrap();
+        assert!(
+            bytes.starts_with(b"\x80\x02") && bytes.ends_with(b"."),
+            "{name}"
+        );
+    }
+    scenarionet_check(&dataset, &sn);
+}
+
+/// Runs testkit/python/scenarionet_check.py with `PPT_SCENARIONET_PYTHON` when set; skips
+/// otherwise.
+fn scenarionet_check(dataset: &Path, sn: &Path) {
+    let Some(python) = std::env::var_os("PPT_SCENARIONET_PYTHON").map(PathBuf::from) else {
+        eprintln!(
+            "SKIP: MetaDrive's ScenarioDescription check not run: set PPT_SCENARIONET_PYTHON to a \
+             Python with testkit/python/requirements-scenarionet.txt installed"
+        );
+        return;
+    };
+    let out = common::interop_script(&python, "scenarionet_check.py", &[dataset, sn]);
+    assert!(out.contains("OK"), "{out}");
+    eprintln!("{out}");
 }
 
 /// Runs testkit/python/av2_check.py with `PPT_AV2_PYTHON` when set; skips otherwise.

@@ -150,6 +150,22 @@ pub struct Av2State {
     pub vx: f64,
     /// Velocity y, m/s.
     pub vy: f64,
+    /// The box's height and size, which av2's files do not carry (`None` when read from one,
+    /// or when the dataset's values are not finite); ScenarioNet's have them.
+    pub shape: Option<BoxShape>,
+}
+
+/// A state's box beyond av2's columns.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BoxShape {
+    /// Centre height, metres, `map` frame.
+    pub z: f64,
+    /// Length along the heading, metres.
+    pub length: f64,
+    /// Width, metres.
+    pub width: f64,
+    /// Height, metres.
+    pub height: f64,
 }
 
 impl Av2State {
@@ -294,26 +310,40 @@ fn wrap(a: f64) -> f64 {
     }
 }
 
-/// The state of a track at `at`: the state at that stamp, else the interpolation of the two
-/// around it when they are at most `max_gap_ns` apart (heading along the shorter arc), else none.
-fn state_at(states: &[State], at: StampNs, max_gap_ns: i64) -> Option<(f64, f64, f64, f64, f64)> {
+/// The state of a track at timestep `k` of a window starting at `start`: the state at that stamp,
+/// else the interpolation of the two around it when they are at most `max_gap_ns` apart (heading
+/// along the shorter arc), else none.
+fn state_at(states: &[State], start: StampNs, k: i64, max_gap_ns: i64) -> Option<Av2State> {
+    let at = start + k * STEP_NS;
     let i = states.partition_point(|s| s.stamp_ns < at);
-    let exact = |s: &State| (s.x, s.y, wrap(s.yaw), s.vx, s.vy);
-    match (i.checked_sub(1).and_then(|j| states.get(j)), states.get(i)) {
-        (_, Some(b)) if b.stamp_ns == at => Some(exact(b)),
-        (Some(a), Some(b)) if b.stamp_ns - a.stamp_ns <= max_gap_ns => {
-            let f = (at - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64;
-            let lerp = |p: f64, q: f64| p + f * (q - p);
-            Some((
-                lerp(a.x, b.x),
-                lerp(a.y, b.y),
-                wrap(a.yaw + f * wrap(b.yaw - a.yaw)),
-                lerp(a.vx, b.vx),
-                lerp(a.vy, b.vy),
-            ))
-        }
-        _ => None,
-    }
+    let (a, b, f) = match (i.checked_sub(1).and_then(|j| states.get(j)), states.get(i)) {
+        (_, Some(b)) if b.stamp_ns == at => (b, b, 0.0),
+        (Some(a), Some(b)) if b.stamp_ns - a.stamp_ns <= max_gap_ns => (
+            a,
+            b,
+            (at - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64,
+        ),
+        _ => return None,
+    };
+    let lerp = |p: f64, q: f64| if f == 0.0 { p } else { p + f * (q - p) };
+    let shape = BoxShape {
+        z: lerp(a.z, b.z),
+        length: lerp(a.l, b.l),
+        width: lerp(a.w, b.w),
+        height: lerp(a.h, b.h),
+    };
+    let finite = [shape.z, shape.length, shape.width, shape.height]
+        .iter()
+        .all(|v| v.is_finite());
+    Some(Av2State {
+        timestep: k,
+        x: lerp(a.x, b.x),
+        y: lerp(a.y, b.y),
+        heading: wrap(a.yaw + f * wrap(b.yaw - a.yaw)),
+        vx: lerp(a.vx, b.vx),
+        vy: lerp(a.vy, b.vy),
+        shape: finite.then_some(shape),
+    })
 }
 
 /// `s` with every character outside `[A-Za-z0-9._-]` replaced by `-`.
@@ -461,18 +491,7 @@ fn cut_window(
             continue;
         }
         let states: Vec<Av2State> = (0..SCENARIO_STEPS as i64)
-            .filter_map(|k| {
-                state_at(&t.states, start + k * STEP_NS, opts.max_gap_ns).map(
-                    |(x, y, heading, vx, vy)| Av2State {
-                        timestep: k,
-                        x,
-                        y,
-                        heading,
-                        vx,
-                        vy,
-                    },
-                )
-            })
+            .filter_map(|k| state_at(&t.states, start, k, opts.max_gap_ns))
             .collect();
         if states.is_empty() {
             continue;
@@ -736,6 +755,7 @@ pub fn read_scenario_parquet(path: &Path) -> Result<Av2Scenario, DatasetError> {
                 heading: heading.value(row),
                 vx: vx.value(row),
                 vy: vy.value(row),
+                shape: None,
             };
             if state.observed() != observed.value(row) {
                 return Err(bad(
@@ -957,7 +977,13 @@ mod tests {
         let mut back = read_scenario_parquet(&path).unwrap();
         back.source = sc[0].source.clone();
         back.log = sc[0].log.clone();
-        assert_eq!(back, sc[0]);
+        // av2 files carry no box size.
+        let mut want = sc[0].clone();
+        for t in &mut want.tracks {
+            assert!(t.states.iter().all(|s| s.shape.is_some()));
+            t.states.iter_mut().for_each(|s| s.shape = None);
+        }
+        assert_eq!(back, want);
         assert_eq!(back.tracks[0].object_type, "cyclist");
         assert_eq!(back.tracks[1].object_type, "bus");
         let names: Vec<_> = std::fs::read_dir(dir.path())

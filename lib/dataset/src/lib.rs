@@ -12,6 +12,7 @@ mod import_table;
 mod kitti;
 mod manifest;
 mod parquet_io;
+pub mod scenarionet;
 mod shards;
 mod store;
 mod track;
