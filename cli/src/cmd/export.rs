@@ -13,8 +13,8 @@ use ppt_dataset::scenarionet::export_scenarionet;
 /// The flags both exports share: the dataset, the output and how scenarios are cut.
 #[derive(Args)]
 pub struct ScenarioArgs {
-    /// The dataset: a dataset folder, a folder of shards (`ppt run`'s `DIR/dataset`) or a
-    /// Hive-partitioned `source=S/log=L/part-N.parquet` tree.
+    /// The dataset: a dataset folder, a folder of shards (`ppt run`'s `DIR/dataset`), a
+    /// Hive-partitioned `source=S/log=L/part-N.parquet` tree, or one `.parquet` table.
     dataset: PathBuf,
     /// Output folder (must be absent or empty).
     #[arg(long)]

@@ -232,7 +232,8 @@ pub struct Av2Report {
     pub short_logs: Vec<SkippedLog>,
     /// Logs whose states are further apart than `max_gap_ns` (median interval), skipped.
     pub sparse_logs: Vec<SkippedLog>,
-    /// Windows cut from the logs that were long enough.
+    /// Windows cut from the logs that were long enough (windows without any state, in a gap of
+    /// a log, are passed over and not counted).
     pub windows: usize,
     /// Windows skipped because no road user was observed at every timestep (no focal track).
     pub windows_without_focal: usize,
@@ -314,11 +315,11 @@ fn wrap(a: f64) -> f64 {
 /// else the interpolation of the two around it when they are at most `max_gap_ns` apart (heading
 /// along the shorter arc), else none.
 fn state_at(states: &[State], start: StampNs, k: i64, max_gap_ns: i64) -> Option<Av2State> {
-    let at = start + k * STEP_NS;
+    let at = start.checked_add(k.checked_mul(STEP_NS)?)?;
     let i = states.partition_point(|s| s.stamp_ns < at);
     let (a, b, f) = match (i.checked_sub(1).and_then(|j| states.get(j)), states.get(i)) {
         (_, Some(b)) if b.stamp_ns == at => (b, b, 0.0),
-        (Some(a), Some(b)) if b.stamp_ns - a.stamp_ns <= max_gap_ns => (
+        (Some(a), Some(b)) if b.stamp_ns.saturating_sub(a.stamp_ns) <= max_gap_ns => (
             a,
             b,
             (at - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64,
@@ -407,10 +408,10 @@ pub fn build_scenarios<E: From<DatasetError>>(
             report.short_logs.push(skipped("no finite state".into()));
             continue;
         };
-        if last - first < span_ns {
+        if last.saturating_sub(first) < span_ns {
             let reason = format!(
                 "{:.2} s from its first to its last state, a scenario needs {:.1} s",
-                (last - first) as f64 * 1e-9,
+                last.saturating_sub(first) as f64 * 1e-9,
                 span_ns as f64 * 1e-9
             );
             tracing::info!("{source}/{log}: skipped, {reason}");
@@ -419,7 +420,11 @@ pub fn build_scenarios<E: From<DatasetError>>(
         }
         let intervals: Vec<i64> = tracks
             .iter()
-            .flat_map(|t| t.states.windows(2).map(|w| w[1].stamp_ns - w[0].stamp_ns))
+            .flat_map(|t| {
+                t.states
+                    .windows(2)
+                    .map(|w| w[1].stamp_ns.saturating_sub(w[0].stamp_ns))
+            })
             .collect();
         match median(intervals.clone()) {
             Some(m) if m <= opts.max_gap_ns => {}
@@ -439,12 +444,34 @@ pub fn build_scenarios<E: From<DatasetError>>(
             }
         }
         intervals_all.extend(intervals);
+        let mut stamps: Vec<i64> = tracks
+            .iter()
+            .flat_map(|t| t.states.iter().map(|s| s.stamp_ns))
+            .collect();
+        stamps.sort_unstable();
+        stamps.dedup();
         let mut w = 0usize;
         loop {
-            let start_step = w * opts.stride_steps;
-            let start = first + start_step as i64 * STEP_NS;
-            if start + span_ns > last {
+            // Stamps near the ends of i64 end the windows instead of overflowing.
+            let start_step = w.saturating_mul(opts.stride_steps);
+            let start = i64::try_from(start_step)
+                .ok()
+                .and_then(|n| n.checked_mul(STEP_NS))
+                .and_then(|d| first.checked_add(d));
+            let Some(start) = start.filter(|s| s.checked_add(span_ns).is_some_and(|e| e <= last))
+            else {
                 break;
+            };
+            // A window without any state is no window: go to the first one that reaches the
+            // next state (a log with a gap of hours, or a stray stamp, costs nothing).
+            let next = stamps.get(stamps.partition_point(|&t| t < start)).copied();
+            let Some(next) = next else { break };
+            if next > start + span_ns {
+                let stride_ns = opts.stride_steps as i128 * STEP_NS as i128;
+                let need = next as i128 - span_ns as i128 - first as i128;
+                let jump = (need + stride_ns - 1).div_euclid(stride_ns);
+                w = usize::try_from(jump).unwrap_or(usize::MAX).max(w + 1);
+                continue;
             }
             w += 1;
             report.windows += 1;
@@ -959,6 +986,33 @@ mod tests {
         assert_eq!(sc.len(), 1);
         assert_eq!(sc[0].tracks[0].states.len(), SCENARIO_STEPS);
         assert!(sc[0].tracks[0].states.iter().all(|s| s.x.is_finite()));
+    }
+
+    #[test]
+    fn stamps_at_the_ends_of_i64_do_not_overflow() {
+        let mut far = track(1, ObjectClass::Car, 0.0, 12.0, 0.1, 5.0);
+        far.states[0].stamp_ns = i64::MIN;
+        far.states[1].stamp_ns = i64::MIN + 1;
+        let n = far.states.len();
+        far.states[n - 1].stamp_ns = i64::MAX;
+        let mut late = track(2, ObjectClass::Car, 0.0, 12.0, 0.1, 5.0);
+        late.log = "late".into();
+        for (i, s) in late.states.iter_mut().enumerate() {
+            s.stamp_ns = i64::MAX - 12_000_000_000 + i as i64 * STEP_NS;
+        }
+        let table = TrajectoryTable {
+            tracks: vec![far, late],
+        };
+        // Windows without states are jumped over, not cut one by one (there are 1.7e9 of them
+        // between i64::MIN and i64::MAX at 11 s).
+        let (sc, r) = cut(&table, &Av2Options::default());
+        assert_eq!(r.logs, 2);
+        assert!(r.windows < 10, "{r:?}");
+        let late = sc
+            .iter()
+            .find(|s| s.log == "late")
+            .expect("the late log's scenario");
+        assert_eq!(late.end_timestamp_ns, i64::MAX - 1_100_000_000);
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! - a dataset folder: `trajectories.parquet` + `manifest.json` ([`crate::write_dataset`]);
 //! - a folder of committed shards, `shard_NNNNN/` (the recorder, `ppt run`'s `DIR/dataset`);
 //!   open shards (`.open-shard_NNNNN`) are not data and are skipped;
+//! - one table file, `*.parquet` (a dataset's `trajectories.parquet`, a Hive part);
 //! - a Hive-partitioned tree, `source=S/log=L/part-NNNNN.parquet` with
 //!   `_part-NNNNN.manifest.json` beside each part (`ppt_fleet`); where the tree has a `_commits`
 //!   folder, a partition without its commit record `_commits/S/L.json` is not committed and is
@@ -50,10 +51,33 @@ pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), D
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset"),
         ));
     }
+    if root.is_file() && root.extension().is_some_and(|e| e == "parquet") {
+        let name = root
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if let Some(dir) = root
+            .parent()
+            .filter(|d| name == TABLE_FILE && d.join(MANIFEST_FILE).is_file())
+        {
+            // A dataset folder's table: checked against its manifest as the folder would be.
+            let report = TreeReport {
+                folders: 1,
+                ..Default::default()
+            };
+            return Ok((read_dataset(dir)?.1, report));
+        }
+        check_part_manifest(root, &name)?;
+        let report = TreeReport {
+            parts: 1,
+            ..Default::default()
+        };
+        return Ok((read_parquet(root)?, report));
+    }
     if !root.is_dir() {
         return Err(DatasetError::Argument(format!(
-            "{} is not a dataset folder (a folder with {TABLE_FILE} and {MANIFEST_FILE}, a \
-             folder of shard_NNNNN folders, or a source=S/log=L/part-N.parquet tree)",
+            "{} is not a dataset (a folder with {TABLE_FILE} and {MANIFEST_FILE}, a folder of \
+             shard_NNNNN folders, a source=S/log=L/part-N.parquet tree, or one .parquet table)",
             root.display()
         )));
     }
@@ -197,6 +221,8 @@ mod tests {
         write_dataset(&one, &table("a", 1), Provenance::default(), None).unwrap();
         let (t, r) = read_dataset_tree(&one).unwrap();
         assert_eq!((t.tracks.len(), r.folders, r.parts), (1, 1, 0));
+        let (t, r) = read_dataset_tree(&one.join(TABLE_FILE)).unwrap();
+        assert_eq!((t.tracks.len(), r.folders, r.parts), (1, 1, 0));
 
         let shards = dir.path().join("shards");
         for (i, id) in [(0, 1), (1, 2)] {
@@ -213,6 +239,9 @@ mod tests {
             std::fs::create_dir_all(&p).unwrap();
             write_parquet(&p.join("part-00000.parquet"), &table(log, 1)).unwrap();
         }
+        let part = hive.join("source=s/log=a/part-00000.parquet");
+        let (t, r) = read_dataset_tree(&part).unwrap();
+        assert_eq!((t.tracks.len(), r.parts), (1, 1));
         let (t, r) = read_dataset_tree(&hive).unwrap();
         assert_eq!((t.tracks.len(), r.parts), (2, 2));
         // With commit records, an uncommitted partition is skipped.
