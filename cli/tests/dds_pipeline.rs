@@ -743,4 +743,13 @@ fn dds_soak_minute_loses_nothing_over_a_looped_drive() {
         stdout.contains("RSS (MB)") && stdout.contains("e2e p99"),
         "{logs}"
     );
+    // A sample a second of every process: the probe and the four nodes.
+    let rss = std::fs::read_to_string(work.join("soak/rss.csv")).unwrap();
+    let mut lines = rss.lines();
+    assert_eq!(
+        lines.next().unwrap().split(',').count(),
+        6,
+        "t_ns and five processes"
+    );
+    assert!(lines.count() >= 50, "{rss}");
 }

@@ -1,10 +1,11 @@
 //! `ppt bench soak`: the four nodes over DDS (private namespace), fed for `--minutes` by `ppt
 //! play --loop` from one simulated drive that each repetition moves forward in time. It prints
-//! what every link sent and received (lost = the difference), each node's resident memory when
-//! playback starts, after the first window and at the end, and the end-to-end latency p99 of
-//! each window, then judges the run against the goals of issue #16: nothing lost, memory
-//! growth below 5 % after the first window, every window's p99 within 20 % of the median
-//! window's.
+//! what every link sent and received (lost = the difference), each process's resident memory
+//! when playback starts and its peak in the first, second and last full window (every
+//! per-second sample goes to `rss.csv`), and the end-to-end latency p99 of each window, then
+//! judges the run against the goals of issue #16: nothing lost, each node's memory growing less
+//! than 5 % after the first window (the warm-up; growth as [`trend_growth`] measures it, the
+//! probe's shown, not judged), every full window's p99 within 20 % of their median.
 //!
 //! The machinery (simulated bag, probe, nodes, diagnostics) is `ppt bench pipeline`'s.
 
@@ -55,7 +56,9 @@ pub struct BenchSoakArgs {
     netns: Option<PathBuf>,
 }
 
-/// Memory growth allowed after the first window.
+/// Process name of the probe in [`Running::procs`](super::bench_pipeline::Running).
+const PROBE: &str = "probe";
+/// Growth of a node's RSS allowed after the first window ([`trend_growth`]).
 const RSS_GROWTH_GOAL: f64 = 0.05;
 /// Spread of the windows' p99 allowed around their median.
 const P99_SPREAD_GOAL: f64 = 0.20;
@@ -153,6 +156,13 @@ impl BenchSoakArgs {
             std::thread::sleep(Duration::from_secs(1));
         };
         let finished = running.finish(play_status)?;
+        // Every sample, for a look at the curve (`t_ns,<process>...`, kB).
+        let mut csv = format!("t_ns,{}\n", names.join(","));
+        for (t, kb) in &rss {
+            let kb: Vec<String> = kb.iter().map(u64::to_string).collect();
+            csv.push_str(&format!("{t},{}\n", kb.join(",")));
+        }
+        std::fs::write(dir.join("rss.csv"), csv).context("writing rss.csv")?;
         Ok(Report::new(finished, names, rss, self.window_minutes))
     }
 }
@@ -164,8 +174,9 @@ struct Report {
     /// Distinct `/detections` stamps the probe saw, and how many of them had no forecast.
     frames: usize,
     frames_without_predictions: usize,
-    /// Per process: name, RSS (kB) at the first sample, after the first window, at the end.
-    rss: Vec<(String, u64, u64, u64)>,
+    /// Per process: name, RSS (kB) at the first sample, its peak in each window, and its
+    /// growth after the first window ([`trend_growth`]).
+    rss: Vec<(String, u64, Vec<u64>, f64)>,
     /// Per window: frames, end-to-end p99 (ms).
     windows: Vec<(usize, f64)>,
     /// Minutes of playback the probe saw.
@@ -203,24 +214,32 @@ impl Report {
                 (v.len(), quantile(&v, 0.99))
             })
             .collect();
-        let first_window_end = t0 + window_ns;
-        let sample_at = |t: i64| {
-            rss.iter()
-                .find(|(at, _)| *at >= t)
-                .or(rss.last())
-                .map(|(_, v)| v.clone())
-                .unwrap_or_default()
-        };
-        let (start, warm, last) = (
-            rss.first().map(|(_, v)| v.clone()).unwrap_or_default(),
-            sample_at(first_window_end),
-            // The last sample with every process still up.
-            rss.iter()
-                .rev()
-                .find(|(_, v)| v.iter().all(|&kb| kb > 0))
-                .map(|(_, v)| v.clone())
-                .unwrap_or_default(),
-        );
+        // Memory rises and falls with the drive (objects in view, open shards): each window's
+        // peak is compared, not two samples that may fall at different phases of the loop.
+        let mut peaks = vec![Vec::new(); names.len()];
+        for (t, kb) in &rss {
+            let w = ((t - t0).max(0) / window_ns.max(1)) as usize;
+            for (i, &v) in kb.iter().enumerate() {
+                let p: &mut Vec<u64> = &mut peaks[i];
+                if p.len() <= w {
+                    p.resize(w + 1, 0);
+                }
+                p[w] = p[w].max(v);
+            }
+        }
+        let start = rss.first().map(|(_, v)| v.clone()).unwrap_or_default();
+        let warm: Vec<&(i64, Vec<u64>)> =
+            rss.iter().filter(|(t, _)| *t >= t0 + window_ns).collect();
+        let trends: Vec<f64> = (0..names.len())
+            .map(|i| {
+                let points: Vec<(f64, f64)> = warm
+                    .iter()
+                    .filter_map(|(t, kb)| Some((*t as f64 * 1e-9, *kb.get(i)? as f64)))
+                    .filter(|(_, kb)| *kb > 0.0)
+                    .collect();
+                trend_growth(&points)
+            })
+            .collect();
         let at = |v: &[u64], i: usize| v.get(i).copied().unwrap_or(0);
         Self {
             links: links(&play_diag, &node_diag)
@@ -232,7 +251,8 @@ impl Report {
             rss: names
                 .into_iter()
                 .enumerate()
-                .map(|(i, n)| (n, at(&start, i), at(&warm, i), at(&last, i)))
+                .zip(peaks.into_iter().zip(trends))
+                .map(|((i, n), (p, g))| (n, at(&start, i), p, g))
                 .collect(),
             windows,
             minutes: (t1 - t0) as f64 / 60e9,
@@ -273,28 +293,36 @@ impl Report {
         if self.links.iter().any(|(_, sent, _)| *sent == 0) {
             missed.push("a link carried no message".into());
         }
+        // The first window is the warm-up (caches and histories filling). Memory rises and
+        // falls with the drive (objects in view, shards filling and committed), so the growth
+        // is the trend of every sample after the warm-up, not two samples at different phases;
+        // the windows' peaks are shown beside it.
         println!(
-            "{:<12}{:>12}{:>14}{:>12}{:>9}",
-            "RSS (MB)", "at start", "after win 1", "at end", "growth"
+            "{:<12}{:>10}{:>12}{:>12}{:>12}{:>9}",
+            "RSS (MB)", "at start", "peak win 1", "peak win 2", "peak last", "growth"
         );
-        for (name, start, warm, end) in &self.rss {
-            let growth = if *warm > 0 {
-                *end as f64 / *warm as f64 - 1.0
-            } else {
-                f64::NAN
-            };
+        for (name, start, peaks, growth) in &self.rss {
+            let full = peaks.len().saturating_sub(1);
+            let mb = |w: usize| peaks.get(w).map_or(f64::NAN, |&kb| kb as f64 / 1024.0);
+            let growth = if full >= 3 { *growth } else { f64::NAN };
             println!(
-                "{name:<12}{:>12.1}{:>14.1}{:>12.1}{:>8.1}%",
+                "{name:<12}{:>10.1}{:>12.1}{:>12.1}{:>12.1}{:>8.1}%",
                 *start as f64 / 1024.0,
-                *warm as f64 / 1024.0,
-                *end as f64 / 1024.0,
+                mb(0),
+                mb(1),
+                mb(full.saturating_sub(1)),
                 growth * 100.0
             );
-            if growth.is_nan() || growth >= RSS_GROWTH_GOAL {
-                missed.push(format!(
-                    "{name}: RSS grew {:.1}% after the first window",
-                    growth * 100.0
-                ));
+            // The probe is the measurement, not a node of the pipeline: shown, not judged.
+            if name != PROBE && (growth.is_nan() || growth >= RSS_GROWTH_GOAL) {
+                missed.push(if growth.is_nan() {
+                    format!("{name}: too few windows to judge memory (3 full ones needed)")
+                } else {
+                    format!(
+                        "{name}: RSS grew {:.1}% after the first window",
+                        growth * 100.0
+                    )
+                });
             }
         }
         println!("{:<8}{:>10}{:>14}", "window", "frames", "e2e p99 (ms)");
@@ -329,8 +357,8 @@ impl Report {
             }
         }
         println!(
-            "goals: nothing lost, RSS growth after the first window below {:.0}%, every full \
-             window's p99 within {:.0}% of their median: {}",
+            "goals: nothing lost, every node's RSS growth after the first window below {:.0}%, \
+             every full window's p99 within {:.0}% of their median: {}",
             RSS_GROWTH_GOAL * 100.0,
             P99_SPREAD_GOAL * 100.0,
             if missed.is_empty() {
@@ -340,5 +368,52 @@ impl Report {
             }
         );
         missed
+    }
+}
+
+/// Relative growth over `points` (`(seconds, value)`): the least-squares line's rise from the
+/// first to the last time, over its value at the first. A leak shows as a rising line; the
+/// rise and fall of memory with a looped drive, and one-off spikes, average out. NaN with
+/// fewer than two times.
+fn trend_growth(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (Some(first), Some(last)) = (points.first(), points.last()) else {
+        return f64::NAN;
+    };
+    let mean_t = points.iter().map(|p| p.0).sum::<f64>() / n;
+    let mean_v = points.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxx: f64 = points.iter().map(|p| (p.0 - mean_t).powi(2)).sum();
+    if sxx <= 0.0 {
+        return f64::NAN;
+    }
+    let sxy: f64 = points.iter().map(|p| (p.0 - mean_t) * (p.1 - mean_v)).sum();
+    let slope = sxy / sxx;
+    let at = |t: f64| mean_v + slope * (t - mean_t);
+    slope * (last.0 - first.0) / at(first.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::trend_growth;
+
+    #[test]
+    fn trend_growth_sees_a_leak_through_a_looped_oscillation_and_spikes() {
+        // 100 MB oscillating by 20 MB with a 120 s period, sampled each second for an hour,
+        // with a 50 MB spike every 300 s: no growth (a line through a sine leans a little, by
+        // about amplitude / (pi x periods) of the mean).
+        let wave = |t: f64, leak: f64| {
+            let spike = if t as u64 % 300 == 7 { 50.0 } else { 0.0 };
+            100.0 + 20.0 * (t * std::f64::consts::TAU / 120.0).sin() + spike + leak * t
+        };
+        let flat: Vec<(f64, f64)> = (0..3600).map(|s| (s as f64, wave(s as f64, 0.0))).collect();
+        assert!(trend_growth(&flat).abs() < 0.02, "{}", trend_growth(&flat));
+        // The same with 10 MB more per hour: 10 % growth.
+        let leak: Vec<(f64, f64)> = (0..3600)
+            .map(|s| (s as f64, wave(s as f64, 10.0 / 3600.0)))
+            .collect();
+        let g = trend_growth(&leak);
+        assert!((g - 0.10).abs() < 0.02, "{g}");
+        assert!(trend_growth(&[(1.0, 5.0)]).is_nan());
+        assert!(trend_growth(&[]).is_nan());
     }
 }
