@@ -12,12 +12,17 @@ is in one, then:
   3. runs `python -m ppt_fleet label` against the cluster with two sources and checks: 11 bags
      committed per source, the corrupted one reported failed with ppt's error in the summary
      (table and _summary.json), exit status 1, no parts of it visible;
-  4. reruns the job: nothing committed, 11 skipped per source, the dataset untouched;
+  4. reruns the job after planting what a killed job leaves (a partition without its commit record
+     and a staging folder, for the corrupted bag): nothing committed, 11 skipped per source, the
+     leftovers removed, the dataset otherwise untouched; then an s3:// --dest is refused (exit 2)
+     and an s3:// bag is a per-bag failure that says so, tried once;
   5. runs `ppt run` on every good bag alone with each source's options and checks that the rows
      and tracks of each (bag, source) equal what its shards' manifests say, and that the parts
      are byte-identical to the shards;
   6. reads the whole dataset with pyarrow.dataset (hive partitioning), and DuckDB and Polars where
-     they are installed, and checks the row count, the columns and the partition values;
+     they are installed, and checks the row count, the columns and the partition values; the
+     same with a staging folder planted (a partition being committed): none of them sees it;
+     ppt_fleet.dataset.committed_parts lists the same parts;
 stopping the cluster (`ray stop --force`) in any case. Exits non-zero, with what failed, on any
 failed check.
 """
@@ -29,6 +34,7 @@ import glob
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -51,6 +57,8 @@ SOURCES = {
          "--model", "cv"],
     ),
 }
+# The tracker name ("name" of its TOML) of each source: the rows' source is "<source>+<tracker>".
+TRACKER = {"lidar_good_ab3dmot": "ab3dmot", "radar_noisy_centerpoint": "centerpoint"}
 FAILURES: list[str] = []
 T0 = time.monotonic()
 
@@ -97,9 +105,12 @@ def sha256(path: str) -> str:
 
 
 def params_file(work: str, name: str, topic: str) -> str:
+    """The params file ppt_fleet gives `ppt run` for this source (its topic, and its name as the
+    recorder's detector), written out by hand: `ppt run` alone gets the same options."""
     path = os.path.join(work, f"params_{name}.yaml")
     with open(path, "w") as f:
-        f.write(f"detections:\n  ros__parameters:\n    input_topics: [{json.dumps(topic)}]\n")
+        f.write(f"detections:\n  ros__parameters:\n    input_topics: [{json.dumps(topic)}]\n"
+                f"recorder:\n  ros__parameters:\n    detector: {json.dumps(name)}\n")
     return path
 
 
@@ -131,6 +142,10 @@ def main() -> int:
 
     env = dict(os.environ)
     env["RAY_USAGE_STATS_ENABLED"] = "0"
+    # Ray 2.61 refuses to start a cluster without an authentication token (token auth is on by
+    # default): the head, the worker node and the job share this one, through the environment,
+    # so nothing is written to ~/.ray.
+    env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     env["PYTHONPATH"] = PKG_SRC + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     # The Ray processes must not pick up the package from PYTHONPATH: the job ships it to them
     # (runtime_env py_modules), as it would to a real cluster.
@@ -219,8 +234,15 @@ def main() -> int:
         tmp_left = [n for n in os.listdir(dest) if n.startswith(".")] + glob.glob(os.path.join(dest, "**", ".*"), recursive=True)
         check(not tmp_left, f"no temporary files left in the dataset ({tmp_left[:3]})")
 
-        # 4. rerun
+        # 4. rerun, with a killed job's leftovers for the corrupted bag
         before = snapshot(dest)
+        good_part = sorted(glob.glob(os.path.join(dest, "source=*", "log=*", "part-*.parquet")))[0]
+        first_source = next(iter(SOURCES))
+        planted = [os.path.join(dest, f"source={first_source}", f"log={bad_log}"),
+                   os.path.join(dest, f"source={first_source}", f".log={bad_log}.staging-1-deadbeef")]
+        for d in planted:
+            os.makedirs(d)
+            shutil.copy(good_part, os.path.join(d, "part-00000.parquet"))
         p2 = run(job, env=env, timeout=600, check_rc=False)
         with open(summ_path) as f:
             summ2 = json.load(f)
@@ -229,11 +251,34 @@ def main() -> int:
             s = summ2["sources"].get(name, {})
             check(s.get("committed") == 0 and s.get("skipped") == N_BAGS - 1 and s.get("failed") == 1,
                   f"rerun, {name}: 0 committed, 11 skipped, 1 failed again (got {s.get('committed')}, {s.get('skipped')}, {s.get('failed')})")
-        check(snapshot(dest) == before, "the rerun left every file of the dataset as it was")
+        check(not any(os.path.exists(d) for d in planted),
+              "the rerun removed the uncommitted partition and the staging folder a killed job left")
+        check(snapshot(dest) == before, "the rerun left every other file of the dataset as it was")
     finally:
         subprocess.run([ray_bin, "stop", "--force"], env=ray_env, capture_output=True, timeout=120)
         shutil.rmtree(ray_tmp, ignore_errors=True)
         say("ray stop --force")
+
+    # 4b. what this version does not support is refused clearly
+    p3 = run(job[:job.index("--address")] + ["--dest", "s3://bucket/prefix", "--local"], env=env,
+             timeout=120, check_rc=False)
+    check(p3.returncode == 2 and "s3:// datasets are not supported" in p3.stderr,
+          f"an s3:// --dest is refused with exit 2 and a message (got {p3.returncode}: {p3.stderr.strip()[-200:]!r})")
+    s3dest = os.path.join(work, "dataset_s3bag")
+    p4 = run([python, "-m", "ppt_fleet", "label", "s3://bucket/logs/drive_01", bags[0], "--dest", s3dest,
+              "--source", "good=--detector lidar_good --model cv", "--ppt", ppt, "--local", "--workers", "1",
+              "--retries", "2", "--quiet"], env=env, timeout=300, check_rc=False)
+    try:
+        with open(os.path.join(s3dest, "_summary.json")) as f:
+            s3s = json.load(f)
+    except OSError:
+        s3s = {}
+    s3f = s3s.get("failures", [])
+    check(p4.returncode == 1 and s3s.get("total", {}).get("committed") == 1 and len(s3f) == 1
+          and "s3:// bags are not supported" in s3f[0]["error"] and s3f[0]["attempts"] == 1
+          and "s3:// bags are not supported" in p4.stdout,
+          f"an s3:// bag fails alone, once, saying so; the other bag is committed (exit {p4.returncode}, "
+          f"failures {[(f['log'], f['attempts'], f['error'][:60]) for f in s3f]})")
 
     # 5. each bag alone
     expected_rows = 0
@@ -286,13 +331,46 @@ def main() -> int:
     first_part = sorted(glob.glob(os.path.join(dest, "source=*", "log=*", "part-*.parquet")))[0]
     file_cols = pq.read_schema(first_part).names
     want_pairs = {(n, os.path.basename(b)) for n in SOURCES for b in bags if b != bad}
+    all_parts = sorted(glob.glob(os.path.join(dest, "source=*", "log=*", "part-*.parquet")))
+    row_sources = {}
+    for part in all_parts:
+        psrc = os.path.basename(os.path.dirname(os.path.dirname(part)))[len("source="):]
+        row_sources.setdefault(psrc, set()).update(pq.read_table(part, columns=["source"]).column(0).to_pylist())
+    check(row_sources == {n: {f"{n}+{TRACKER[n]}"} for n in SOURCES},
+          f"the rows' source column is <source>+<tracker> in every part ({ {k: sorted(v) for k, v in row_sources.items()} })")
+    sys.path.insert(0, PKG_SRC)
+    from ppt_fleet.dataset import committed_parts
+
+    listed = committed_parts(dest)
+    check(sorted(listed) == sorted(glob.glob(os.path.join(dest, "source=*", "log=*", "part-*.parquet"))),
+          f"committed_parts lists every part of the committed pairs ({len(listed)})")
+    tc = pads.dataset(listed, format="parquet", partitioning="hive", partition_base_dir=dest).to_table()
+    check(tc.num_rows == expected_rows and sorted(tc.column_names) == sorted(file_cols),
+          f"pyarrow.dataset over committed_parts: {tc.num_rows} rows, the parts' columns")
+    read_engines(dest, expected_rows, file_cols, want_pairs, "")
+    staging = os.path.join(dest, f"source={next(iter(SOURCES))}", ".log=planted.staging-1-deadbeef")
+    os.makedirs(staging)
+    shutil.copy(first_part, os.path.join(staging, "part-00000.parquet"))
+    read_engines(dest, expected_rows, file_cols, want_pairs, " (staging folder planted: not seen)")
+    shutil.rmtree(staging)
+
+    if FAILURES:
+        say(f"{len(FAILURES)} check(s) failed:\n  " + "\n  ".join(FAILURES))
+        return 1
+    say(f"all checks passed in {time.monotonic() - T0:.1f} s")
+    return 0
+
+
+def read_engines(dest: str, expected_rows: int, file_cols: list, want_pairs: set, note: str) -> None:
+    import pyarrow.dataset as pads
+
     d = pads.dataset(dest, format="parquet", partitioning="hive")
     t = d.to_table()
-    check(t.num_rows == expected_rows, f"pyarrow.dataset: {t.num_rows} rows (manifests: {expected_rows})")
+    check(t.num_rows == expected_rows, f"pyarrow.dataset: {t.num_rows} rows (manifests: {expected_rows}){note}")
     check(sorted(t.column_names) == sorted(file_cols), f"pyarrow.dataset: the columns of the parts ({t.column_names})")
     pairs = set(zip(t.column("source").to_pylist(), t.column("log").to_pylist()))
-    check(pairs == want_pairs, f"pyarrow.dataset: source and log values are the partitions' ({len(pairs)} pairs)")
-    glob_pat = os.path.join(dest, "**", "*.parquet")
+    check(pairs == want_pairs, f"pyarrow.dataset: source and log values are the partitions' ({len(pairs)} pairs){note}")
+    glob_pat = os.path.join(dest, "source=*", "log=*", "*.parquet")
     try:
         import duckdb
     except ImportError:
@@ -306,9 +384,9 @@ def main() -> int:
         n = q("select count(*) from DS")[0][0]
         cols = [c[0] for c in q("describe select * from DS")]
         dpairs = set(q("select distinct source, log from DS"))
-        check(n == expected_rows, f"DuckDB: {n} rows")
-        check(sorted(cols) == sorted(file_cols), f"DuckDB: the same columns ({len(cols)})")
-        check(dpairs == want_pairs, "DuckDB: the same source and log values")
+        check(n == expected_rows, f"DuckDB: {n} rows{note}")
+        check(sorted(cols) == sorted(file_cols), f"DuckDB: the same columns ({len(cols)}){note}")
+        check(dpairs == want_pairs, f"DuckDB: the same source and log values{note}")
     try:
         import polars as pl
     except ImportError:
@@ -318,15 +396,9 @@ def main() -> int:
         n = lf.select(pl.len()).collect().item()
         cols = lf.collect_schema().names()
         ppairs = set(lf.select("source", "log").unique().collect().iter_rows())
-        check(n == expected_rows, f"Polars: {n} rows")
-        check(sorted(cols) == sorted(file_cols), f"Polars: the same columns ({len(cols)})")
-        check(ppairs == want_pairs, "Polars: the same source and log values")
-
-    if FAILURES:
-        say(f"{len(FAILURES)} check(s) failed:\n  " + "\n  ".join(FAILURES))
-        return 1
-    say(f"all checks passed in {time.monotonic() - T0:.1f} s")
-    return 0
+        check(n == expected_rows, f"Polars: {n} rows{note}")
+        check(sorted(cols) == sorted(file_cols), f"Polars: the same columns ({len(cols)}){note}")
+        check(ppairs == want_pairs, f"Polars: the same source and log values{note}")
 
 
 if __name__ == "__main__":

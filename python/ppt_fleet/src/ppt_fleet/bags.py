@@ -3,7 +3,8 @@
 A bag is given as a path (a rosbag2 folder, or an .mcap file), a glob of them, or `@FILE`: a
 file listing paths or globs, one a line (`#` starts a comment). A glob that matches nothing is a
 usage error (a typo must not run a job over fewer bags than meant); a listed path that does not
-exist is kept, and fails as its task, with that message.
+exist is kept, and fails as its task, with that message. A URI (`s3://...`) is kept as given and
+fails as its task (not retried): this version reads bags from file systems only.
 
 The log name of a bag is its folder name (an .mcap file's stem), with every character outside
 `[A-Za-z0-9_.-]` replaced by `_`. When two different bags would get the same name, in this job or
@@ -35,6 +36,11 @@ class Bag:
 
 
 def _expand_one(spec: str, out: list[str], origin: str) -> None:
+    if "://" in spec:
+        if GLOB_CHARS & set(spec):
+            raise BagError(f"{origin}{spec!r}: globs of URIs are not supported; list the bags")
+        out.append(spec)  # kept as given: its task reports that the scheme is not supported
+        return
     if GLOB_CHARS & set(spec):
         hits = sorted(glob.glob(spec, recursive=True))
         if not hits:
@@ -59,13 +65,13 @@ def expand(specs: list[str]) -> list[str]:
             for n, line in enumerate(lines, 1):
                 line = line.split("#", 1)[0].strip()
                 if line:
-                    _expand_one(os.path.join(base, line), paths, f"{listing}:{n}: ")
+                    _expand_one(line if "://" in line else os.path.join(base, line), paths, f"{listing}:{n}: ")
         else:
             _expand_one(spec, paths, "")
     seen = set()
     out = []
     for p in paths:
-        real = os.path.realpath(p)
+        real = p if "://" in p else os.path.realpath(p)
         if real not in seen:
             seen.add(real)
             out.append(real)

@@ -29,7 +29,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     lab.add_argument("bags", nargs="+", metavar="BAG",
                      help="bag folders (or .mcap files), globs of them (quote them), or @FILE listing them")
-    lab.add_argument("--dest", required=True, help="dataset folder (or s3://bucket/prefix)")
+    lab.add_argument("--dest", required=True, help="dataset folder, on a file system every worker mounts at the same path "
+                     "(s3:// is not supported by this version)")
     lab.add_argument("--source", action="append", default=[], metavar="NAME[@TOPIC]=ARGS",
                      help="a source: its name, optionally its detection topic, and the `ppt run` "
                      "options that define it, e.g. 'good@/detections/lidar_good=--detector lidar_good --model cv'")
@@ -81,7 +82,11 @@ def label(a) -> int:
         print("ppt-fleet: --retries must be >= 0", file=sys.stderr)
         return 2
     ppt = _resolve_ppt(a.ppt)
-    store = layout.open_store(a.dest)
+    try:
+        store = layout.open_store(a.dest)
+    except layout.StoreError as e:
+        print(f"ppt-fleet: {e}", file=sys.stderr)
+        return 2
     dest = store.url()
 
     # What is committed already.
@@ -154,7 +159,7 @@ def label(a) -> int:
                     continue
                 attempt = res["attempt"]
                 first = res["error"].splitlines()[0] if res["error"] else ""
-                if attempt <= a.retries:
+                if attempt <= a.retries and res.get("retry", True):
                     _progress(a, f"[{done}/{total}] retry {attempt}/{a.retries} {res['source']} {res['log']}: {first}")
                     queue.append(dict(specs[(res["bag"], res["source"])], attempt=attempt + 1))
                     summary.attempt_failed(res)

@@ -12,7 +12,9 @@ In a file (`--sources FILE`, TOML or JSON, chosen by the extension)::
     args = ["--detector", "lidar_good", "--model", "cv"]
 
 A topic is passed to `ppt run` as a generated `--params-file` that sets the detections stage's
-`input_topics`, so it cannot be combined with a `--params-file` of one's own.
+`input_topics`, so it cannot be combined with a `--params-file` of one's own. That generated file
+also sets the recorder's `detector` to the source's name (the rows' `source` column is then
+`<source name>+<tracker name>`); a source with its own `--params-file` sets it there.
 """
 
 from __future__ import annotations

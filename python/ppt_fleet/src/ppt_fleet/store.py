@@ -5,10 +5,14 @@
     DEST/_commits/<source>/<log>.json                         the (bag, source) commit record
     DEST/_summary.json                                        the last job's summary
 
-Every file is written under a temporary name in its own folder (`.NAME.tmp-...`, which no reader
-globbing `*.parquet` and no pyarrow dataset picks up) and renamed into place, so a reader sees a
-part whole or not at all. A part's manifest is renamed in before its Parquet file. The commit
-record is written last: a (bag, source) without it is not committed, whatever parts it left.
+A (bag, source)'s parts are written into a hidden staging folder beside their partition,
+`DEST/source=<source>/.log=<log>.staging-<pid>-<hex>/`, and that folder is renamed to `log=<log>`
+in one step once every part and manifest is in it, so a reader sees all of a partition's parts or
+none of them. pyarrow.dataset skips path components that start with `.` or `_`; a glob of
+`source=*/log=*/*.parquet` (DuckDB, Polars) cannot match a staging folder. Other files (commit
+records, the summary) are written under a temporary name in their own folder (`.NAME.tmp-...`)
+and renamed into place. The commit record is written last: a (bag, source) without it is not
+committed, and its partition, if a killed job left one, is removed and redone by the next run.
 """
 
 from __future__ import annotations
@@ -38,6 +42,10 @@ def part_manifest_name(n: int) -> str:
 
 def commit_path(source: str, log: str) -> str:
     return f"{COMMITS}/{source}/{log}.json"
+
+
+def staging_prefix(log: str) -> str:
+    return f".log={log}.staging-"
 
 
 class LocalStore:
@@ -105,6 +113,40 @@ class LocalStore:
         except FileNotFoundError:
             return None
 
+    def staging(self, source: str, log: str) -> str:
+        """A new, empty staging folder for the partition of (source, log); its relative path."""
+        rel = f"source={source}/{staging_prefix(log)}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        os.makedirs(os.path.join(self.root, rel))
+        return rel
+
+    def put_staged(self, local: str, rel: str) -> None:
+        """Copies a file into a staging folder (no reader sees it before `publish`)."""
+        final = os.path.join(self.root, rel)
+        with open(local, "rb") as src, open(final, "wb") as dst:
+            shutil.copyfileobj(src, dst, 1 << 20)
+            dst.flush()
+            os.fsync(dst.fileno())
+
+    def publish(self, staged: str, rel: str) -> None:
+        """Renames the staging folder `staged` to the partition folder `rel` (which must not
+        exist), in one step."""
+        src = os.path.join(self.root, staged)
+        self._fsync_dir(src)
+        os.rename(src, os.path.join(self.root, rel))
+        self._fsync_dir(os.path.dirname(os.path.join(self.root, rel)))
+
+    def remove_partition(self, source: str, log: str) -> bool:
+        """Removes the partition folder of (source, log) and every staging folder of it that
+        an earlier attempt left; True if there was any."""
+        top = os.path.join(self.root, f"source={source}")
+        found = self.remove_tree(partition(source, log))
+        if os.path.isdir(top):
+            for name in os.listdir(top):
+                if name.startswith(staging_prefix(log)):
+                    shutil.rmtree(os.path.join(top, name), ignore_errors=True)
+                    found = True
+        return found
+
     def remove_tree(self, rel: str) -> bool:
         """Removes a folder and what is in it; True if there was one."""
         d = os.path.join(self.root, rel)
@@ -141,11 +183,18 @@ def _unlink(p: str) -> None:
         pass
 
 
-def open_store(dest: str):
-    if dest.startswith("s3://"):
-        from .s3 import S3Store
+class StoreError(ValueError):
+    pass
 
-        return S3Store(dest)
+
+def open_store(dest: str):
+    """The dataset at `dest`: a folder on a local or shared file system. Object storage
+    (s3://...) is not implemented in this version."""
     if "://" in dest:
-        raise ValueError(f"--dest {dest}: only local folders and s3:// are supported")
+        scheme = dest.split("://", 1)[0]
+        raise StoreError(
+            f"--dest {dest}: {scheme}:// datasets are not supported by this version of ppt-fleet; "
+            "give a folder on a file system that every worker mounts at the same path (NFS, "
+            "EFS, a Kubernetes volume), and copy it to object storage afterwards"
+        )
     return LocalStore(dest)

@@ -1,8 +1,9 @@
 """One unit of work: `ppt run` over one bag for one source, committed into the dataset.
 
-Runs in a Ray worker or a local pool process; needs only the standard library (and pyarrow for an
-s3:// dataset). Never raises for a failure of the work: it returns a result whose `status` is
-"failed" with the error text, so the driver retries and reports every failure the same way.
+Runs in a Ray worker or a local pool process; needs only the standard library. Never raises for a
+failure of the work: it returns a result whose `status` is "failed" with the error text, so the
+driver retries (unless the failure says another attempt cannot change it) and reports every
+failure the same way.
 """
 
 from __future__ import annotations
@@ -72,10 +73,36 @@ def _bag_topics(ppt: str, bag: str, env: dict) -> str:
                      + re.findall(r"Topic: (\S+) \| Type: autoware_perception_msgs/msg/DetectedObjects", out.stdout))
 
 
-def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float]:
+class NotRetryable(TaskError):
+    """A failure that another attempt cannot change (the driver does not retry it)."""
+
+
+def params_yaml(src: dict) -> str | None:
+    """The `--params-file` the fleet gives `ppt run` for a source (None when the source has its
+    own): the detections stage reads the source's topic, and the recorder's `detector` is the
+    source's name, so that the rows' `source` column is `<source name>+<tracker name>`. Without
+    it every source of a log would write `primary+<tracker name>`, and two sources with the same
+    tracker (two detector topics) would give rows that ppt's readers, which join tracks by
+    (source, log, track_id), take for one."""
+    if "--params-file" in src["args"]:
+        return None
+    text = ""
+    if src.get("topic"):
+        text += "detections:\n  ros__parameters:\n    input_topics: [%s]\n" % json.dumps(src["topic"])
+    text += "recorder:\n  ros__parameters:\n    detector: %s\n" % json.dumps(src["name"])
+    return text
+
+
+def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float, str | None]:
     bag = spec["bag"]
     log = spec["log"]
     src = spec["source"]
+    if "://" in bag:
+        scheme = bag.split("://", 1)[0]
+        raise NotRetryable(
+            f"{scheme}:// bags are not supported by this version of ppt-fleet: {bag}; copy the bag "
+            "to a file system that every worker mounts at the same path, and give that path"
+        )
     if not os.path.exists(bag):
         raise TaskError(f"bag not found: {bag}")
     if not os.access(bag, os.R_OK):
@@ -91,12 +118,11 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float]:
         os.symlink(bag, link)
     out = os.path.join(work, "out")
     cmd = [spec["ppt"], "run", link, "--out", out, *src["args"]]
-    if src.get("topic"):
+    params_text = params_yaml(src)
+    if params_text:
         params = os.path.join(work, "params.yaml")
         with open(params, "w") as f:
-            f.write(
-                "detections:\n  ros__parameters:\n    input_topics: [%s]\n" % json.dumps(src["topic"])
-            )
+            f.write(params_text)
         cmd += ["--params-file", params]
     timeout = spec.get("timeout") or None
     t0 = time.monotonic()
@@ -131,6 +157,7 @@ def _commit(spec: dict, out: str, store) -> dict:
     shards = sorted(d for d in os.listdir(dataset) if d.startswith("shard_")) if os.path.isdir(dataset) else []
     part_dir = layout.partition(src, log)
     parts = []
+    staged = store.staging(src, log) if shards else None
     for n, shard in enumerate(shards):
         sd = os.path.join(dataset, shard)
         table = os.path.join(sd, "trajectories.parquet")
@@ -151,9 +178,8 @@ def _commit(spec: dict, out: str, store) -> dict:
             manifest["provenance"]["source_bag"] = spec["bag"]
             with open(man_path, "w") as f:
                 f.write(json.dumps(manifest, indent=2) + "\n")
-        # The manifest first, so that every visible part has its manifest beside it.
-        store.put_file(man_path, f"{part_dir}/{layout.part_manifest_name(n)}")
-        store.put_file(table, f"{part_dir}/{layout.part_name(n)}")
+        store.put_staged(man_path, f"{staged}/{layout.part_manifest_name(n)}")
+        store.put_staged(table, f"{staged}/{layout.part_name(n)}")
         parts.append({
             "name": layout.part_name(n),
             "manifest": layout.part_manifest_name(n),
@@ -163,6 +189,9 @@ def _commit(spec: dict, out: str, store) -> dict:
             "bytes": os.path.getsize(table),
             "sha256": digest,
         })
+    if staged:
+        # Every part and manifest at once: the staging folder becomes the partition.
+        store.publish(staged, part_dir)
     return {"parts": parts, "rows": sum(p["rows"] for p in parts), "tracks": sum(p["tracks"] for p in parts)}
 
 
@@ -186,9 +215,9 @@ def run_task(spec: dict) -> dict:
     wrote = False
     try:
         store = layout.open_store(spec["dest"])
-        part_dir = layout.partition(res["source"], res["log"])
-        # Leftovers of an attempt that did not commit are not part of the dataset: remove them.
-        res["removed_leftovers"] = store.remove_tree(part_dir)
+        # Leftovers of an attempt that did not commit (a partition without its commit record,
+        # staging folders of a killed job) are not part of the dataset: remove them.
+        res["removed_leftovers"] = store.remove_partition(res["source"], res["log"])
         tmp_root = spec.get("tmp") or None
         if tmp_root:
             os.makedirs(tmp_root, exist_ok=True)
@@ -218,14 +247,14 @@ def run_task(spec: dict) -> dict:
         res.update(status="committed", rows=committed["rows"], tracks=committed["tracks"],
                    parts=len(committed["parts"]), ppt_seconds=ppt_seconds)
     except TaskError as e:
-        res.update(status="failed", error=str(e))
+        res.update(status="failed", error=str(e), retry=not isinstance(e, NotRetryable))
     except Exception as e:  # anything else is still this task's failure, with its trace
         res.update(status="failed", error=f"{type(e).__name__}: {e}\n" + _tail(traceback.format_exc(), 6))
     finally:
         if res.get("status") != "committed" and wrote and store is not None:
             # Do not leave the parts of an uncommitted (bag, source) for readers.
             try:
-                store.remove_tree(layout.partition(res["source"], res["log"]))
+                store.remove_partition(res["source"], res["log"])
             except Exception:
                 pass
         if work:
