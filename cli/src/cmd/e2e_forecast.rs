@@ -15,7 +15,7 @@ use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::names::{GROUND_TRUTH_TOPIC, PREDICTIONS_TOPIC};
 
 use super::eval_tracking::{
-    read_bag_tracks, read_bag_visibility, read_topic_in_one_frame, Gaps, GtScope,
+    damage_lines, read_bag_tracks, read_bag_visibility, read_topic_in_one_frame, Gaps, GtScope,
 };
 use super::sim::GROUND_TRUTH_VISIBILITY_TOPIC;
 
@@ -254,16 +254,11 @@ impl E2eBagEvaluation {
                 opts.visibility_topic
             ),
         };
-        let mut s = String::new();
-        for d in &self.damage {
-            s.push_str(&format!("warning: {d}\n"));
-        }
-        if self.frames_in_gaps > 0 {
-            s.push_str(&format!(
-                "warning: {} forecast frames in the ground truth's lost ranges are not scored\n",
-                self.frames_in_gaps
-            ));
-        }
+        let mut s = damage_lines(
+            &self.damage,
+            self.frames_in_gaps,
+            "forecast frames in the ground truth's lost ranges",
+        );
         s += &format!(
             "matched: forecast centre to the nearest {scope} of its class within {} m; horizon {steps} steps x {:.3} s, best of up to {} paths (<= 6 most confident); minFDE and MR@2m over forecasts whose GT future covers the horizon\n",
             opts.config.match_radius_m,

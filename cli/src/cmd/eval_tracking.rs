@@ -267,6 +267,16 @@ pub fn read_bag_visibility(
     Ok(Some(out))
 }
 
+/// Warning lines: what each bag's reader skipped (`damage`), and how many `what` were left out
+/// of the scores for it.
+pub fn damage_lines(damage: &[String], left_out: usize, what: &str) -> String {
+    let mut lines: String = damage.iter().map(|d| format!("warning: {d}\n")).collect();
+    if left_out > 0 {
+        lines.push_str(&format!("warning: {left_out} {what} are not scored\n"));
+    }
+    lines
+}
+
 /// Leaves out of `gt` the frames whose stamp lies in one of `gaps` (the other bags' stamp
 /// ranges lost to damage: their tracks, forecasts or visibility may be missing, which would
 /// score as misses); returns how many were left out.
@@ -454,17 +464,11 @@ impl BagEvaluation {
     /// What was damaged and left out, one line saying what was scored, and a warning line when
     /// visibility was wanted but absent.
     pub fn scope_lines(&self, visibility_topic: &str) -> String {
-        let mut lines = String::new();
-        for d in &self.damage {
-            lines.push_str(&format!("warning: {d}\n"));
-        }
-        if self.frames_in_gaps > 0 {
-            lines.push_str(&format!(
-                "warning: {} ground-truth frames in those ranges are not scored\n",
-                self.frames_in_gaps
-            ));
-        }
-        lines + &match self.scope {
+        damage_lines(
+            &self.damage,
+            self.frames_in_gaps,
+            "ground-truth frames in those ranges",
+        ) + &match self.scope {
             GtScope::Visible => {
                 let mut s = format!(
                     "scored: ground truth visible to the ego's sensor ({visibility_topic}); the rest is don't-care\n"

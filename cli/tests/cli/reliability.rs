@@ -400,6 +400,19 @@ fn sigint_leaves_ppt_sim_with_a_complete_shorter_bag() {
     assert!(meta.contains(&format!("message_count: {total}")), "{meta}");
 }
 
+/// `mcap` copied as the one file of a new bag folder `bag`, with 2000 bytes a third of the way
+/// in flipped (inside a chunk; the summary stays intact). Returns `bag`.
+fn damaged_copy(mcap: &std::path::Path, bag: &std::path::Path) -> std::path::PathBuf {
+    std::fs::create_dir_all(bag).unwrap();
+    let mut bytes = std::fs::read(mcap).unwrap();
+    let at = bytes.len() / 3;
+    for b in &mut bytes[at..at + 2000] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(bag.join("damaged_0.mcap"), bytes).unwrap();
+    bag.to_path_buf()
+}
+
 /// A chunk damaged in the middle of a bag whose summary is intact: `bag info` says its counts
 /// come from the summary, `--verify` reads what is really there and when messages were lost,
 /// and `ppt run` uses the chunks after the damage too (#16 items 10 and 11).
@@ -407,14 +420,7 @@ fn sigint_leaves_ppt_sim_with_a_complete_shorter_bag() {
 fn a_damaged_chunk_is_reported_with_its_time_range_and_the_rest_is_used() {
     let sample = common::workspace_root().join("bags/sample_urban");
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("dmg");
-    std::fs::create_dir_all(&bag).unwrap();
-    let mut bytes = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
-    let at = bytes.len() / 3;
-    for b in &mut bytes[at..at + 2000] {
-        *b ^= 0x5a;
-    }
-    std::fs::write(bag.join("dmg_0.mcap"), bytes).unwrap();
+    let bag = damaged_copy(&sample.join("sample_urban_0.mcap"), &dir.path().join("dmg"));
     let bag_s = bag.to_str().unwrap();
     let info = common::ppt(&["bag", "info", bag_s]);
     assert!(String::from_utf8_lossy(&info.stdout).contains("counts from the files' summaries"));
@@ -497,19 +503,12 @@ fn eval_skips_damaged_chunks_and_the_ground_truth_frames_they_cover() {
         "cv",
     ]);
     // The output bag with a block of one chunk in its first third flipped.
-    let damaged = dir.path().join("damaged");
-    std::fs::create_dir_all(&damaged).unwrap();
     let mcap = std::fs::read_dir(out.join("bag"))
         .unwrap()
         .map(|e| e.unwrap().path())
         .find(|p| p.extension().is_some_and(|x| x == "mcap"))
         .unwrap();
-    let mut bytes = std::fs::read(&mcap).unwrap();
-    let at = bytes.len() / 3;
-    for b in &mut bytes[at..at + 2000] {
-        *b ^= 0x5a;
-    }
-    std::fs::write(damaged.join("damaged_0.mcap"), &bytes).unwrap();
+    let damaged = damaged_copy(&mcap, &dir.path().join("damaged"));
 
     let score = |tracks: &std::path::Path, extra: &[&str]| {
         let json = dir.path().join("scores.json");
@@ -564,14 +563,10 @@ fn eval_skips_damaged_chunks_and_the_ground_truth_frames_they_cover() {
     }
 
     // A damaged ground-truth bag: the forecasts at its lost stamps are left out.
-    let gt_damaged = dir.path().join("gt_damaged");
-    std::fs::create_dir_all(&gt_damaged).unwrap();
-    let mut gt_bytes = std::fs::read(sample.join("sample_urban_0.mcap")).unwrap();
-    let at = gt_bytes.len() / 3;
-    for b in &mut gt_bytes[at..at + 2000] {
-        *b ^= 0x5a;
-    }
-    std::fs::write(gt_damaged.join("gt_damaged_0.mcap"), &gt_bytes).unwrap();
+    let gt_damaged = damaged_copy(
+        &sample.join("sample_urban_0.mcap"),
+        &dir.path().join("gt_damaged"),
+    );
     let e2e = common::ppt(&[
         "eval",
         "forecast",
