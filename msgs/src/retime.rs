@@ -88,6 +88,43 @@ struct Walk<'a> {
     shifted: usize,
 }
 
+/// What one element of a field is, as far as the walk cares.
+enum Element {
+    /// A fixed-size primitive of this many bytes (aligned to its size).
+    Primitive(usize),
+    /// A CDR string: a `uint32` length, then that many bytes.
+    String,
+    /// `builtin_interfaces/Time`, the one type that is rewritten.
+    Time,
+    /// A nested message.
+    Message(TypeInfo),
+}
+
+impl Element {
+    /// The element type `base` of a field of `parent` (whose package is `package`).
+    fn of(base: &'static str, package: &str, parent: &TypeInfo) -> Result<Self, RetimeError> {
+        Ok(match base {
+            "bool" | "byte" | "char" | "int8" | "uint8" => Self::Primitive(1),
+            "int16" | "uint16" => Self::Primitive(2),
+            "int32" | "uint32" | "float32" => Self::Primitive(4),
+            "int64" | "uint64" | "float64" => Self::Primitive(8),
+            _ if base == "string" || base.starts_with("string<=") => Self::String,
+            "builtin_interfaces/Time" => Self::Time,
+            _ => {
+                let name = match base.split_once('/') {
+                    Some((pkg, ty)) => format!("{pkg}/msg/{ty}"),
+                    None if base == "Header" => "std_msgs/msg/Header".to_string(),
+                    None => format!("{package}/msg/{base}"),
+                };
+                Self::Message(registry::lookup(&name).ok_or(RetimeError::UnknownType {
+                    ros_type: parent.ros_type,
+                    field_type: base,
+                })?)
+            }
+        })
+    }
+}
+
 /// How many values a field holds.
 enum Count {
     One,
@@ -115,46 +152,35 @@ impl Walk<'_> {
                 Count::Fixed(n) => n,
                 Count::Sequence => self.u32(info, field.name)? as usize,
             };
-            for _ in 0..n {
-                self.value(base, package, info, field.name, depth)?;
+            // The element type is resolved once per field, not once per element.
+            match Element::of(base, package, info)? {
+                // Primitive elements are contiguous after the first one's alignment (an empty
+                // sequence has none, and no padding).
+                Element::Primitive(size) if n > 0 => {
+                    self.align(size);
+                    let bytes = n.saturating_mul(size);
+                    self.skip(bytes, info, field.name)?;
+                }
+                Element::Primitive(_) => {}
+                Element::String => {
+                    for _ in 0..n {
+                        let len = self.u32(info, field.name)? as usize;
+                        self.skip(len, info, field.name)?;
+                    }
+                }
+                Element::Time => {
+                    for _ in 0..n {
+                        self.time(info, field.name)?;
+                    }
+                }
+                Element::Message(nested) => {
+                    for _ in 0..n {
+                        self.message(&nested, depth + 1)?;
+                    }
+                }
             }
         }
         Ok(())
-    }
-
-    fn value(
-        &mut self,
-        base: &'static str,
-        package: &str,
-        parent: &TypeInfo,
-        field: &'static str,
-        depth: usize,
-    ) -> Result<(), RetimeError> {
-        let size = match base {
-            "bool" | "byte" | "char" | "int8" | "uint8" => 1,
-            "int16" | "uint16" => 2,
-            "int32" | "uint32" | "float32" => 4,
-            "int64" | "uint64" | "float64" => 8,
-            _ if base == "string" || base.starts_with("string<=") => {
-                let len = self.u32(parent, field)? as usize;
-                return self.skip(len, parent, field);
-            }
-            "builtin_interfaces/Time" => return self.time(parent, field),
-            _ => {
-                let name = match base.split_once('/') {
-                    Some((pkg, ty)) => format!("{pkg}/msg/{ty}"),
-                    None if base == "Header" => "std_msgs/msg/Header".to_string(),
-                    None => format!("{package}/msg/{base}"),
-                };
-                let info = registry::lookup(&name).ok_or(RetimeError::UnknownType {
-                    ros_type: parent.ros_type,
-                    field_type: base,
-                })?;
-                return self.message(&info, depth + 1);
-            }
-        };
-        self.align(size);
-        self.skip(size, parent, field)
     }
 
     fn align(&mut self, size: usize) {
