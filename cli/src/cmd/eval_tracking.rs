@@ -165,6 +165,17 @@ pub fn read_topic_in_one_frame<M: RosMessage>(
 ) -> Result<(String, Vec<M>, Gaps)> {
     let reader =
         BagReader::open(path).with_context(|| format!("opening bag {}", path.display()))?;
+    read_opened_topic(&reader, path, topic, header, strict)
+}
+
+/// [`read_topic_in_one_frame`] on a bag already open (`path` names it in errors).
+fn read_opened_topic<M: RosMessage>(
+    reader: &BagReader,
+    path: &Path,
+    topic: &str,
+    header: impl Fn(&M) -> &Header,
+    strict: bool,
+) -> Result<(String, Vec<M>, Gaps)> {
     let mut frame_id: Option<String> = None;
     let mut out = Vec::new();
     let mut input = Recovering::new(reader.messages(&[topic]), strict);
@@ -252,8 +263,13 @@ pub fn read_bag_visibility(
     if !reader.topics().iter().any(|t| t.name == topic) {
         return Ok(None);
     }
-    let (_, messages, gaps) =
-        read_topic_in_one_frame(path, topic, |m: &GroundTruthVisibility| &m.header, strict)?;
+    let (_, messages, gaps) = read_opened_topic(
+        &reader,
+        path,
+        topic,
+        |m: &GroundTruthVisibility| &m.header,
+        strict,
+    )?;
     let mut out = BagVisibility {
         gaps,
         ..BagVisibility::default()

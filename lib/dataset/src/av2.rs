@@ -12,15 +12,14 @@ use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch};
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch};
 use arrow_array::{LargeStringArray, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use parquet::arrow::ArrowWriter;
-use parquet::file::properties::WriterProperties;
 use ppt_geometry::{ObjectClass, StampNs};
 use serde::Serialize;
 
+use crate::parquet_io::{column, parquet_err, write_batch};
 use crate::{DatasetError, State, TrajectoryTable};
 
 /// Time between two timesteps of a scenario: av2's 10 Hz.
@@ -571,13 +570,6 @@ fn cut_window(
     })
 }
 
-fn parquet_err(path: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> DatasetError + '_ {
-    move |source| DatasetError::Parquet {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
 /// The Arrow schema of a scenario file ([`COLUMNS`], nullable as pandas writes them).
 pub fn scenario_schema() -> Schema {
     Schema::new(
@@ -626,36 +618,7 @@ pub fn write_scenario_parquet(path: &Path, scenario: &Av2Scenario) -> Result<(),
     ];
     let schema = Arc::new(scenario_schema());
     let batch = RecordBatch::try_new(schema.clone(), columns)?;
-    let props = WriterProperties::builder()
-        .set_compression(parquet::basic::Compression::SNAPPY)
-        .build();
-    let file = std::fs::File::create(path).map_err(|e| DatasetError::io(path, e))?;
-    let mut writer = ArrowWriter::try_new(file, schema, Some(props)).map_err(parquet_err(path))?;
-    writer.write(&batch).map_err(parquet_err(path))?;
-    writer.close().map_err(parquet_err(path))?;
-    Ok(())
-}
-
-/// A column of `batch` as `T`, or a [`DatasetError::Column`] naming what is wrong.
-fn column<'a, T: 'static>(
-    path: &Path,
-    batch: &'a RecordBatch,
-    name: &str,
-) -> Result<&'a T, DatasetError> {
-    let problem = |p: String| DatasetError::Column {
-        path: path.to_path_buf(),
-        column: name.to_string(),
-        problem: p,
-    };
-    let col = batch
-        .column_by_name(name)
-        .ok_or_else(|| problem("missing".into()))?;
-    if col.null_count() > 0 {
-        return Err(problem("has null values".into()));
-    }
-    col.as_any()
-        .downcast_ref::<T>()
-        .ok_or_else(|| problem(format!("unexpected type {}", col.data_type())))
+    write_batch(path, schema, &batch, Vec::new())
 }
 
 /// The string column `name` of `batch`, `Utf8` or `LargeUtf8` (pandas writes either).

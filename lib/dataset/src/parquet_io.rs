@@ -37,7 +37,10 @@ fn schema() -> Schema {
     Schema::new(fields)
 }
 
-fn parquet_err(path: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> DatasetError + '_ {
+/// Maps a Parquet error on `path` to [`DatasetError::Parquet`].
+pub(crate) fn parquet_err(
+    path: &Path,
+) -> impl FnOnce(parquet::errors::ParquetError) -> DatasetError + '_ {
     move |source| DatasetError::Parquet {
         path: path.to_path_buf(),
         source,
@@ -81,46 +84,56 @@ pub fn write_parquet(path: &Path, table: &TrajectoryTable) -> Result<(), Dataset
     );
     let schema = Arc::new(schema());
     let batch = RecordBatch::try_new(schema.clone(), columns)?;
-    let props = WriterProperties::builder()
-        .set_compression(parquet::basic::Compression::SNAPPY)
-        .set_key_value_metadata(Some(vec![KeyValue::new(
+    write_batch(
+        path,
+        schema,
+        &batch,
+        vec![KeyValue::new(
             VERSION_KEY.to_string(),
             SCHEMA_VERSION.to_string(),
-        )]))
+        )],
+    )
+}
+
+/// Writes one record batch to a new Parquet file at `path` (Snappy-compressed), with
+/// `metadata` as the file's key-value metadata (none when empty).
+pub(crate) fn write_batch(
+    path: &Path,
+    schema: Arc<Schema>,
+    batch: &RecordBatch,
+    metadata: Vec<KeyValue>,
+) -> Result<(), DatasetError> {
+    let props = WriterProperties::builder()
+        .set_compression(parquet::basic::Compression::SNAPPY)
+        .set_key_value_metadata((!metadata.is_empty()).then_some(metadata))
         .build();
     let file = std::fs::File::create(path).map_err(|e| DatasetError::io(path, e))?;
     let mut writer = ArrowWriter::try_new(file, schema, Some(props)).map_err(parquet_err(path))?;
-    writer.write(&batch).map_err(parquet_err(path))?;
+    writer.write(batch).map_err(parquet_err(path))?;
     writer.close().map_err(parquet_err(path))?;
     Ok(())
 }
 
-fn column<'a, T: 'static>(
+/// A column of `batch` as `T`, or a [`DatasetError::Column`] naming what is wrong.
+pub(crate) fn column<'a, T: 'static>(
     path: &Path,
     batch: &'a RecordBatch,
     name: &str,
 ) -> Result<&'a T, DatasetError> {
+    let problem = |p: String| DatasetError::Column {
+        path: path.to_path_buf(),
+        column: name.to_string(),
+        problem: p,
+    };
     let col = batch
         .column_by_name(name)
-        .ok_or_else(|| DatasetError::Column {
-            path: path.to_path_buf(),
-            column: name.to_string(),
-            problem: "missing".into(),
-        })?;
+        .ok_or_else(|| problem("missing".into()))?;
     if col.null_count() > 0 {
-        return Err(DatasetError::Column {
-            path: path.to_path_buf(),
-            column: name.to_string(),
-            problem: "has null values".into(),
-        });
+        return Err(problem("has null values".into()));
     }
     col.as_any()
         .downcast_ref::<T>()
-        .ok_or_else(|| DatasetError::Column {
-            path: path.to_path_buf(),
-            column: name.to_string(),
-            problem: format!("unexpected type {}", col.data_type()),
-        })
+        .ok_or_else(|| problem(format!("unexpected type {}", col.data_type())))
 }
 
 /// Reads a table written by [`write_parquet`] (or any file with the same columns). Rows are grouped
