@@ -32,9 +32,6 @@ const INNER: &str = "report_html::report_pages_in_chromium";
 const DIR_VAR: &str = "PPT_REPORT_HTML_DIR";
 /// The control page's external host (`.invalid` never resolves).
 const PROBE_HOST: &str = "ppt-report-probe.invalid";
-/// Hosts Chromium itself contacts at start-up on any page (its component updater and network
-/// clock), seen with an empty page; requests to them are not the page's.
-const BROWSER_HOSTS: [&str; 2] = ["update.googleapis.com", "clients2.google.com"];
 /// Screenshot size.
 const WINDOW: (u32, u32) = (1280, 2400);
 
@@ -442,6 +439,30 @@ fn browser_checks(chromium: &Path, dir: &Path) {
         "the listener saw no request of the control page: {seen:?}"
     );
 
+    // Baseline: the hosts Chromium contacts on its own (component updater, network clock,
+    // whatever a version adds: 148 asks for www.google.com at start-up whatever switches are
+    // given) are those it contacts on an empty page, in both modes the report pages run in.
+    // Requests to them are not a page's; the pages' own references are held to none by
+    // `static_checks` and their Content-Security-Policy.
+    let blank = dir.join("blank.html");
+    std::fs::write(&blank, "<!DOCTYPE html><html><body></body></html>").expect("write blank page");
+    browser.run(&["--dump-dom".to_string()], &blank);
+    browser.run(
+        &[
+            format!("--screenshot={}", dir.join("shot-blank.png").display()),
+            format!("--window-size={},{}", WINDOW.0, WINDOW.1),
+        ],
+        &blank,
+    );
+    let mut browser_hosts: Vec<String> = seen
+        .iter()
+        .chain(proxy.take().iter())
+        .map(|r| host_of(r).to_string())
+        .filter(|h| h != PROBE_HOST)
+        .collect();
+    browser_hosts.sort();
+    browser_hosts.dedup();
+
     let mut own = Vec::new();
     for page in pages(&out) {
         let html = std::fs::read_to_string(&page).expect("report.html");
@@ -527,7 +548,7 @@ fn browser_checks(chromium: &Path, dir: &Path) {
     own.extend(proxy.take());
     let (browser_own, page_made): (Vec<String>, Vec<String>) = own
         .into_iter()
-        .partition(|r| BROWSER_HOSTS.contains(&host_of(r)));
+        .partition(|r| browser_hosts.iter().any(|h| h == host_of(r)));
     assert!(
         page_made.is_empty(),
         "the report pages made network requests: {page_made:?}"
@@ -536,7 +557,7 @@ fn browser_checks(chromium: &Path, dir: &Path) {
         "no request from the report pages ({} of Chromium's own to {:?} ignored); browser \
          checks {:.1} s",
         browser_own.len(),
-        BROWSER_HOSTS,
+        browser_hosts,
         started.elapsed().as_secs_f64()
     );
 }
