@@ -1,12 +1,14 @@
-//! `ppt dataset ...`: build trajectory datasets (Parquet table + manifest) from other formats.
+//! `ppt dataset ...`: build trajectory datasets (Parquet table + manifest) from other formats,
+//! and describe one in any layout.
 
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::{Subcommand, ValueEnum};
 use ppt_dataset::{
-    clean_table, kitti_objects_to_tracks, parse_table, read_dataset, write_dataset, CleanBounds,
-    ColumnSpec, KittiTrackSource, Provenance, TableImportOptions, TrajectoryTable,
+    clean_table, kitti_objects_to_tracks, list_dataset_tables, parse_table, read_dataset,
+    table_columns, write_dataset, CleanBounds, ColumnSpec, KittiTrackSource, Provenance,
+    TableImportOptions, TableRef, TrajectoryTable,
 };
 use ppt_geometry::ObjectClass;
 
@@ -68,9 +70,11 @@ pub enum DatasetCommand {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Print a dataset's manifest and per-class track counts.
+    /// Print a dataset's tables, rows, columns, sources and logs, and per-class track counts
+    /// (and the manifest of a single dataset folder). Every table is read and checked.
     Info {
-        /// Dataset folder.
+        /// A dataset in any layout ppt writes: a dataset folder, a folder of shards (`ppt run`'s
+        /// `OUT/dataset`), a Hive tree (`source=S/log=L/part-N.parquet`) or one table.
         dir: PathBuf,
     },
 }
@@ -209,8 +213,51 @@ impl DatasetCommand {
                 write_clean(&out, &table, provenance)
             }
             DatasetCommand::Info { dir } => {
-                let (manifest, table) = read_dataset(&dir)?;
-                println!("{}", serde_json::to_string_pretty(&manifest)?);
+                let (tables, report) = list_dataset_tables(&dir)?;
+                let mut table = TrajectoryTable::default();
+                if let [TableRef::Folder(folder)] = tables.as_slice() {
+                    let (manifest, t) = read_dataset(folder)?;
+                    println!("{}", serde_json::to_string_pretty(&manifest)?);
+                    table = t;
+                } else {
+                    for t in &tables {
+                        table.extend(t.read()?);
+                    }
+                }
+                let joined = table.merge_split_tracks();
+                let mut rows_by_source = std::collections::BTreeMap::new();
+                for t in &table.tracks {
+                    *rows_by_source.entry(t.source.as_str()).or_insert(0usize) += t.states.len();
+                }
+                println!(
+                    "tables: {} ({} dataset folders, {} parts{})",
+                    tables.len(),
+                    report.folders,
+                    report.parts,
+                    if report.uncommitted_partitions.is_empty() {
+                        String::new()
+                    } else {
+                        format!(
+                            "; {} uncommitted partitions skipped",
+                            report.uncommitted_partitions.len()
+                        )
+                    }
+                );
+                println!("rows: {}", table.num_rows());
+                println!(
+                    "tracks: {}{}",
+                    table.tracks.len(),
+                    if joined > 0 {
+                        format!(" ({joined} pieces split over several tables joined)")
+                    } else {
+                        String::new()
+                    }
+                );
+                println!("logs: {}", table.logs().len());
+                println!("columns: {}", table_columns().join(", "));
+                for (source, rows) in rows_by_source {
+                    println!("source {source}: {rows} rows");
+                }
                 let mut counts = std::collections::BTreeMap::new();
                 for t in &table.tracks {
                     *counts.entry(t.class.name()).or_insert(0usize) += 1;

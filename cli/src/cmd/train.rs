@@ -6,17 +6,19 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use ppt_dataset::read_datasets;
 use ppt_forecast::train::Progress;
 use ppt_forecast::{
-    build_scenes, load_model, pick_val_logs, plot_curves, save_model, select_tracks, split_by_logs,
-    train, Device, ForecastModel, ModelSize, SampleConfig, SavedConfig, TrainConfig,
+    load_model, plot_curves, save_model, train_on, DatasetStream, Device, ForecastModel, ModelSize,
+    SampleConfig, SavedConfig, StreamOptions, TrainConfig,
 };
 
 /// Arguments of `ppt train`.
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Dataset folders to train on (pseudo-labels for pretraining, labels for finetuning).
+    /// Datasets to train on (pseudo-labels for pretraining, labels for finetuning): dataset
+    /// folders, folders of shards (`ppt run`'s `OUT/dataset`), Hive trees
+    /// (`source=S/log=L/part-N.parquet`, ppt-fleet's) or single tables. They are streamed from
+    /// disk, a window of tables at a time (`--window-rows`).
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<PathBuf>,
     /// Output model folder (weights, config, curves).
@@ -64,23 +66,18 @@ pub struct TrainArgs {
     /// budget), `base` (about 1.4 M parameters, for offline pretraining) or `large`.
     #[arg(long, default_value = "small", conflicts_with = "init")]
     size: ModelSize,
+    /// Most rows of tracks held in memory at once: each epoch reads the tables in windows of
+    /// this many rows (tables of one log together), in an order drawn from the seed, and
+    /// shuffles the scenes within a window. A dataset that fits in one window trains exactly as
+    /// in memory; memory grows with this, not with the dataset.
+    #[arg(long, default_value_t = ppt_forecast::stream::DEFAULT_WINDOW_ROWS)]
+    window_rows: usize,
 }
 
 /// Runs `ppt train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     super::fresh::ensure_fresh(&args.out, "--out")?;
-    let table = read_datasets(&args.data)?;
-    let val_logs = if args.val_logs.is_empty() {
-        pick_val_logs(&table, 0.2, args.seed)
-    } else {
-        args.val_logs.clone()
-    };
-    anyhow::ensure!(
-        !val_logs.is_empty(),
-        "need at least two logs (or --val-logs) to validate"
-    );
-    let (train_table, val_table) = split_by_logs(&table, &val_logs);
-    let train_table = select_tracks(&train_table, args.labeled_fraction, args.seed);
+    anyhow::ensure!(args.window_rows > 0, "--window-rows must be at least 1");
     let (mut model, sample, lr, init) = match &args.init {
         Some(dir) => {
             let (m, saved) =
@@ -149,28 +146,39 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             )
         }
     };
-    let train_scenes = build_scenes(&train_table, &sample);
-    let val_scenes = build_scenes(
-        &val_table,
-        &SampleConfig {
-            stride: 1,
-            ..sample
+    let mut data = DatasetStream::open(
+        &args.data,
+        &sample,
+        StreamOptions {
+            val_logs: (!args.val_logs.is_empty()).then(|| args.val_logs.clone()),
+            labeled_fraction: args.labeled_fraction,
+            seed: args.seed,
+            window_rows: args.window_rows,
         },
+    )?;
+    let val_logs = data.val_logs();
+    anyhow::ensure!(
+        !val_logs.is_empty(),
+        "need at least two logs (or --val-logs) to validate"
     );
-    let n_targets: usize = train_scenes.iter().map(|s| s.num_targets()).sum();
-    let n_val: usize = val_scenes.iter().map(|s| s.num_targets()).sum();
+    let s = data.summary().clone();
     eprintln!(
-        "train: {} tracks, {} scenes, {} targets; validation logs {:?}: {} scenes, {} targets; {} parameters; lr {lr}",
-        train_table.tracks.len(),
-        train_scenes.len(),
-        n_targets,
+        "train: {} tables in {} groups, {} rows (largest group {}, window {}); {} tracks, {} scenes, {} targets; validation logs {:?}: {} scenes, {} targets; {} parameters; lr {lr}",
+        s.tables,
+        s.groups,
+        s.rows,
+        s.largest_group_rows,
+        args.window_rows,
+        s.train_tracks,
+        s.train_scenes,
+        s.train_targets,
         val_logs,
-        val_scenes.len(),
-        n_val,
+        s.val_scenes,
+        s.val_targets,
         model.params.num_parameters()
     );
     anyhow::ensure!(
-        n_val > 0,
+        s.val_targets > 0,
         "validation logs {val_logs:?} have no forecasting target"
     );
     let cfg = TrainConfig {
@@ -187,34 +195,27 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps  loss {msg}  ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let report = train(
-        &mut model,
-        &sample,
-        &train_scenes,
-        &val_scenes,
-        &cfg,
-        &mut |p| {
-            match p {
-                Progress::Step { done, total, loss } => {
-                    bar.set_length(total as u64);
-                    bar.set_position(done as u64);
-                    bar.set_message(format!("{loss:.3}"));
-                }
-                Progress::Epoch(e) => {
-                    let line = format!(
+    let report = train_on(&mut model, &sample, &mut data, &cfg, &mut |p| {
+        match p {
+            Progress::Step { done, total, loss } => {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+                bar.set_message(format!("{loss:.3}"));
+            }
+            Progress::Epoch(e) => {
+                let line = format!(
             "epoch {:>3}: train loss {:.3}  val minADE6 {:.3} m  minFDE6 {:.3} m  lr {:.2e}  {:.0} samples/s",
             e.epoch, e.train_loss, e.val_min_ade, e.val_min_fde, e.lr, e.samples_per_s
         );
-                    // A hidden bar (no terminal) drops println, so logs get the line on stderr.
-                    if bar.is_hidden() {
-                        eprintln!("{line}");
-                    } else {
-                        bar.println(line);
-                    }
+                // A hidden bar (no terminal) drops println, so logs get the line on stderr.
+                if bar.is_hidden() {
+                    eprintln!("{line}");
+                } else {
+                    bar.println(line);
                 }
             }
-        },
-    )?;
+        }
+    })?;
     bar.finish_and_clear();
     let saved = SavedConfig {
         model: model.config,

@@ -7,6 +7,7 @@
 mod common;
 
 mod bag_interop;
+mod datasets;
 mod eval_forecast;
 mod experiments_av2;
 mod experiments_quick;

@@ -21,6 +21,11 @@ const FLOAT_COLUMNS: [&str; 10] = [
     "x", "y", "z", "yaw", "length", "width", "height", "vx", "vy", "score",
 ];
 
+/// The table's column names, in file order.
+pub fn table_columns() -> Vec<String> {
+    schema().fields().iter().map(|f| f.name().clone()).collect()
+}
+
 fn schema() -> Schema {
     let mut fields = vec![
         Field::new("source", DataType::Utf8, false),

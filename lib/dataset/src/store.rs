@@ -67,12 +67,16 @@ pub fn read_dataset(dir: &Path) -> Result<(Manifest, TrajectoryTable), DatasetEr
     Ok((manifest, table))
 }
 
-/// Reads several dataset folders into one table (e.g. pseudo-labels of several trackers).
+/// Reads several datasets, each in any layout [`crate::read_dataset_tree`] reads (a dataset
+/// folder, a folder of shards, a Hive tree, one table), into one table (e.g. pseudo-labels of
+/// several trackers), with the pieces of tracks split over several shards joined
+/// ([`TrajectoryTable::merge_split_tracks`]).
 pub fn read_datasets(dirs: &[std::path::PathBuf]) -> Result<TrajectoryTable, DatasetError> {
     let mut table = TrajectoryTable::default();
     for d in dirs {
-        table.extend(read_dataset(d)?.1);
+        table.extend(crate::read_dataset_tree(d)?.0);
     }
+    table.merge_split_tracks();
     Ok(table)
 }
 

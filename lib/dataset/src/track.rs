@@ -98,6 +98,41 @@ impl TrajectoryTable {
     pub fn extend(&mut self, other: TrajectoryTable) {
         self.tracks.extend(other.tracks);
     }
+
+    /// Joins the pieces of a track split over several tables (a log recorded into several
+    /// shards): tracks with the same (source, log, track id) become one, at the place of the
+    /// first, with the states in time order and a repeated stamp kept once (the first piece's).
+    /// Returns how many pieces were joined; a table without split tracks is left as it was.
+    pub fn merge_split_tracks(&mut self) -> usize {
+        let mut first: std::collections::HashMap<(String, String, i64), usize> =
+            std::collections::HashMap::new();
+        let mut kept: Vec<Track> = Vec::with_capacity(self.tracks.len());
+        let mut joined = 0;
+        for t in std::mem::take(&mut self.tracks) {
+            match first.entry((t.source.clone(), t.log.clone(), t.track_id)) {
+                std::collections::hash_map::Entry::Occupied(e) => {
+                    if let Some(into) = kept.get_mut(*e.get()) {
+                        into.states.extend(t.states);
+                        joined += 1;
+                    }
+                }
+                std::collections::hash_map::Entry::Vacant(e) => {
+                    e.insert(kept.len());
+                    kept.push(t);
+                }
+            }
+        }
+        if joined > 0 {
+            for t in &mut kept {
+                if t.states.windows(2).any(|w| w[1].stamp_ns <= w[0].stamp_ns) {
+                    t.states.sort_by_key(|s| s.stamp_ns);
+                    t.states.dedup_by_key(|s| s.stamp_ns);
+                }
+            }
+        }
+        self.tracks = kept;
+        joined
+    }
 }
 
 /// Sets `vx`, `vy` of every state from neighbouring positions (central differences, one-sided at
@@ -127,6 +162,44 @@ pub fn fill_velocities(track: &mut Track) {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn split_tracks_are_joined_in_time_order_and_others_kept_in_place() {
+        let piece = |id: i64, log: &str, ts: &[f64]| Track {
+            source: "s".into(),
+            log: log.into(),
+            track_id: id,
+            class: ppt_geometry::ObjectClass::Car,
+            states: ts.iter().map(|&t| state(t, t, 0.0)).collect(),
+        };
+        let mut table = TrajectoryTable {
+            tracks: vec![
+                piece(1, "a", &[0.2, 0.3]),
+                piece(2, "a", &[0.0]),
+                piece(1, "b", &[0.0]),
+                piece(1, "a", &[0.0, 0.1, 0.2]),
+            ],
+        };
+        assert_eq!(table.merge_split_tracks(), 1);
+        let stamps: Vec<Vec<i64>> = table
+            .tracks
+            .iter()
+            .map(|t| t.states.iter().map(|s| s.stamp_ns).collect())
+            .collect();
+        assert_eq!(
+            stamps,
+            [
+                vec![0, 100_000_000, 200_000_000, 300_000_000],
+                vec![0],
+                vec![0]
+            ]
+        );
+        // The repeated stamp keeps the first piece's state.
+        assert_eq!(table.tracks[0].states[2].x, 0.2);
+        let before = table.clone();
+        assert_eq!(table.merge_split_tracks(), 0);
+        assert_eq!(table, before);
+    }
 
     /// A state at `t` seconds at (x, y), unit box, zero velocity.
     pub(crate) fn state(t: f64, x: f64, y: f64) -> State {

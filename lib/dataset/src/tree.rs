@@ -1,5 +1,5 @@
 //! Opening a dataset in any of the layouts ppt writes, for readers that take "a dataset" as one
-//! path (`ppt export`):
+//! path (`ppt export`, `ppt train`, `ppt dataset info`):
 //!
 //! - a dataset folder: `trajectories.parquet` + `manifest.json` ([`crate::write_dataset`]);
 //! - a folder of committed shards, `shard_NNNNN/` (the recorder, `ppt run`'s `DIR/dataset`);
@@ -36,6 +36,41 @@ impl TreeReport {
     }
 }
 
+/// One table of a dataset, read on demand: what [`list_dataset_tables`] finds, so that readers
+/// that stream a dataset (`ppt train`) hold one table at a time.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TableRef {
+    /// A dataset folder (`trajectories.parquet` + `manifest.json`), checked as [`read_dataset`]
+    /// checks it.
+    Folder(PathBuf),
+    /// A Parquet part, checked against the SHA-256 of its `_NAME.manifest.json` where it has one.
+    Part(PathBuf),
+}
+
+impl TableRef {
+    /// The folder or file.
+    pub fn path(&self) -> &Path {
+        match self {
+            TableRef::Folder(p) | TableRef::Part(p) => p,
+        }
+    }
+
+    /// Reads and checks the table.
+    pub fn read(&self) -> Result<TrajectoryTable, DatasetError> {
+        match self {
+            TableRef::Folder(dir) => Ok(read_dataset(dir)?.1),
+            TableRef::Part(path) => {
+                let name = path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                check_part_manifest(path, &name)?;
+                read_parquet(path)
+            }
+        }
+    }
+}
+
 /// Reads every table of the dataset at `root` (any layout of the module docs) into one table.
 ///
 /// Each dataset folder is checked as [`read_dataset`] checks it (schema version, SHA-256, counts),
@@ -45,6 +80,19 @@ impl TreeReport {
 ///
 /// Fails when `root` does not exist or holds no table; a dataset without rows is returned as is.
 pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), DatasetError> {
+    let (tables, report) = list_dataset_tables(root)?;
+    let mut table = TrajectoryTable::default();
+    for t in &tables {
+        table.extend(t.read()?);
+    }
+    Ok((table, report))
+}
+
+/// Lists the tables of the dataset at `root` (any layout of the module docs) in a stable order
+/// (sorted paths), without reading them; [`TableRef::read`] reads one.
+///
+/// Fails when `root` does not exist or holds no table.
+pub fn list_dataset_tables(root: &Path) -> Result<(Vec<TableRef>, TreeReport), DatasetError> {
     if !root.exists() {
         return Err(DatasetError::io(
             root,
@@ -65,14 +113,13 @@ pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), D
                 folders: 1,
                 ..Default::default()
             };
-            return Ok((read_dataset(dir)?.1, report));
+            return Ok((vec![TableRef::Folder(dir.to_path_buf())], report));
         }
-        check_part_manifest(root, &name)?;
         let report = TreeReport {
             parts: 1,
             ..Default::default()
         };
-        return Ok((read_parquet(root)?, report));
+        return Ok((vec![TableRef::Part(root.to_path_buf())], report));
     }
     if !root.is_dir() {
         return Err(DatasetError::Argument(format!(
@@ -83,9 +130,9 @@ pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), D
     }
     let commits = root.join("_commits");
     let commits = commits.is_dir().then_some(commits);
-    let mut table = TrajectoryTable::default();
+    let mut tables = Vec::new();
     let mut report = TreeReport::default();
-    walk(root, root, commits.as_deref(), &mut table, &mut report)?;
+    walk(root, root, commits.as_deref(), &mut tables, &mut report)?;
     if report.tables() == 0 && !report.uncommitted_partitions.is_empty() {
         return Err(DatasetError::Argument(format!(
             "{} holds no committed table: its {} partitions have no commit record in _commits",
@@ -100,7 +147,7 @@ pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), D
             root.display()
         )));
     }
-    Ok((table, report))
+    Ok((tables, report))
 }
 
 fn hidden(name: &str) -> bool {
@@ -131,12 +178,11 @@ fn walk(
     root: &Path,
     dir: &Path,
     commits: Option<&Path>,
-    table: &mut TrajectoryTable,
+    tables: &mut Vec<TableRef>,
     report: &mut TreeReport,
 ) -> Result<(), DatasetError> {
     if dir.join(MANIFEST_FILE).is_file() && dir.join(TABLE_FILE).is_file() {
-        let (_, t) = read_dataset(dir)?;
-        table.extend(t);
+        tables.push(TableRef::Folder(dir.to_path_buf()));
         report.folders += 1;
         return Ok(());
     }
@@ -161,10 +207,9 @@ fn walk(
             continue;
         }
         if path.is_dir() {
-            walk(root, &path, commits, table, report)?;
+            walk(root, &path, commits, tables, report)?;
         } else if name.ends_with(".parquet") {
-            check_part_manifest(&path, name)?;
-            table.extend(read_parquet(&path)?);
+            tables.push(TableRef::Part(path));
             report.parts += 1;
         }
     }

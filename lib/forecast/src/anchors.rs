@@ -42,55 +42,105 @@ fn residual(gt: &[[f64; 2]], cv: &[[f64; 2]]) -> Vec<f32> {
 /// since k-means would give them a mode of their own. A class with too few targets gets the
 /// anchors of all classes pooled; with no target at all every anchor is zero.
 pub fn fit_anchors(scenes: &[Scene], sample: &SampleConfig, modes: usize, seed: u64) -> Vec<f32> {
-    let dim = sample.future_steps * 2;
-    let smoother = Smoother::new(sample.future_steps);
-    let mut by_class: Vec<Vec<Vec<f32>>> = vec![Vec::new(); NUM_CLASSES];
-    for agent in scenes.iter().flat_map(|s| &s.agents) {
-        let Some(gt) = &agent.future else {
-            continue;
-        };
-        let cv = constant_velocity(agent, sample);
-        let r = residual(gt, &cv);
-        if r.iter().any(|v| !v.is_finite()) {
-            continue;
-        }
-        let r = smoother.smooth(&r);
-        let path: Vec<[f64; 2]> = cv
-            .iter()
-            .zip(r.chunks(2))
-            .map(|(c, d)| {
-                let at = |i: usize| f64::from(d.get(i).copied().unwrap_or(0.0));
-                [c[0] + at(0), c[1] + at(1)]
-            })
-            .collect();
-        if !is_plausible(&path, sample.dt(), limits(agent.class)) {
-            continue;
-        }
-        let mirrored: Vec<f32> = r
-            .chunks(2)
-            .flat_map(|p| {
-                [
-                    p.first().copied().unwrap_or(0.0),
-                    -p.get(1).copied().unwrap_or(0.0),
-                ]
-            })
-            .collect();
-        if let Some(list) = by_class.get_mut(agent.class.label() as usize) {
-            list.push(r);
-            list.push(mirrored);
+    let mut samples = AnchorSamples::new(sample, seed);
+    for s in scenes {
+        samples.add(s);
+    }
+    samples.fit(modes, seed)
+}
+
+/// The residuals [`fit_anchors`] fits on, gathered scene by scene so that a reader streaming
+/// its data need not hold every scene: up to [`MAX_SAMPLES`] per class are kept, a uniform
+/// reservoir sample (reproducible from the seed) once a class has more, which is as many as
+/// k-means looks at.
+pub struct AnchorSamples {
+    sample: SampleConfig,
+    smoother: Smoother,
+    by_class: Vec<Vec<Vec<f32>>>,
+    /// Residuals offered per class so far (the reservoir's denominator).
+    seen: Vec<usize>,
+    rng: ChaCha8Rng,
+}
+
+impl AnchorSamples {
+    /// No residual yet.
+    pub fn new(sample: &SampleConfig, seed: u64) -> Self {
+        Self {
+            sample: *sample,
+            smoother: Smoother::new(sample.future_steps),
+            by_class: vec![Vec::new(); NUM_CLASSES],
+            seen: vec![0; NUM_CLASSES],
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xa2c4),
         }
     }
-    let pooled: Vec<Vec<f32>> = by_class.iter().flatten().cloned().collect();
-    let pooled_anchors = kmeans(&pooled, modes, dim, seed);
-    let mut out = Vec::with_capacity(NUM_CLASSES * modes * dim);
-    for (c, list) in by_class.iter().enumerate() {
-        if list.len() >= MIN_SAMPLES_PER_MODE * modes {
-            out.extend(kmeans(list, modes, dim, seed.wrapping_add(c as u64 + 1)));
-        } else {
-            out.extend_from_slice(&pooled_anchors);
+
+    /// Takes the residuals of `scene`'s targets (and their mirror images).
+    pub fn add(&mut self, scene: &Scene) {
+        let sample = &self.sample;
+        for agent in &scene.agents {
+            let Some(gt) = &agent.future else {
+                continue;
+            };
+            let cv = constant_velocity(agent, sample);
+            let r = residual(gt, &cv);
+            if r.iter().any(|v| !v.is_finite()) {
+                continue;
+            }
+            let r = self.smoother.smooth(&r);
+            let path: Vec<[f64; 2]> = cv
+                .iter()
+                .zip(r.chunks(2))
+                .map(|(c, d)| {
+                    let at = |i: usize| f64::from(d.get(i).copied().unwrap_or(0.0));
+                    [c[0] + at(0), c[1] + at(1)]
+                })
+                .collect();
+            if !is_plausible(&path, sample.dt(), limits(agent.class)) {
+                continue;
+            }
+            let mirrored: Vec<f32> = r
+                .chunks(2)
+                .flat_map(|p| {
+                    [
+                        p.first().copied().unwrap_or(0.0),
+                        -p.get(1).copied().unwrap_or(0.0),
+                    ]
+                })
+                .collect();
+            let c = agent.class.label() as usize;
+            for item in [r, mirrored] {
+                let (Some(list), Some(seen)) = (self.by_class.get_mut(c), self.seen.get_mut(c))
+                else {
+                    continue;
+                };
+                *seen += 1;
+                if list.len() < MAX_SAMPLES {
+                    list.push(item);
+                } else {
+                    let j = self.rng.random_range(0..*seen);
+                    if let Some(slot) = list.get_mut(j) {
+                        *slot = item;
+                    }
+                }
+            }
         }
     }
-    out
+
+    /// The anchors of the residuals taken, as [`fit_anchors`] returns them.
+    pub fn fit(&self, modes: usize, seed: u64) -> Vec<f32> {
+        let dim = self.sample.future_steps * 2;
+        let pooled: Vec<&Vec<f32>> = self.by_class.iter().flatten().collect();
+        let pooled_anchors = kmeans(&pooled, modes, dim, seed);
+        let mut out = Vec::with_capacity(NUM_CLASSES * modes * dim);
+        for (c, list) in self.by_class.iter().enumerate() {
+            if list.len() >= MIN_SAMPLES_PER_MODE * modes {
+                out.extend(kmeans(list, modes, dim, seed.wrapping_add(c as u64 + 1)));
+            } else {
+                out.extend_from_slice(&pooled_anchors);
+            }
+        }
+        out
+    }
 }
 
 /// Least-squares projection of a path `[F, 2]` (flattened) on the Bezier curves of the model's
@@ -181,18 +231,19 @@ fn dist2(a: &[f32], b: &[f32]) -> f32 {
 
 /// `k` centres (flattened `[k, dim]`) of `points` by k-means++ seeding and Lloyd iterations,
 /// largest cluster first; zeros where there are fewer distinct points than centres.
-pub fn kmeans(points: &[Vec<f32>], k: usize, dim: usize, seed: u64) -> Vec<f32> {
+pub fn kmeans<P: AsRef<[f32]>>(points: &[P], k: usize, dim: usize, seed: u64) -> Vec<f32> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let sample: Vec<&Vec<f32>> = if points.len() > MAX_SAMPLES {
+    let sample: Vec<&[f32]> = if points.len() > MAX_SAMPLES {
         (0..MAX_SAMPLES)
             .filter_map(|_| points.get(rng.random_range(0..points.len())))
+            .map(AsRef::as_ref)
             .collect()
     } else {
-        points.iter().collect()
+        points.iter().map(AsRef::as_ref).collect()
     };
     let mut centres: Vec<Vec<f32>> = Vec::with_capacity(k);
     if let Some(first) = sample.get(rng.random_range(0..sample.len().max(1))) {
-        centres.push((*first).clone());
+        centres.push(first.to_vec());
     }
     // k-means++: each next centre drawn with probability proportional to squared distance.
     while centres.len() < k && !sample.is_empty() {
@@ -219,7 +270,7 @@ pub fn kmeans(points: &[Vec<f32>], k: usize, dim: usize, seed: u64) -> Vec<f32> 
             }
         }
         if let Some(p) = sample.get(pick) {
-            centres.push((*p).clone());
+            centres.push(p.to_vec());
         }
     }
     let mut counts = vec![0usize; centres.len()];
@@ -301,7 +352,7 @@ mod tests {
         let c = kmeans(&pts, 3, 2, 0);
         assert_eq!(&c[..2], &[1.0, 1.0]);
         assert!(c[2..].iter().all(|v| *v == 0.0));
-        assert_eq!(kmeans(&[], 2, 2, 0), vec![0.0; 4]);
+        assert_eq!(kmeans::<Vec<f32>>(&[], 2, 2, 0), vec![0.0; 4]);
     }
 
     #[test]

@@ -69,6 +69,9 @@ pub enum ForecastError {
     /// The data cannot be used (no scenes, no targets).
     #[error("{0}")]
     Data(String),
+    /// A dataset table could not be listed or read.
+    #[error(transparent)]
+    Dataset(#[from] ppt_dataset::DatasetError),
 }
 
 impl ForecastError {

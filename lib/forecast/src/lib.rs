@@ -24,6 +24,7 @@ mod plot;
 mod predictions;
 pub mod scene;
 pub mod split;
+pub mod stream;
 pub mod train;
 
 pub use batch::{constant_velocity, Batch};
@@ -50,4 +51,5 @@ pub use plot::plot_curves;
 pub use predictions::write_predictions;
 pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent};
 pub use split::{pick_val_logs, select_tracks, split_by_logs};
-pub use train::{train, EpochStats, TrainConfig, TrainReport};
+pub use stream::{DatasetStream, StreamOptions, StreamSummary};
+pub use train::{train, train_on, EpochStats, TrainConfig, TrainData, TrainReport};

@@ -230,23 +230,47 @@ pub fn evaluate(
     forecaster: &dyn Forecaster,
     scenes: &[Scene],
 ) -> Result<MetricsReport, ForecastError> {
-    let forecasts = forecaster.forecast(scenes)?;
-    let dt = forecaster.sample().dt();
-    let mut all = Acc::default();
-    let mut by_class: BTreeMap<ObjectClass, Acc> = BTreeMap::new();
-    for (scene, fc) in scenes.iter().zip(&forecasts) {
-        for (agent, f) in scene.agents.iter().zip(fc) {
-            let Some(gt) = &agent.future else { continue };
-            if let Some(s) = score(&f.modes, &f.probabilities, gt) {
-                all.add(&s, f, dt);
-                by_class.entry(agent.class).or_default().add(&s, f, dt);
+    let mut e = Evaluator::default();
+    e.add(forecaster, scenes)?;
+    Ok(e.report())
+}
+
+/// [`evaluate`] over scenes given a few at a time (a dataset streamed from disk): adding every
+/// scene in order in one or several calls gives the same report.
+#[derive(Default)]
+pub struct Evaluator {
+    all: Acc,
+    by_class: BTreeMap<ObjectClass, Acc>,
+}
+
+impl Evaluator {
+    /// Forecasts `scenes` and scores their targets.
+    pub fn add(
+        &mut self,
+        forecaster: &dyn Forecaster,
+        scenes: &[Scene],
+    ) -> Result<(), ForecastError> {
+        let forecasts = forecaster.forecast(scenes)?;
+        let dt = forecaster.sample().dt();
+        for (scene, fc) in scenes.iter().zip(&forecasts) {
+            for (agent, f) in scene.agents.iter().zip(fc) {
+                let Some(gt) = &agent.future else { continue };
+                if let Some(s) = score(&f.modes, &f.probabilities, gt) {
+                    self.all.add(&s, f, dt);
+                    self.by_class.entry(agent.class).or_default().add(&s, f, dt);
+                }
             }
         }
+        Ok(())
     }
-    Ok(MetricsReport {
-        overall: all.row(),
-        per_class: by_class.into_iter().map(|(c, a)| (c, a.row())).collect(),
-    })
+
+    /// The metrics of every target scored so far.
+    pub fn report(&self) -> MetricsReport {
+        MetricsReport {
+            overall: self.all.row(),
+            per_class: self.by_class.iter().map(|(c, a)| (*c, a.row())).collect(),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -237,75 +237,123 @@ fn past_row(origin: &Pose2, s: &State) -> [f32; PAST_FEATURES] {
 /// Cuts every scene of a table. Scenes are ordered by log then time; tracks of different
 /// sources that share a log name are treated as the same scene.
 pub fn build_scenes(table: &TrajectoryTable, cfg: &SampleConfig) -> Vec<Scene> {
-    let step = cfg.step_ns().max(1);
-    let past = cfg.past_steps.max(1) as i64;
-    let fut = cfg.future_steps as i64;
-    let mut by_log: BTreeMap<&str, Vec<(usize, Grid<'_>)>> = BTreeMap::new();
-    for (i, t) in table.tracks.iter().enumerate() {
-        by_log
-            .entry(t.log.as_str())
-            .or_default()
-            .push((i, to_grid(&t.states, step)));
-    }
-    let mut scenes = Vec::new();
-    for (log, tracks) in by_log {
-        let mut times: Vec<i64> = tracks.iter().flat_map(|(_, g)| g.keys().copied()).collect();
-        times.sort_unstable();
-        times.dedup();
-        for t0 in times {
-            if t0.rem_euclid(cfg.stride.max(1) as i64) != 0 {
-                continue;
-            }
-            let mut agents = Vec::new();
-            for (ti, grid) in &tracks {
-                let (Some(track), Some(now)) = (table.tracks.get(*ti), grid.get(&t0)) else {
-                    continue;
-                };
-                let origin = Pose2 {
-                    x: now.x,
-                    y: now.y,
-                    yaw: now.yaw,
-                };
-                let (rows, mask) = past_window(grid, &origin, t0, past);
-                let observed = mask.iter().filter(|m| **m).count();
-                let future = if fut > 0 && observed >= cfg.min_past_observed {
-                    ((t0 + 1)..=(t0 + fut))
-                        .map(|k| grid.get(&k).map(|s| origin.to_local(s.x, s.y)))
-                        .collect::<Option<Vec<_>>>()
-                } else {
-                    None
-                };
-                agents.push(SceneAgent {
-                    track_id: track.track_id,
-                    class: track.class,
-                    origin,
-                    past: rows,
-                    past_mask: mask,
-                    future,
-                });
-            }
-            let Some(anchor) = agents.iter().find(|a| a.future.is_some()).map(|a| a.origin) else {
-                continue;
-            };
-            // Targets first, then nearest to the first target; keep at most max_agents.
-            agents.sort_by(|a, b| {
-                let da = (a.origin.x - anchor.x).hypot(a.origin.y - anchor.y);
-                let db = (b.origin.x - anchor.x).hypot(b.origin.y - anchor.y);
-                b.future
-                    .is_some()
-                    .cmp(&a.future.is_some())
-                    .then(da.total_cmp(&db))
-                    .then(a.track_id.cmp(&b.track_id))
-            });
-            agents.truncate(cfg.max_agents.max(1));
-            scenes.push(Scene {
-                log: log.to_string(),
-                t0_ns: t0 * step,
-                agents,
-            });
+    let cutter = SceneCutter::new(table, cfg);
+    cutter
+        .candidates()
+        .filter_map(|(log, t0)| cutter.cut(log, t0))
+        .collect()
+}
+
+/// Cuts the scenes of a table one at a time, in [`build_scenes`]'s order, so that a reader can
+/// hold the tracks and a few scenes instead of every scene (a scene repeats each state in up to
+/// `past_steps + future_steps` windows).
+pub struct SceneCutter<'a> {
+    table: &'a TrajectoryTable,
+    cfg: SampleConfig,
+    /// Per log, in name order.
+    logs: Vec<CutterLog<'a>>,
+}
+
+/// A log's name, its tracks' grids (with their index in the table), and its candidate times
+/// (every grid step a track of the log has, on the stride).
+type CutterLog<'a> = (&'a str, Vec<(usize, Grid<'a>)>, Vec<i64>);
+
+impl<'a> SceneCutter<'a> {
+    /// Indexes `table`'s tracks by log and grid step.
+    pub fn new(table: &'a TrajectoryTable, cfg: &SampleConfig) -> Self {
+        let step = cfg.step_ns().max(1);
+        let mut by_log: BTreeMap<&str, Vec<(usize, Grid<'_>)>> = BTreeMap::new();
+        for (i, t) in table.tracks.iter().enumerate() {
+            by_log
+                .entry(t.log.as_str())
+                .or_default()
+                .push((i, to_grid(&t.states, step)));
+        }
+        let stride = cfg.stride.max(1) as i64;
+        let logs = by_log
+            .into_iter()
+            .map(|(log, tracks)| {
+                let mut times: Vec<i64> =
+                    tracks.iter().flat_map(|(_, g)| g.keys().copied()).collect();
+                times.sort_unstable();
+                times.dedup();
+                times.retain(|t0| t0.rem_euclid(stride) == 0);
+                (log, tracks, times)
+            })
+            .collect();
+        Self {
+            table,
+            cfg: *cfg,
+            logs,
         }
     }
-    scenes
+
+    /// Every (log index, grid step) that may hold a scene, in order; [`SceneCutter::cut`] says
+    /// whether it does.
+    pub fn candidates(&self) -> impl Iterator<Item = (usize, i64)> + '_ {
+        self.logs
+            .iter()
+            .enumerate()
+            .flat_map(|(l, (_, _, times))| times.iter().map(move |&t0| (l, t0)))
+    }
+
+    /// The scene of log `log` at grid step `t0`: every agent observed then, targets first, or
+    /// `None` when no agent there has a complete future.
+    pub fn cut(&self, log: usize, t0: i64) -> Option<Scene> {
+        let cfg = &self.cfg;
+        let (name, tracks, _) = self.logs.get(log)?;
+        let step = cfg.step_ns().max(1);
+        let past = cfg.past_steps.max(1) as i64;
+        let fut = cfg.future_steps as i64;
+        let mut agents = Vec::new();
+        for (ti, grid) in tracks {
+            let (Some(track), Some(now)) = (self.table.tracks.get(*ti), grid.get(&t0)) else {
+                continue;
+            };
+            let origin = Pose2 {
+                x: now.x,
+                y: now.y,
+                yaw: now.yaw,
+            };
+            let (rows, mask) = past_window(grid, &origin, t0, past);
+            let observed = mask.iter().filter(|m| **m).count();
+            let future = if fut > 0 && observed >= cfg.min_past_observed {
+                ((t0 + 1)..=(t0 + fut))
+                    .map(|k| grid.get(&k).map(|s| origin.to_local(s.x, s.y)))
+                    .collect::<Option<Vec<_>>>()
+            } else {
+                None
+            };
+            agents.push(SceneAgent {
+                track_id: track.track_id,
+                class: track.class,
+                origin,
+                past: rows,
+                past_mask: mask,
+                future,
+            });
+        }
+        let anchor = agents
+            .iter()
+            .find(|a| a.future.is_some())
+            .map(|a| a.origin)?;
+        // Targets first, then nearest to the first target; keep at most max_agents.
+        agents.sort_by(|a, b| {
+            let da = (a.origin.x - anchor.x).hypot(a.origin.y - anchor.y);
+            let db = (b.origin.x - anchor.x).hypot(b.origin.y - anchor.y);
+            b.future
+                .is_some()
+                .cmp(&a.future.is_some())
+                .then(da.total_cmp(&db))
+                .then(a.track_id.cmp(&b.track_id))
+        });
+        agents.truncate(cfg.max_agents.max(1));
+        Some(Scene {
+            log: name.to_string(),
+            t0_ns: t0 * step,
+            agents,
+        })
+    }
 }
 
 #[cfg(test)]

@@ -12,19 +12,15 @@ pub fn select_tracks(table: &TrajectoryTable, fraction: f64, seed: u64) -> Traje
     if fraction >= 1.0 {
         return table.clone();
     }
-    let mut keys: Vec<(String, String, i64)> = table
-        .tracks
-        .iter()
-        .map(|t| (t.source.clone(), t.log.clone(), t.track_id))
-        .collect();
-    keys.sort();
-    keys.dedup();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1abe1ed);
-    keys.shuffle(&mut rng);
-    let keep =
-        ((fraction.max(0.0) * keys.len() as f64).ceil() as usize).clamp(1, keys.len().max(1));
-    keys.truncate(keep);
-    keys.sort();
+    let keys = kept_track_keys(
+        table
+            .tracks
+            .iter()
+            .map(|t| (t.source.clone(), t.log.clone(), t.track_id))
+            .collect(),
+        fraction,
+        seed,
+    );
     TrajectoryTable {
         tracks: table
             .tracks
@@ -36,6 +32,25 @@ pub fn select_tracks(table: &TrajectoryTable, fraction: f64, seed: u64) -> Traje
             .cloned()
             .collect(),
     }
+}
+
+/// A (source, log, track id) key.
+pub type TrackKey = (String, String, i64);
+
+/// The keys [`select_tracks`] keeps of the tracks `keys` (in any order, repeats allowed), sorted.
+pub fn kept_track_keys(mut keys: Vec<TrackKey>, fraction: f64, seed: u64) -> Vec<TrackKey> {
+    keys.sort();
+    keys.dedup();
+    if fraction >= 1.0 {
+        return keys;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1abe1ed);
+    keys.shuffle(&mut rng);
+    let keep =
+        ((fraction.max(0.0) * keys.len() as f64).ceil() as usize).clamp(1, keys.len().max(1));
+    keys.truncate(keep);
+    keys.sort();
+    keys
 }
 
 /// Splits a table into (train, validation) by log name.
@@ -57,7 +72,11 @@ pub fn split_by_logs(
 /// Picks about `fraction` of the logs (at least one, never all when there are two or more) for
 /// validation, reproducibly from `seed`.
 pub fn pick_val_logs(table: &TrajectoryTable, fraction: f64, seed: u64) -> Vec<String> {
-    let mut logs = table.logs();
+    pick_val_log_names(table.logs(), fraction, seed)
+}
+
+/// [`pick_val_logs`] on the sorted, unique log names of a dataset.
+pub fn pick_val_log_names(mut logs: Vec<String>, fraction: f64, seed: u64) -> Vec<String> {
     if logs.len() < 2 {
         return Vec::new();
     }

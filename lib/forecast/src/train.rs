@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::anchors::fit_anchors;
 use crate::batch::Batch;
-use crate::forecast::ModelForecaster;
-use crate::metrics::evaluate;
+use crate::forecast::{Forecaster, ModelForecaster};
+use crate::metrics::{evaluate, MetricsReport};
 use crate::model::ForecastModel;
 use crate::scene::{SampleConfig, Scene};
 use crate::ForecastError;
@@ -173,6 +173,86 @@ pub fn size_bucketed(
     out
 }
 
+/// What [`TrainData::epoch`] hands each batch to: the batch's scenes and the generator the
+/// trainer draws its mirror flips from.
+pub type BatchStep<'a> = dyn FnMut(&[&Scene], &mut ChaCha8Rng) -> Result<(), ForecastError> + 'a;
+
+/// Training and validation data as the trainer takes it: scenes in memory ([`train`]) or a
+/// dataset streamed from disk ([`crate::stream::DatasetStream`]).
+pub trait TrainData {
+    /// Training scenes per epoch (for the learning-rate schedule).
+    fn train_scenes(&self) -> usize;
+
+    /// Training targets per epoch.
+    fn train_targets(&self) -> usize;
+
+    /// Anchors for a new model, fitted on the training targets
+    /// ([`crate::anchors::fit_anchors`]).
+    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Vec<f32>, ForecastError>;
+
+    /// Hands one epoch's batches to `step` in training order, with `rng` (the trainer draws
+    /// its mirror flips from it).
+    fn epoch(
+        &mut self,
+        epoch: usize,
+        rng: &mut ChaCha8Rng,
+        batch: usize,
+        step: &mut BatchStep<'_>,
+    ) -> Result<(), ForecastError>;
+
+    /// Scores `forecaster` on every validation scene.
+    fn validate(&mut self, forecaster: &dyn Forecaster) -> Result<MetricsReport, ForecastError>;
+}
+
+/// Scenes in memory: each epoch shuffles them all (from their order in `train`, as a streamed
+/// window does).
+struct InMemory<'a> {
+    sample: SampleConfig,
+    train: &'a [Scene],
+    val: &'a [Scene],
+}
+
+impl TrainData for InMemory<'_> {
+    fn train_scenes(&self) -> usize {
+        self.train.len()
+    }
+
+    fn train_targets(&self) -> usize {
+        self.train.iter().map(Scene::num_targets).sum()
+    }
+
+    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Vec<f32>, ForecastError> {
+        Ok(fit_anchors(self.train, &self.sample, modes, seed))
+    }
+
+    fn epoch(
+        &mut self,
+        _epoch: usize,
+        rng: &mut ChaCha8Rng,
+        batch: usize,
+        step: &mut BatchStep<'_>,
+    ) -> Result<(), ForecastError> {
+        let mut order: Vec<usize> = (0..self.train.len()).collect();
+        order.shuffle(rng);
+        let train = self.train;
+        let batches = size_bucketed(
+            &order,
+            |i| train.get(i).map_or(0, |s| s.agents.len()),
+            batch,
+            rng,
+        );
+        for chunk in &batches {
+            let scenes: Vec<&Scene> = chunk.iter().filter_map(|&i| train.get(i)).collect();
+            step(&scenes, rng)?;
+        }
+        Ok(())
+    }
+
+    fn validate(&mut self, forecaster: &dyn Forecaster) -> Result<MetricsReport, ForecastError> {
+        evaluate(forecaster, self.val)
+    }
+}
+
 /// Trains `model` on `train` scenes, validating on `val` after each epoch; leaves the best
 /// epoch's weights in the model. A model without anchors (a new one) first gets them fitted on
 /// `train` ([`crate::anchors::fit_anchors`]); a pretrained model keeps its own, so finetuning
@@ -185,13 +265,29 @@ pub fn train(
     cfg: &TrainConfig,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrainReport, ForecastError> {
-    if train.iter().all(|s| s.num_targets() == 0) {
+    let mut data = InMemory {
+        sample: *sample,
+        train,
+        val,
+    };
+    train_on(model, sample, &mut data, cfg, progress)
+}
+
+/// [`train`] on any [`TrainData`]: the same steps, schedule, validation and early stopping.
+pub fn train_on(
+    model: &mut ForecastModel,
+    sample: &SampleConfig,
+    data: &mut dyn TrainData,
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, ForecastError> {
+    if data.train_targets() == 0 {
         return Err(ForecastError::Data(
             "no training scene has a forecasting target".into(),
         ));
     }
     if !model.has_anchors()? {
-        let anchors = fit_anchors(train, sample, model.config.modes, cfg.seed);
+        let anchors = data.fit_anchors(model.config.modes, cfg.seed)?;
         model.set_anchors(&anchors)?;
     }
     let vars = model.trainable_vars();
@@ -204,9 +300,10 @@ pub fn train(
         },
     )?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(0x5eed));
-    let mut order: Vec<usize> = (0..train.len()).collect();
     let bs = cfg.batch_scenes.max(1);
-    let steps_per_epoch = train.len().div_ceil(bs);
+    // A streamed epoch cuts a partial batch at the end of each window, so it may take a few
+    // steps more than this; those run at the schedule's floor.
+    let steps_per_epoch = data.train_scenes().div_ceil(bs);
     let total = steps_per_epoch * cfg.epochs.max(1);
     let mut step = 0usize;
     let mut best: Option<(
@@ -216,18 +313,11 @@ pub fn train(
     )> = None;
     let mut epochs = Vec::new();
     for epoch in 1..=cfg.epochs {
-        order.shuffle(&mut rng);
-        let batches = size_bucketed(
-            &order,
-            |i| train.get(i).map_or(0, |s| s.agents.len()),
-            bs,
-            &mut rng,
-        );
         let start = Instant::now();
         let (mut loss_sum, mut loss_n, mut targets) = (0f64, 0usize, 0usize);
-        for chunk in &batches {
+        data.epoch(epoch, &mut rng, bs, &mut |chunk, rng| {
             let mirrored: Vec<Scene>;
-            let mut scenes: Vec<&Scene> = chunk.iter().filter_map(|&i| train.get(i)).collect();
+            let mut scenes: Vec<&Scene> = chunk.to_vec();
             if cfg.mirror {
                 let flips: Vec<bool> = scenes.iter().map(|_| rng.random_bool(0.5)).collect();
                 mirrored = scenes
@@ -250,7 +340,7 @@ pub fn train(
             step += 1;
             let batch = Batch::new(&scenes, sample, &Device::Cpu)?;
             if !batch.target_host.iter().any(|t| *t) {
-                continue;
+                return Ok(());
             }
             let out = model.forward(&batch)?;
             let (loss, n) = model.loss(&batch, &out)?;
@@ -266,17 +356,15 @@ pub fn train(
                 total,
                 loss: l,
             });
-        }
+            Ok(())
+        })?;
         let secs = start.elapsed().as_secs_f64();
-        let metrics = evaluate(
-            &ModelForecaster {
-                model,
-                sample: *sample,
-                batch_scenes: bs * 2,
-                pool: None,
-            },
-            val,
-        )?;
+        let metrics = data.validate(&ModelForecaster {
+            model,
+            sample: *sample,
+            batch_scenes: bs * 2,
+            pool: None,
+        })?;
         let stats = EpochStats {
             epoch,
             train_loss: loss_sum / loss_n.max(1) as f64,

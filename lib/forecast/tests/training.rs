@@ -257,3 +257,148 @@ fn trained_modes_cover_a_three_way_fork() {
     assert_eq!(cv.diversity, 0.0);
     assert_eq!(cv.calibration_error, 0.0);
 }
+
+/// Five logs of synthetic tracks written as a Hive tree, one log split over two parts in time
+/// (as a log recorded into two shards is), and the same tracks in memory.
+fn streamed_dataset(dir: &std::path::Path) -> ppt_dataset::TrajectoryTable {
+    let mut all = ppt_dataset::TrajectoryTable::default();
+    for l in 0..5u64 {
+        let mut t = synthetic_table(5, 36, 20 + l);
+        let log = format!("log{l}");
+        for track in &mut t.tracks {
+            track.log = log.clone();
+        }
+        let part = dir.join(format!("source=synthetic/log={log}"));
+        std::fs::create_dir_all(&part).unwrap();
+        if l == 2 {
+            // Split at 1.5 s: the first 15 states in part 0, the rest in part 1.
+            let (mut a, mut b) = (t.clone(), t.clone());
+            for (x, y) in a.tracks.iter_mut().zip(&mut b.tracks) {
+                x.states.truncate(15);
+                y.states.drain(..15);
+            }
+            ppt_dataset::write_parquet(&part.join("part-00000.parquet"), &a).unwrap();
+            ppt_dataset::write_parquet(&part.join("part-00001.parquet"), &b).unwrap();
+        } else {
+            ppt_dataset::write_parquet(&part.join("part-00000.parquet"), &t).unwrap();
+        }
+        all.extend(t);
+    }
+    all
+}
+
+/// Streaming from disk is one mechanism with in-memory training: with the dataset in one window
+/// it trains step for step as `train` on the same scenes (same weights); in windows of one log it
+/// still sees every scene once per epoch, deterministically, and learns.
+#[test]
+fn streamed_training_matches_in_memory_and_windows_see_every_scene() {
+    use ppt_forecast::{train_on, DatasetStream, StreamOptions, TrainData};
+    let dir = tempfile::tempdir().unwrap();
+    let table = streamed_dataset(dir.path());
+    let sample = SampleConfig {
+        past_steps: 6,
+        future_steps: 8,
+        stride: 2,
+        ..Default::default()
+    };
+    let val_logs = vec!["log3".to_string()];
+    let (tr_table, va_table) = ppt_forecast::split_by_logs(&table, &val_logs);
+    let tr = build_scenes(&tr_table, &sample);
+    let va = build_scenes(
+        &va_table,
+        &SampleConfig {
+            stride: 1,
+            ..sample
+        },
+    );
+    let cfg = TrainConfig {
+        epochs: 2,
+        batch_scenes: 4,
+        lr: 3e-3,
+        seed: 3,
+        ..Default::default()
+    };
+    let roots = [dir.path().to_path_buf()];
+    let open = |window_rows: usize| {
+        DatasetStream::open(
+            &roots,
+            &sample,
+            StreamOptions {
+                val_logs: Some(val_logs.clone()),
+                seed: 3,
+                window_rows,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    };
+    let whole = open(usize::MAX);
+    let s = whole.summary().clone();
+    assert_eq!((s.tables, s.groups), (6, 5), "{s:?}");
+    assert_eq!(s.joined_pieces, 5, "the split log's five tracks joined");
+    assert_eq!(s.train_scenes, tr.len());
+    assert_eq!(s.val_scenes, va.len());
+    assert_eq!(
+        s.train_targets,
+        tr.iter().map(|x| x.num_targets()).sum::<usize>()
+    );
+
+    let mut in_memory = ForecastModel::new(small(&sample), 3, &Device::Cpu).unwrap();
+    let r_mem = train(&mut in_memory, &sample, &tr, &va, &cfg, &mut |_| {}).unwrap();
+    let stream_run = |mut data: DatasetStream| {
+        let mut m = ForecastModel::new(small(&sample), 3, &Device::Cpu).unwrap();
+        let r = train_on(&mut m, &sample, &mut data, &cfg, &mut |_| {}).unwrap();
+        (m, r)
+    };
+    let (streamed, r_str) = stream_run(whole);
+    assert!(
+        weights(&streamed) == weights(&in_memory),
+        "one window must train as in memory"
+    );
+    assert_eq!(r_str.epochs.len(), r_mem.epochs.len());
+    for (a, b) in r_str.epochs.iter().zip(&r_mem.epochs) {
+        assert_eq!((a.train_loss, a.val_min_ade), (b.train_loss, b.val_min_ade));
+    }
+
+    // Windows of one log: every training scene once per epoch, in an order that changes.
+    let mut small_windows = open(1);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let mut epochs_seen = Vec::new();
+    for epoch in 1..=2 {
+        let mut seen: Vec<(String, i64)> = Vec::new();
+        small_windows
+            .epoch(epoch, &mut rng, 4, &mut |b, _| {
+                assert!(!b.is_empty() && b.len() <= 4);
+                seen.extend(b.iter().map(|x| (x.log.clone(), x.t0_ns)));
+                Ok(())
+            })
+            .unwrap();
+        epochs_seen.push(seen);
+    }
+    let mut want: Vec<(String, i64)> = tr.iter().map(|x| (x.log.clone(), x.t0_ns)).collect();
+    want.sort();
+    for seen in &epochs_seen {
+        let mut sorted = seen.clone();
+        sorted.sort();
+        assert_eq!(sorted, want);
+    }
+    assert_ne!(epochs_seen[0], epochs_seen[1]);
+    let (a, ra) = stream_run(open(1));
+    let (b, _) = stream_run(open(1));
+    assert!(weights(&a) == weights(&b), "deterministic for a seed");
+    let first = ra.epochs.first().unwrap().train_loss;
+    let last = ra.epochs.last().unwrap().train_loss;
+    assert!(last < first, "train loss {first} -> {last}");
+    // Validation streams to the same numbers as in memory.
+    let fc = ModelForecaster {
+        model: &a,
+        sample,
+        batch_scenes: 8,
+        pool: None,
+    };
+    let mut data = open(1);
+    let streamed_val = data.validate(&fc).unwrap().overall;
+    let whole_val = evaluate(&fc, &va).unwrap().overall;
+    assert_eq!(streamed_val.count, whole_val.count);
+    assert!((streamed_val.min_ade - whole_val.min_ade).abs() < 1e-9);
+}
