@@ -102,8 +102,12 @@ recorder:
     output: "/tmp/ppt_dataset"
     # Seconds of stamps per committed shard.
     shard_seconds: 60.0
-    # Detector name of the tracks, for the rows' source and the provenance.
+    # Detector name of the tracks, for the rows' source and the provenance (`ppt run` takes its
+    # `--detector` profile's name when this is left at the default).
     detector: "primary"
+    # The rows' `source` column (empty: `DETECTOR+TRACKER`, e.g. `primary+ab3dmot`); ppt-fleet
+    # sets it to the source's name, the name of its `source=` partition.
+    source: ""
     # Tracker TOML the tracks came from, for the provenance (empty: the shipped
     # configs/tracker/ab3dmot.toml).
     tracker_config: ""

@@ -343,8 +343,12 @@ stage_params! {
         output: String = String::new(),
         /// Seconds of stamps per committed shard.
         shard_seconds: f64 = 60.0,
-        /// Detector name of the tracks, for the rows' source and the provenance.
+        /// Detector name of the tracks, for the rows' source and the provenance (`ppt run`
+        /// takes its `--detector` profile's name when this is left at the default).
         detector: String = crate::names::DEFAULT_DETECTOR.into(),
+        /// The rows' `source` column (empty: `DETECTOR+TRACKER`, e.g. `primary+ab3dmot`);
+        /// ppt-fleet sets it to the source's name, the name of its `source=` partition.
+        source: String = String::new(),
         /// Tracker TOML the tracks came from, for the provenance (empty: the shipped
         /// configs/tracker/ab3dmot.toml).
         tracker_config: String = String::new(),

@@ -40,7 +40,11 @@ impl RecorderConfig {
         Ok(Self {
             out,
             shard_ns: p.shard_ns()?,
-            source: format!("{}+{}", p.detector, tracker.name),
+            source: if p.source.is_empty() {
+                format!("{}+{}", p.detector, tracker.name)
+            } else {
+                p.source.clone()
+            },
             log: p.log.clone(),
             provenance: Provenance {
                 detector: p.detector.clone(),

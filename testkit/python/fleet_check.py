@@ -14,8 +14,8 @@ is in one, then:
      (table and _summary.json), exit status 1, no parts of it visible;
   4. reruns the job after planting what a killed job leaves (a partition without its commit record
      and a staging folder, for the corrupted bag): nothing committed, 11 skipped per source, the
-     leftovers removed, the dataset otherwise untouched; then an s3:// --dest is refused (exit 2)
-     and an s3:// bag is a per-bag failure that says so, tried once;
+     leftovers removed, the dataset otherwise untouched; then, without AWS credentials, an s3://
+     --dest is refused (exit 2) and an s3:// bag is a per-bag failure that says so, tried once;
   5. runs `ppt run` on every good bag alone with each source's options and checks that the rows
      and tracks of each (bag, source) equal what its shards' manifests say, and that the parts
      are byte-identical to the shards;
@@ -57,8 +57,6 @@ SOURCES = {
          "--model", "cv"],
     ),
 }
-# The tracker name ("name" of its TOML) of each source: the rows' source is "<source>+<tracker>".
-TRACKER = {"lidar_good_ab3dmot": "ab3dmot", "radar_noisy_centerpoint": "centerpoint"}
 FAILURES: list[str] = []
 T0 = time.monotonic()
 
@@ -106,11 +104,11 @@ def sha256(path: str) -> str:
 
 def params_file(work: str, name: str, topic: str) -> str:
     """The params file ppt_fleet gives `ppt run` for this source (its topic, and its name as the
-    recorder's detector), written out by hand: `ppt run` alone gets the same options."""
+    recorder's source), written out by hand: `ppt run` alone gets the same options."""
     path = os.path.join(work, f"params_{name}.yaml")
     with open(path, "w") as f:
         f.write(f"detections:\n  ros__parameters:\n    input_topics: [{json.dumps(topic)}]\n"
-                f"recorder:\n  ros__parameters:\n    detector: {json.dumps(name)}\n")
+                f"recorder:\n  ros__parameters:\n    source: {json.dumps(name)}\n")
     return path
 
 
@@ -259,11 +257,12 @@ def main() -> int:
         shutil.rmtree(ray_tmp, ignore_errors=True)
         say("ray stop --force")
 
-    # 4b. what this version does not support is refused clearly
+    # 4b. object storage without credentials is refused clearly (s3_check.py runs it with them)
+    env = {k: v for k, v in env.items() if not k.startswith("AWS_")}
     p3 = run(job[:job.index("--address")] + ["--dest", "s3://bucket/prefix", "--local"], env=env,
              timeout=120, check_rc=False)
-    check(p3.returncode == 2 and "s3:// datasets are not supported" in p3.stderr,
-          f"an s3:// --dest is refused with exit 2 and a message (got {p3.returncode}: {p3.stderr.strip()[-200:]!r})")
+    check(p3.returncode == 2 and "missing credentials" in p3.stderr,
+          f"an s3:// --dest without credentials is refused with exit 2 and a message (got {p3.returncode}: {p3.stderr.strip()[-200:]!r})")
     s3dest = os.path.join(work, "dataset_s3bag")
     p4 = run([python, "-m", "ppt_fleet", "label", "s3://bucket/logs/drive_01", bags[0], "--dest", s3dest,
               "--source", "good=--detector lidar_good --model cv", "--ppt", ppt, "--local", "--workers", "1",
@@ -275,9 +274,9 @@ def main() -> int:
         s3s = {}
     s3f = s3s.get("failures", [])
     check(p4.returncode == 1 and s3s.get("total", {}).get("committed") == 1 and len(s3f) == 1
-          and "s3:// bags are not supported" in s3f[0]["error"] and s3f[0]["attempts"] == 1
-          and "s3:// bags are not supported" in p4.stdout,
-          f"an s3:// bag fails alone, once, saying so; the other bag is committed (exit {p4.returncode}, "
+          and "missing credentials" in s3f[0]["error"] and s3f[0]["attempts"] == 1
+          and "missing credentials" in p4.stdout,
+          f"an s3:// bag without credentials fails alone, once, saying so; the other bag is committed (exit {p4.returncode}, "
           f"failures {[(f['log'], f['attempts'], f['error'][:60]) for f in s3f]})")
 
     # 5. each bag alone
@@ -336,8 +335,8 @@ def main() -> int:
     for part in all_parts:
         psrc = os.path.basename(os.path.dirname(os.path.dirname(part)))[len("source="):]
         row_sources.setdefault(psrc, set()).update(pq.read_table(part, columns=["source"]).column(0).to_pylist())
-    check(row_sources == {n: {f"{n}+{TRACKER[n]}"} for n in SOURCES},
-          f"the rows' source column is <source>+<tracker> in every part ({ {k: sorted(v) for k, v in row_sources.items()} })")
+    check(row_sources == {n: {n} for n in SOURCES},
+          f"the rows' source column is the partition's source in every part ({ {k: sorted(v) for k, v in row_sources.items()} })")
     sys.path.insert(0, PKG_SRC)
     from ppt_fleet.dataset import committed_parts
 

@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use clap::{Subcommand, ValueEnum};
 use ppt_dataset::{
-    clean_table, kitti_objects_to_tracks, list_dataset_tables, parse_table, read_dataset,
-    table_columns, write_dataset, CleanBounds, ColumnSpec, KittiTrackSource, Provenance,
-    TableImportOptions, TableRef, TrajectoryTable,
+    clean_table, kitti_objects_to_tracks, list_dataset_tables, parse_table, table_columns,
+    write_dataset, CleanBounds, ColumnSpec, KittiTrackSource, Provenance, TableImportOptions,
+    TrajectoryTable,
 };
 use ppt_geometry::ObjectClass;
 
@@ -215,14 +215,12 @@ impl DatasetCommand {
             DatasetCommand::Info { dir } => {
                 let (tables, report) = list_dataset_tables(&dir)?;
                 let mut table = TrajectoryTable::default();
-                if let [TableRef::Folder(folder)] = tables.as_slice() {
-                    let (manifest, t) = read_dataset(folder)?;
-                    println!("{}", serde_json::to_string_pretty(&manifest)?);
-                    table = t;
-                } else {
-                    for t in &tables {
-                        table.extend(t.read()?);
+                for t in &tables {
+                    let (manifest, rows) = t.read_with_manifest()?;
+                    if let (Some(m), 1) = (manifest, tables.len()) {
+                        println!("{}", serde_json::to_string_pretty(&m)?);
                     }
+                    table.extend(rows);
                 }
                 let joined = table.merge_split_tracks();
                 let mut rows_by_source = std::collections::BTreeMap::new();

@@ -88,6 +88,16 @@ impl RunArgs {
         if let Some(d) = &self.detector {
             cfg.tracker.detector_profile = d.clone();
         }
+        // The rows' source and the provenance name the detector whose profile calibrated the
+        // scores, unless the params file names one.
+        if cfg.recorder.detector == ppt_pipeline::names::DEFAULT_DETECTOR
+            && !cfg.tracker.detector_profile.is_empty()
+        {
+            let profile = Path::new(&cfg.tracker.detector_profile);
+            if let Some(stem) = profile.file_stem().and_then(|s| s.to_str()) {
+                cfg.recorder.detector = stem.to_string();
+            }
+        }
         if let Some(s) = self.shard_seconds {
             cfg.recorder.shard_seconds = s;
         }

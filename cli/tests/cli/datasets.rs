@@ -8,11 +8,12 @@ use ppt_dataset::{read_dataset_tree, write_parquet, TrajectoryTable};
 
 use crate::common;
 
-/// `ppt run` on the sample bag with 5-second shards: tracks split over several shards.
-fn run_dataset(dir: &Path) -> PathBuf {
+/// `ppt run` on the sample bag with 5-second shards (tracks split over several shards), and
+/// `extra` options.
+fn run_dataset(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
     let bag = common::workspace_root().join("bags/sample_urban");
-    let out = dir.join("run");
-    common::ppt(&[
+    let out = dir.join(name);
+    let mut args = vec![
         "run",
         bag.to_str().unwrap(),
         "--out",
@@ -21,7 +22,9 @@ fn run_dataset(dir: &Path) -> PathBuf {
         "cv",
         "--shard-seconds",
         "5",
-    ]);
+    ];
+    args.extend(extra);
+    common::ppt(&args);
     out.join("dataset")
 }
 
@@ -49,7 +52,7 @@ fn line<'a>(text: &'a str, key: &str) -> &'a str {
 #[test]
 fn dataset_info_and_train_read_shards_and_hive_trees() {
     let dir = tempfile::tempdir().unwrap();
-    let shards = run_dataset(dir.path());
+    let shards = run_dataset(dir.path(), "run", &["--detector", "lidar_good"]);
     let (table, report) = read_dataset_tree(&shards).unwrap();
     assert!(report.folders >= 3, "{report:?}");
     let info = common::ppt(&["dataset", "info", shards.to_str().unwrap()]);
@@ -66,6 +69,31 @@ fn dataset_info_and_train_read_shards_and_hive_trees() {
         )
     );
     assert!(line(&info, "columns:").starts_with("source, log, track_id, stamp_ns, class, x, y"));
+    // `--detector` names the rows' source and the provenance's detector.
+    assert_eq!(
+        line(&info, "source lidar_good+ab3dmot:"),
+        format!("{} rows", table.num_rows())
+    );
+    let manifest = std::fs::read_to_string(shards.join("shard_00000/manifest.json")).unwrap();
+    assert!(
+        manifest.contains("\"detector\": \"lidar_good\""),
+        "{manifest}"
+    );
+    // The recorder's `source` parameter is the whole column (ppt-fleet's partition name).
+    let params = dir.path().join("params.yaml");
+    std::fs::write(
+        &params,
+        "recorder:\n  ros__parameters:\n    source: \"fleet-src\"\n",
+    )
+    .unwrap();
+    let named = run_dataset(
+        dir.path(),
+        "named",
+        &["--params-file", params.to_str().unwrap()],
+    );
+    let info_named = common::ppt(&["dataset", "info", named.to_str().unwrap()]);
+    let info_named = String::from_utf8_lossy(&info_named.stdout).into_owned();
+    assert!(info_named.contains("source fleet-src: "), "{info_named}");
 
     let hive = dir.path().join("hive");
     hive_copies(&joined, 3, &hive);
@@ -100,6 +128,39 @@ fn dataset_info_and_train_read_shards_and_hive_trees() {
     let a = train("m1", "1");
     let b = train("m2", "1");
     assert!(a == b, "same seed, same data: same weights");
+
+    // Object storage: refused before any request without credentials (every AWS_ variable
+    // removed, so nothing is contacted), and a scheme other than s3:// is named.
+    for (args, want) in [
+        (
+            vec!["dataset", "info", "s3://bucket/ds"],
+            "missing credentials: AWS_ACCESS_KEY_ID",
+        ),
+        (
+            vec![
+                "train",
+                "--data",
+                "gs://bucket/ds",
+                "--out",
+                "/nonexistent/m",
+            ],
+            "gs:// is not supported",
+        ),
+    ] {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_ppt"));
+        cmd.args(&args);
+        for (k, _) in std::env::vars_os() {
+            if k.to_string_lossy().starts_with("AWS_") {
+                cmd.env_remove(k);
+            }
+        }
+        let out = cmd.output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains(want),
+            "{args:?}: {stderr}"
+        );
+    }
 }
 
 /// Peak resident memory of `ppt train` on 1x and 8x the same data (copies of the sample run's
@@ -108,7 +169,7 @@ fn dataset_info_and_train_read_shards_and_hive_trees() {
 #[test]
 fn train_memory_does_not_grow_with_the_dataset() {
     let dir = tempfile::tempdir().unwrap();
-    let shards = run_dataset(dir.path());
+    let shards = run_dataset(dir.path(), "run", &[]);
     let (mut table, _) = read_dataset_tree(&shards).unwrap();
     table.merge_split_tracks();
     let window = 4 * table.num_rows();
@@ -162,4 +223,38 @@ fn train_memory_does_not_grow_with_the_dataset() {
         100.0 * (eight / one - 1.0)
     );
     assert!(eight <= 1.25 * one, "1x {one:.1} MB, 8x {eight:.1} MB");
+}
+
+/// The fleet's end-to-end checks, with `PPT_FLEET_PYTHON` (a Python with
+/// testkit/python/requirements-fleet.txt and pyarrow): testkit/python/s3_check.py (a local
+/// moto S3 server: the fleet job into s3://, the dataset read back by pyarrow, Polars, DuckDB
+/// and `ppt dataset info`, `ppt train` streamed from the bucket) and testkit/python/fleet_check.py
+/// (a local Ray cluster, 12 bags, one corrupted). Both run inside scripts/netns. Skipped without
+/// the variable.
+#[test]
+fn fleet_checks_on_ray_and_s3() {
+    let Some(python) = std::env::var_os("PPT_FLEET_PYTHON").map(PathBuf::from) else {
+        eprintln!(
+            "SKIP: the fleet checks not run: set PPT_FLEET_PYTHON to a Python with \
+             testkit/python/requirements-fleet.txt (and pyarrow) installed"
+        );
+        return;
+    };
+    let root = common::workspace_root();
+    let work = tempfile::tempdir().unwrap();
+    for script in ["s3_check.py", "fleet_check.py"] {
+        let out = Command::new(&python)
+            .arg(root.join("testkit/python").join(script))
+            .args(["--ppt", env!("CARGO_BIN_EXE_ppt"), "--work"])
+            .arg(work.path().join(script))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.success() && text.contains("all checks passed"),
+            "{script}:\n{text}"
+        );
+        eprintln!("{}", text.lines().last().unwrap_or(""));
+    }
 }

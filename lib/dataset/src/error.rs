@@ -66,6 +66,24 @@ pub enum DatasetError {
     /// An argument (column spec, rate) is invalid.
     #[error("invalid argument: {0}")]
     Argument(String),
+    /// Object storage could not be reached or refused (bad URI, missing credentials, a
+    /// missing object, a network or permission error).
+    #[error("{uri}: {problem}")]
+    Object {
+        /// The `s3://` URI.
+        uri: String,
+        /// What failed.
+        problem: String,
+    },
+    /// A table downloaded from object storage could not be read.
+    #[error("{uri}: {source}")]
+    Remote {
+        /// The object's `s3://` URI.
+        uri: String,
+        /// What reading its downloaded copy said.
+        #[source]
+        source: Box<DatasetError>,
+    },
 }
 
 impl DatasetError {

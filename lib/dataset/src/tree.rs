@@ -1,5 +1,5 @@
 //! Opening a dataset in any of the layouts ppt writes, for readers that take "a dataset" as one
-//! path (`ppt export`, `ppt train`, `ppt dataset info`):
+//! path or URI (`ppt export`, `ppt train`, `ppt dataset info`):
 //!
 //! - a dataset folder: `trajectories.parquet` + `manifest.json` ([`crate::write_dataset`]);
 //! - a folder of committed shards, `shard_NNNNN/` (the recorder, `ppt run`'s `DIR/dataset`);
@@ -10,73 +10,159 @@
 //!   folder, a partition without its commit record `_commits/S/L.json` is not committed and is
 //!   skipped, as the fleet job's readers do.
 //!
-//! Names starting with `.` or `_` are never read as tables (temporary files, manifests, commit
-//! records), as pyarrow.dataset and Spark treat them.
+//! Any of these on a local file system or under `s3://BUCKET/PREFIX` ([`crate::remote`]): the
+//! files are listed, and the same rules ([`plan`]) pick the tables from the list. Names starting
+//! with `.` or `_` are never read as tables (temporary files, manifests, commit records), as
+//! pyarrow.dataset and Spark treat them.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
+use crate::remote::{is_uri, Remote};
 use crate::{read_dataset, read_parquet, DatasetError, Manifest, TrajectoryTable};
 use crate::{MANIFEST_FILE, TABLE_FILE};
 
-/// What [`read_dataset_tree`] found and read.
+/// What [`list_dataset_tables`] found.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TreeReport {
-    /// Dataset folders read (a single folder, or each committed shard).
+    /// Dataset folders (a single folder, or each committed shard).
     pub folders: usize,
-    /// Hive part files read.
+    /// Hive part files.
     pub parts: usize,
     /// Hive partitions skipped because the tree records no commit for them.
     pub uncommitted_partitions: Vec<PathBuf>,
 }
 
 impl TreeReport {
-    /// Number of tables read, folders and parts together.
+    /// Number of tables, folders and parts together.
     pub fn tables(&self) -> usize {
         self.folders + self.parts
     }
 }
 
-/// One table of a dataset, read on demand: what [`list_dataset_tables`] finds, so that readers
-/// that stream a dataset (`ppt train`) hold one table at a time.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum TableRef {
+/// What a table is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TableKind {
     /// A dataset folder (`trajectories.parquet` + `manifest.json`), checked as [`read_dataset`]
     /// checks it.
-    Folder(PathBuf),
+    Folder,
     /// A Parquet part, checked against the SHA-256 of its `_NAME.manifest.json` where it has one.
-    Part(PathBuf),
+    Part,
+}
+
+#[derive(Debug, Clone)]
+enum Location {
+    Local(PathBuf),
+    /// The remote and the table's path relative to its prefix.
+    Remote(Arc<Remote>, String),
+}
+
+/// One table of a dataset, read on demand: what [`list_dataset_tables`] finds, so that readers
+/// that stream a dataset (`ppt train`) hold one table at a time.
+#[derive(Debug, Clone)]
+pub struct TableRef {
+    kind: TableKind,
+    at: Location,
+    /// A part's `_NAME.manifest.json` exists.
+    has_manifest: bool,
 }
 
 impl TableRef {
-    /// The folder or file.
-    pub fn path(&self) -> &Path {
-        match self {
-            TableRef::Folder(p) | TableRef::Part(p) => p,
+    /// Folder or part.
+    pub fn kind(&self) -> TableKind {
+        self.kind
+    }
+
+    /// The folder, file or URI, for messages.
+    pub fn name(&self) -> String {
+        match &self.at {
+            Location::Local(p) => p.display().to_string(),
+            Location::Remote(r, rel) => r.uri(rel),
         }
     }
 
     /// Reads and checks the table.
     pub fn read(&self) -> Result<TrajectoryTable, DatasetError> {
-        match self {
-            TableRef::Folder(dir) => Ok(read_dataset(dir)?.1),
-            TableRef::Part(path) => {
-                let name = path
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                check_part_manifest(path, &name)?;
-                read_parquet(path)
+        Ok(self.read_with_manifest()?.1)
+    }
+
+    /// Reads and checks the table, with the manifest of a dataset folder.
+    pub fn read_with_manifest(&self) -> Result<(Option<Manifest>, TrajectoryTable), DatasetError> {
+        match &self.at {
+            Location::Local(path) => read_local(self.kind, path),
+            Location::Remote(remote, rel) => {
+                let dir =
+                    tempfile::tempdir().map_err(|e| DatasetError::io(std::env::temp_dir(), e))?;
+                let (files, local) = match self.kind {
+                    TableKind::Folder => {
+                        let files = [MANIFEST_FILE, TABLE_FILE]
+                            .iter()
+                            .map(|f| join_rel(rel, f))
+                            .collect::<Vec<_>>();
+                        (files, dir.path().to_path_buf())
+                    }
+                    TableKind::Part => {
+                        let mut files = vec![rel.clone()];
+                        if self.has_manifest {
+                            files.push(part_manifest_rel(rel));
+                        }
+                        let name = rel.rsplit('/').next().unwrap_or(rel);
+                        (files, dir.path().join(name))
+                    }
+                };
+                remote.download(&files, dir.path())?;
+                read_local(self.kind, &local).map_err(|source| DatasetError::Remote {
+                    uri: remote.uri(rel),
+                    source: Box::new(source),
+                })
             }
         }
     }
 }
 
-/// Reads every table of the dataset at `root` (any layout of the module docs) into one table.
+fn read_local(
+    kind: TableKind,
+    path: &Path,
+) -> Result<(Option<Manifest>, TrajectoryTable), DatasetError> {
+    match kind {
+        TableKind::Folder => {
+            let (m, t) = read_dataset(path)?;
+            Ok((Some(m), t))
+        }
+        TableKind::Part => {
+            let name = path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            check_part_manifest(path, &name)?;
+            Ok((None, read_parquet(path)?))
+        }
+    }
+}
+
+fn join_rel(dir: &str, name: &str) -> String {
+    if dir.is_empty() {
+        name.to_string()
+    } else {
+        format!("{dir}/{name}")
+    }
+}
+
+/// `dir/_stem.manifest.json` of a part `dir/stem.parquet`.
+fn part_manifest_rel(rel: &str) -> String {
+    let (dir, name) = rel.rsplit_once('/').unwrap_or(("", rel));
+    let stem = name.strip_suffix(".parquet").unwrap_or(name);
+    join_rel(dir, &format!("_{stem}.manifest.json"))
+}
+
+/// Reads every table of the dataset at `root` (any layout of the module docs, a path or an
+/// `s3://` URI) into one table.
 ///
 /// Each dataset folder is checked as [`read_dataset`] checks it (schema version, SHA-256, counts),
 /// each Hive part against the SHA-256 of its `_part-N.manifest.json` when it has one. A track split
 /// over several tables (a log recorded into several shards) stays split here: callers that need
-/// whole tracks merge by (source, log, track id).
+/// whole tracks merge them ([`TrajectoryTable::merge_split_tracks`]).
 ///
 /// Fails when `root` does not exist or holds no table; a dataset without rows is returned as is.
 pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), DatasetError> {
@@ -88,17 +174,28 @@ pub fn read_dataset_tree(root: &Path) -> Result<(TrajectoryTable, TreeReport), D
     Ok((table, report))
 }
 
-/// Lists the tables of the dataset at `root` (any layout of the module docs) in a stable order
-/// (sorted paths), without reading them; [`TableRef::read`] reads one.
+/// Lists the tables of the dataset at `root` (any layout of the module docs; a path, or an
+/// `s3://BUCKET/PREFIX` URI given as a path) in a stable order (by path), without reading them;
+/// [`TableRef::read`] reads one.
 ///
 /// Fails when `root` does not exist or holds no table.
 pub fn list_dataset_tables(root: &Path) -> Result<(Vec<TableRef>, TreeReport), DatasetError> {
+    let text = root.to_string_lossy();
+    if is_uri(&text) {
+        let remote = Arc::new(Remote::open(&text)?);
+        return list_remote(remote);
+    }
     if !root.exists() {
         return Err(DatasetError::io(
             root,
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset"),
         ));
     }
+    let table = |kind, path: PathBuf, has_manifest| TableRef {
+        kind,
+        at: Location::Local(path),
+        has_manifest,
+    };
     if root.is_file() && root.extension().is_some_and(|e| e == "parquet") {
         let name = root
             .file_name()
@@ -113,13 +210,19 @@ pub fn list_dataset_tables(root: &Path) -> Result<(Vec<TableRef>, TreeReport), D
                 folders: 1,
                 ..Default::default()
             };
-            return Ok((vec![TableRef::Folder(dir.to_path_buf())], report));
+            return Ok((
+                vec![table(TableKind::Folder, dir.to_path_buf(), true)],
+                report,
+            ));
         }
         let report = TreeReport {
             parts: 1,
             ..Default::default()
         };
-        return Ok((vec![TableRef::Part(root.to_path_buf())], report));
+        return Ok((
+            vec![table(TableKind::Part, root.to_path_buf(), true)],
+            report,
+        ));
     }
     if !root.is_dir() {
         return Err(DatasetError::Argument(format!(
@@ -128,92 +231,164 @@ pub fn list_dataset_tables(root: &Path) -> Result<(Vec<TableRef>, TreeReport), D
             root.display()
         )));
     }
-    let commits = root.join("_commits");
-    let commits = commits.is_dir().then_some(commits);
-    let mut tables = Vec::new();
-    let mut report = TreeReport::default();
-    walk(root, root, commits.as_deref(), &mut tables, &mut report)?;
-    if report.tables() == 0 && !report.uncommitted_partitions.is_empty() {
-        return Err(DatasetError::Argument(format!(
-            "{} holds no committed table: its {} partitions have no commit record in _commits",
-            root.display(),
-            report.uncommitted_partitions.len()
-        )));
-    }
-    if report.tables() == 0 {
-        return Err(DatasetError::Argument(format!(
-            "{} holds no trajectory table: expected {TABLE_FILE} with {MANIFEST_FILE}, shard_NNNNN \
-             folders, or source=S/log=L/part-N.parquet files",
-            root.display()
-        )));
-    }
+    let mut files = Vec::new();
+    list_local(root, "", &mut files)?;
+    let (planned, report) = plan(
+        &files,
+        &root.display().to_string(),
+        root.join("_commits").is_dir(),
+    )?;
+    let tables = planned
+        .into_iter()
+        .map(|(kind, rel, has_manifest)| {
+            let path = if rel.is_empty() {
+                root.to_path_buf()
+            } else {
+                root.join(&rel)
+            };
+            table(kind, path, has_manifest)
+        })
+        .collect();
     Ok((tables, report))
+}
+
+fn list_remote(remote: Arc<Remote>) -> Result<(Vec<TableRef>, TreeReport), DatasetError> {
+    let files = remote.list()?;
+    if files.is_empty() {
+        return Err(DatasetError::Object {
+            uri: remote.uri(""),
+            problem: "no such dataset: no object under this prefix".into(),
+        });
+    }
+    let (planned, report) = plan(&files, &remote.uri(""), false)?;
+    let tables = planned
+        .into_iter()
+        .map(|(kind, rel, has_manifest)| TableRef {
+            kind,
+            at: Location::Remote(Arc::clone(&remote), rel),
+            has_manifest,
+        })
+        .collect();
+    Ok((tables, report))
+}
+
+/// Every file under `dir` as a '/'-separated path relative to the root, skipping hidden
+/// folders (open shards, staging) except the root's `_commits`.
+fn list_local(dir: &Path, rel: &str, out: &mut Vec<String>) -> Result<(), DatasetError> {
+    for entry in std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))? {
+        let entry = entry.map_err(|e| DatasetError::io(dir, e))?;
+        let Some(name) = entry.file_name().to_str().map(str::to_string) else {
+            continue;
+        };
+        let path = entry.path();
+        let child = join_rel(rel, &name);
+        if path.is_dir() {
+            if hidden(&name) && !(rel.is_empty() && name == "_commits") {
+                continue;
+            }
+            list_local(&path, &child, out)?;
+        } else {
+            out.push(child);
+        }
+    }
+    Ok(())
 }
 
 fn hidden(name: &str) -> bool {
     name.starts_with('.') || name.starts_with('_')
 }
 
-fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))? {
-        out.push(entry.map_err(|e| DatasetError::io(dir, e))?.path());
-    }
-    out.sort();
-    Ok(out)
-}
+/// A table [`plan`] picked: its kind, the path of the folder or part relative to the root, and
+/// whether a part has its manifest.
+pub(crate) type Planned = (TableKind, String, bool);
 
-/// The (source, log) of a Hive partition folder `.../source=S/log=L`, if it is one.
-fn hive_partition(dir: &Path) -> Option<(String, String)> {
-    let log = dir.file_name()?.to_str()?.strip_prefix("log=")?;
-    let source = dir
-        .parent()?
-        .file_name()?
-        .to_str()?
-        .strip_prefix("source=")?;
-    Some((source.to_string(), log.to_string()))
-}
-
-fn walk(
-    root: &Path,
-    dir: &Path,
-    commits: Option<&Path>,
-    tables: &mut Vec<TableRef>,
-    report: &mut TreeReport,
-) -> Result<(), DatasetError> {
-    if dir.join(MANIFEST_FILE).is_file() && dir.join(TABLE_FILE).is_file() {
-        tables.push(TableRef::Folder(dir.to_path_buf()));
+/// The tables among `files` (paths relative to the dataset root, '/'-separated), by the rules
+/// of the module docs, ordered by path: (kind, path of the folder or part, whether a part has
+/// its manifest). `root` names the dataset in errors; with `has_commits_folder` (or any file
+/// under `_commits/`) partitions need their commit record.
+pub(crate) fn plan(
+    files: &[String],
+    root: &str,
+    has_commits_folder: bool,
+) -> Result<(Vec<Planned>, TreeReport), DatasetError> {
+    let set: BTreeSet<&str> = files.iter().map(String::as_str).collect();
+    let parent = |f: &str| f.rsplit_once('/').map_or("", |(d, _)| d).to_string();
+    let shown = |rel: &str| !rel.split('/').any(hidden);
+    // Dataset folders: a manifest and a table side by side, not inside another folder.
+    let mut folders: Vec<String> = set
+        .iter()
+        .filter(|f| f.rsplit('/').next() == Some(TABLE_FILE))
+        .map(|f| parent(f))
+        .filter(|d| set.contains(join_rel(d, MANIFEST_FILE).as_str()))
+        .filter(|d| d.is_empty() || shown(d))
+        .collect();
+    folders.sort();
+    let within = |f: &str, d: &str| d.is_empty() || f.starts_with(&format!("{d}/"));
+    let folders: Vec<String> = folders
+        .iter()
+        .filter(|d| !folders.iter().any(|o| o != *d && within(d, o)))
+        .cloned()
+        .collect();
+    let commits = has_commits_folder || set.iter().any(|f| f.starts_with("_commits/"));
+    let mut report = TreeReport::default();
+    let mut uncommitted: BTreeSet<String> = BTreeSet::new();
+    let mut tables: Vec<(Vec<String>, Planned)> = Vec::new();
+    for d in &folders {
         report.folders += 1;
-        return Ok(());
+        let key = d.split('/').map(str::to_string).collect();
+        tables.push((key, (TableKind::Folder, d.clone(), true)));
     }
-    if let (Some(commits), Some((source, log))) = (commits, hive_partition(dir)) {
-        if !commits.join(&source).join(format!("{log}.json")).is_file() {
-            tracing::warn!(
-                "{}: no commit record under {}; skipped as not committed",
-                dir.display(),
-                commits.display()
-            );
-            report
-                .uncommitted_partitions
-                .push(dir.strip_prefix(root).unwrap_or(dir).to_path_buf());
-            return Ok(());
+    for f in &set {
+        if !f.ends_with(".parquet") || !shown(f) || folders.iter().any(|d| within(f, d)) {
+            continue;
         }
+        if commits {
+            if let Some((dir, source, log)) = hive_partition(f) {
+                if !set.contains(format!("_commits/{source}/{log}.json").as_str()) {
+                    if uncommitted.insert(dir.clone()) {
+                        tracing::warn!(
+                            "{root}/{dir}: no commit record under _commits; skipped as not committed"
+                        );
+                    }
+                    continue;
+                }
+            }
+        }
+        report.parts += 1;
+        let has_manifest = set.contains(part_manifest_rel(f).as_str());
+        let key = f.split('/').map(str::to_string).collect();
+        tables.push((key, (TableKind::Part, f.to_string(), has_manifest)));
     }
-    for path in sorted_entries(dir)? {
-        let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+    tables.sort_by(|a, b| a.0.cmp(&b.0));
+    report.uncommitted_partitions = uncommitted.into_iter().map(PathBuf::from).collect();
+    if report.tables() == 0 && !report.uncommitted_partitions.is_empty() {
+        return Err(DatasetError::Argument(format!(
+            "{root} holds no committed table: its {} partitions have no commit record in _commits",
+            report.uncommitted_partitions.len()
+        )));
+    }
+    if report.tables() == 0 {
+        return Err(DatasetError::Argument(format!(
+            "{root} holds no trajectory table: expected {TABLE_FILE} with {MANIFEST_FILE}, \
+             shard_NNNNN folders, or source=S/log=L/part-N.parquet files"
+        )));
+    }
+    Ok((tables.into_iter().map(|(_, t)| t).collect(), report))
+}
+
+/// The nearest Hive partition `.../source=S/log=L` holding the file `f`: (its path, S, L).
+fn hive_partition(f: &str) -> Option<(String, String, String)> {
+    let parts: Vec<&str> = f.split('/').collect();
+    let dirs = parts.get(..parts.len().saturating_sub(1))?;
+    for i in (1..dirs.len()).rev() {
+        let (Some(s), Some(l)) = (dirs.get(i - 1), dirs.get(i)) else {
             continue;
         };
-        if hidden(name) {
-            continue;
-        }
-        if path.is_dir() {
-            walk(root, &path, commits, tables, report)?;
-        } else if name.ends_with(".parquet") {
-            tables.push(TableRef::Part(path));
-            report.parts += 1;
+        if let (Some(source), Some(log)) = (s.strip_prefix("source="), l.strip_prefix("log=")) {
+            return Some((dirs[..=i].join("/"), source.to_string(), log.to_string()));
         }
     }
-    Ok(())
+    None
 }
 
 /// Checks a Hive part against the SHA-256 its `_NAME.manifest.json` records, where it has one.
@@ -312,5 +487,135 @@ mod tests {
         assert!(e.contains("nope") && e.contains("no such dataset"), "{e}");
         let e = read_dataset_tree(dir.path()).unwrap_err().to_string();
         assert!(e.contains("holds no trajectory table"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod remote_tests {
+    use super::*;
+    use crate::{write_dataset, write_parquet, Provenance, Track};
+    use object_store::memory::InMemory;
+    use object_store::{ObjectStoreExt, PutPayload};
+    use ppt_geometry::ObjectClass;
+
+    fn table(log: &str, id: i64) -> TrajectoryTable {
+        TrajectoryTable {
+            tracks: vec![Track {
+                source: "s".into(),
+                log: log.into(),
+                track_id: id,
+                class: ObjectClass::Car,
+                states: vec![
+                    crate::track::tests::state(0.0, 1.0, 2.0),
+                    crate::track::tests::state(0.1, 1.5, 2.0),
+                ],
+            }],
+        }
+    }
+
+    /// Uploads every file under `dir` to `store` under `prefix`.
+    fn upload(store: &InMemory, dir: &Path, prefix: &str) {
+        let mut files = Vec::new();
+        list_all(dir, "", &mut files);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        for rel in files {
+            let bytes = std::fs::read(dir.join(&rel)).unwrap();
+            let key = object_store::path::Path::from(format!("{prefix}/{rel}"));
+            rt.block_on(store.put(&key, PutPayload::from(bytes)))
+                .unwrap();
+        }
+    }
+
+    fn list_all(dir: &Path, rel: &str, out: &mut Vec<String>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let e = e.unwrap();
+            let name = e.file_name().to_string_lossy().into_owned();
+            let child = join_rel(rel, &name);
+            if e.path().is_dir() {
+                list_all(&e.path(), &child, out);
+            } else {
+                out.push(child);
+            }
+        }
+    }
+
+    #[test]
+    fn an_object_store_tree_reads_as_the_same_tree_on_disk() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("ds");
+        for (i, id) in [(0, 1), (1, 2)] {
+            let d = root.join(format!("shards/shard_{i:05}"));
+            write_dataset(&d, &table("a", id), Provenance::default(), None).unwrap();
+        }
+        std::fs::create_dir_all(root.join("shards/.open-shard_00002")).unwrap();
+        std::fs::write(root.join("shards/.open-shard_00002/x.parquet"), b"junk").unwrap();
+        for log in ["b", "c"] {
+            let p = root.join(format!("source=s/log={log}"));
+            std::fs::create_dir_all(&p).unwrap();
+            write_parquet(&p.join("part-00000.parquet"), &table(log, 3)).unwrap();
+        }
+        std::fs::create_dir_all(root.join("_commits/s")).unwrap();
+        std::fs::write(root.join("_commits/s/b.json"), "{}").unwrap();
+        let (local, local_report) = read_dataset_tree(&root).unwrap();
+        assert_eq!(local_report.tables(), 3);
+        assert_eq!(
+            local_report.uncommitted_partitions,
+            [PathBuf::from("source=s/log=c")]
+        );
+
+        let store = Arc::new(InMemory::new());
+        upload(&store, &root, "prefix/ds");
+        let remote =
+            Arc::new(Remote::with_store(store.clone(), "s3://bucket", "prefix/ds").unwrap());
+        let (tables, report) = list_remote(remote).unwrap();
+        assert_eq!(report, local_report);
+        let names: Vec<String> = tables.iter().map(TableRef::name).collect();
+        assert_eq!(
+            names,
+            [
+                "s3://bucket/prefix/ds/shards/shard_00000",
+                "s3://bucket/prefix/ds/shards/shard_00001",
+                "s3://bucket/prefix/ds/source=s/log=b/part-00000.parquet",
+            ]
+        );
+        let mut remote_table = TrajectoryTable::default();
+        for t in &tables {
+            remote_table.extend(t.read().unwrap());
+        }
+        assert_eq!(remote_table, local);
+
+        // A damaged shard is an error naming its URI; an empty prefix says so.
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        let key =
+            object_store::path::Path::from("prefix/ds/shards/shard_00001/trajectories.parquet");
+        rt.block_on(store.put(&key, PutPayload::from(b"PAR1 not a table".to_vec())))
+            .unwrap();
+        let e = tables[1].read().unwrap_err().to_string();
+        assert!(
+            e.starts_with("s3://bucket/prefix/ds/shards/shard_00001: "),
+            "{e}"
+        );
+        let empty = Arc::new(Remote::with_store(store, "s3://bucket", "nothing").unwrap());
+        let e = list_remote(empty).unwrap_err().to_string();
+        assert!(
+            e.contains("s3://bucket/nothing") && e.contains("no object"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unsupported_schemes_and_a_missing_bucket_are_clear_errors() {
+        let e = list_dataset_tables(Path::new("gs://b/x"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("gs:// is not supported"), "{e}");
+        let e = list_dataset_tables(Path::new("s3:///x"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no bucket"), "{e}");
     }
 }

@@ -30,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     lab.add_argument("bags", nargs="+", metavar="BAG",
                      help="bag folders (or .mcap files), globs of them (quote them), or @FILE listing them")
     lab.add_argument("--dest", required=True, help="dataset folder, on a file system every worker mounts at the same path "
-                     "(s3:// is not supported by this version)")
+                     "or s3://BUCKET/PREFIX (credentials from the AWS environment variables)")
     lab.add_argument("--source", action="append", default=[], metavar="NAME[@TOPIC]=ARGS",
                      help="a source: its name, optionally its detection topic, and the `ppt run` "
                      "options that define it, e.g. 'good@/detections/lidar_good=--detector lidar_good --model cv'")

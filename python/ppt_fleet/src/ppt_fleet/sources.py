@@ -13,8 +13,8 @@ In a file (`--sources FILE`, TOML or JSON, chosen by the extension)::
 
 A topic is passed to `ppt run` as a generated `--params-file` that sets the detections stage's
 `input_topics`, so it cannot be combined with a `--params-file` of one's own. That generated file
-also sets the recorder's `detector` to the source's name (the rows' `source` column is then
-`<source name>+<tracker name>`); a source with its own `--params-file` sets it there.
+also sets the recorder's `source` to the source's name (the rows' `source` column is then the
+name of their `source=` partition); a source with its own `--params-file` sets it there.
 """
 
 from __future__ import annotations

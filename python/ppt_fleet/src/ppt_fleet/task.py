@@ -79,17 +79,17 @@ class NotRetryable(TaskError):
 
 def params_yaml(src: dict) -> str | None:
     """The `--params-file` the fleet gives `ppt run` for a source (None when the source has its
-    own): the detections stage reads the source's topic, and the recorder's `detector` is the
-    source's name, so that the rows' `source` column is `<source name>+<tracker name>`. Without
-    it every source of a log would write `primary+<tracker name>`, and two sources with the same
-    tracker (two detector topics) would give rows that ppt's readers, which join tracks by
-    (source, log, track_id), take for one."""
+    own): the detections stage reads the source's topic, and the recorder's `source` is the
+    source's name, so that the rows' `source` column is the name of their `source=` partition.
+    Without it every source of a log would write `<detector>+<tracker name>`, and two sources
+    with the same detector and tracker (two configurations of one) would give rows that ppt's
+    readers, which join tracks by (source, log, track_id), take for one."""
     if "--params-file" in src["args"]:
         return None
     text = ""
     if src.get("topic"):
         text += "detections:\n  ros__parameters:\n    input_topics: [%s]\n" % json.dumps(src["topic"])
-    text += "recorder:\n  ros__parameters:\n    detector: %s\n" % json.dumps(src["name"])
+    text += "recorder:\n  ros__parameters:\n    source: %s\n" % json.dumps(src["name"])
     return text
 
 
@@ -98,11 +98,22 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float, str | None]:
     log = spec["log"]
     src = spec["source"]
     if "://" in bag:
-        scheme = bag.split("://", 1)[0]
-        raise NotRetryable(
-            f"{scheme}:// bags are not supported by this version of ppt-fleet: {bag}; copy the bag "
-            "to a file system that every worker mounts at the same path, and give that path"
-        )
+        from . import s3
+
+        try:
+            s3.path_of(bag)
+            s3.check_credentials(bag)
+        except s3.S3Error as e:
+            raise NotRetryable(str(e)) from None
+        # Downloaded into a folder named after the log, which ppt then names the rows after.
+        try:
+            local = s3.download(bag, os.path.join(work, "in", log))
+        except FileNotFoundError as e:
+            raise TaskError(str(e)) from None
+        except OSError as e:
+            raise TaskError(f"{bag}: download failed: {e}") from None
+        out = os.path.join(work, "out")
+        return _ppt_on(spec, work, env, local, out)
     if not os.path.exists(bag):
         raise TaskError(f"bag not found: {bag}")
     if not os.access(bag, os.R_OK):
@@ -117,6 +128,13 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float, str | None]:
         link = os.path.join(work, "in", log)
         os.symlink(bag, link)
     out = os.path.join(work, "out")
+    return _ppt_on(spec, work, env, link, out)
+
+
+def _ppt_on(spec: dict, work: str, env: dict, link: str, out: str) -> tuple[str, float, str | None]:
+    """Runs `ppt run` on the local bag `link` (the bag, a link to it, or its download)."""
+    bag = spec["bag"]
+    src = spec["source"]
     cmd = [spec["ppt"], "run", link, "--out", out, *src["args"]]
     params_text = params_yaml(src)
     if params_text:
@@ -142,7 +160,7 @@ def _run_ppt(spec: dict, work: str, env: dict) -> tuple[str, float, str | None]:
     frames = _detection_frames(p.stdout)
     if frames == 0:
         topic = src.get("topic") or "/detections (or the params file's input_topics)"
-        have = _bag_topics(spec["ppt"], bag, env)
+        have = _bag_topics(spec["ppt"], link, env)
         raise TaskError(
             f"no detection frames read: topic {topic} is missing or empty in the bag"
             + (f"; its detection topics: {have}" if have else "; it has no detection topic")
