@@ -97,10 +97,11 @@ recorder:
   ros__parameters:
     # Tracks to record (autoware TrackedObjects in map).
     input_topic: "/tracks"
-    # Dataset folder of the shards (required by the node; resumed when it exists).
+    # Dataset folder, a Hive tree: the parts go to `source=S/log=L/` (required by the node; a
+    # partition that exists is resumed).
     # (default ""; here the launchers' default dataset folder)
     output: "/tmp/ppt_dataset"
-    # Seconds of stamps per committed shard.
+    # Seconds of stamps per committed part.
     shard_seconds: 60.0
     # Detector name of the tracks, for the rows' source and the provenance (`ppt run` takes its
     # `--detector` profile's name when this is left at the default).

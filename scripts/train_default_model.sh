@@ -22,7 +22,7 @@ for scenario in highway intersection urban; do
           --default-detector $det --out "$WORK/$name.bag" > /dev/null
         "$PPT" run "$WORK/$name.bag" --out "$WORK/$name" --detector $det --model cv --shard-seconds 3600 > /dev/null
       fi
-      data+=("$WORK/$name"/dataset/shard_*)
+      data+=("$WORK/$name/dataset")
     done
   done
 done
@@ -35,8 +35,8 @@ rm -rf "$WORK/heldout.bag"
   --default-detector lidar_good --out "$WORK/heldout.bag" > /dev/null
 rm -rf "$WORK/heldout"
 "$PPT" run "$WORK/heldout.bag" --out "$WORK/heldout" --detector lidar_good --model cv --shard-seconds 3600 > /dev/null
-"$PPT" eval forecast --model "$OUT.new" --data "$WORK"/heldout/dataset/shard_* --json "$OUT.new/metrics.json"
-"$PPT" eval forecast --model cv --data "$WORK"/heldout/dataset/shard_* --json "$OUT.new/metrics_cv.json"
+"$PPT" eval forecast --model "$OUT.new" --data "$WORK"/heldout/dataset --json "$OUT.new/metrics.json"
+"$PPT" eval forecast --model cv --data "$WORK"/heldout/dataset --json "$OUT.new/metrics_cv.json"
 rm -f "$OUT.new/curves.png"
 rm -rf "$OUT" && mv "$OUT.new" "$OUT"
 echo "wrote $OUT"

@@ -50,16 +50,45 @@ fn sim(dir: &std::path::Path, seconds: &str) -> std::path::PathBuf {
     bag
 }
 
-/// Committed shards of a dataset folder, by name.
+/// Every entry of every partition `source=S/log=L/` of a dataset folder, as its path relative
+/// to the dataset.
+fn partition_entries(dataset: &Path) -> Vec<String> {
+    let list = |d: &Path| -> Vec<std::fs::DirEntry> {
+        let mut v: Vec<_> = std::fs::read_dir(d)
+            .expect("listing the dataset")
+            .map(|e| e.unwrap())
+            .collect();
+        v.sort_by_key(|e| e.file_name());
+        v
+    };
+    let mut out = Vec::new();
+    for source in list(dataset) {
+        for log in list(&source.path()) {
+            for e in list(&log.path()) {
+                out.push(format!(
+                    "{}/{}/{}",
+                    source.file_name().to_string_lossy(),
+                    log.file_name().to_string_lossy(),
+                    e.file_name().to_string_lossy()
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// Committed parts of a dataset folder, by their path in it (each read against its manifest).
 fn shards(dataset: &Path) -> BTreeMap<String, ppt_dataset::TrajectoryTable> {
     let mut out = BTreeMap::new();
-    for e in std::fs::read_dir(dataset).expect("listing the dataset") {
-        let e = e.unwrap();
-        let name = e.file_name().to_string_lossy().into_owned();
-        if name.starts_with("shard_") {
-            let (_, table) = ppt_dataset::read_dataset(&e.path())
-                .unwrap_or_else(|err| panic!("committed shard {name} unreadable: {err}"));
-            out.insert(name, table);
+    for rel in partition_entries(dataset) {
+        if rel
+            .rsplit('/')
+            .next()
+            .is_some_and(|n| n.starts_with("part-"))
+        {
+            let (table, _) = ppt_dataset::read_dataset_tree(&dataset.join(&rel))
+                .unwrap_or_else(|err| panic!("committed part {rel} unreadable: {err}"));
+            out.insert(rel, table);
         }
     }
     out
@@ -193,12 +222,12 @@ echo launch=$?
         );
     }
 
-    // The recorder node commits the same shards, row for row, as `ppt run`'s recorder.
+    // The recorder node commits the same parts, row for row, as `ppt run`'s recorder.
     let (want_d, got_d) = (
         shards(&offline.join("dataset")),
         shards(&t.join("live_dataset")),
     );
-    assert!(want_d.len() >= 3, "6 s of stamps in 2 s shards");
+    assert!(want_d.len() >= 3, "6 s of stamps in 2 s parts");
     assert_eq!(
         got_d.keys().collect::<Vec<_>>(),
         want_d.keys().collect::<Vec<_>>(),
@@ -276,9 +305,9 @@ echo play=$P alive=$ALIVE tracker=$TRC detections=$DC
 }
 
 #[test]
-fn dds_recorder_killed_mid_run_leaves_committed_shards_readable() {
+fn dds_recorder_killed_mid_run_leaves_committed_parts_readable() {
     let _serial = SERIAL.lock();
-    if !netns_or_skip("dds_recorder_killed_mid_run_leaves_committed_shards_readable") {
+    if !netns_or_skip("dds_recorder_killed_mid_run_leaves_committed_parts_readable") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -299,7 +328,7 @@ PL=$!
 sleep 5
 kill -KILL $R
 wait $R
-ls -a $T/dataset >$T/after_kill.txt
+ls -a $T/dataset/source=*/log=*/ >$T/after_kill.txt
 $PPT node recorder --ros-args $REC >$T/recorder2.log 2>&1 &
 R2=$!
 wait $PL; P=$?
@@ -326,34 +355,39 @@ echo play=$P alive=$ALIVE recorder2=$RC
     );
     let after_kill: Vec<String> = log(t, "after_kill.txt")
         .lines()
-        .filter(|l| l.starts_with("shard_"))
+        .filter(|l| l.starts_with("part-"))
         .map(String::from)
         .collect();
     assert!(
         !after_kill.is_empty(),
-        "the killed recorder had committed shards\n{logs}"
+        "the killed recorder had committed parts\n{logs}"
     );
     // Every committed shard reads back (read_dataset checks the manifest against the table),
     // those of the killed recorder included; nothing is left open; numbering continued.
     let all = shards(&t.join("dataset"));
+    let all_names: Vec<String> = all
+        .keys()
+        .filter_map(|k| k.rsplit('/').next().map(String::from))
+        .collect();
     println!(
-        "shards committed before the SIGKILL: {}, in all: {}",
+        "parts committed before the SIGKILL: {}, in all: {}",
         after_kill.len(),
         all.len()
     );
     for name in &after_kill {
-        assert!(all.contains_key(name), "{name} vanished\n{logs}");
+        assert!(all_names.contains(name), "{name} vanished\n{logs}");
     }
     assert!(
         all.len() > after_kill.len(),
         "the restarted recorder committed nothing\n{logs}"
     );
-    let names: Vec<String> = (0..all.len()).map(|i| format!("shard_{i:05}")).collect();
-    assert_eq!(all.keys().cloned().collect::<Vec<_>>(), names, "{logs}");
-    let leftovers: Vec<String> = std::fs::read_dir(t.join("dataset"))
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| !n.starts_with("shard_"))
+    let names: Vec<String> = (0..all.len()).map(ppt_dataset::part_file).collect();
+    assert_eq!(all_names, names, "{logs}");
+    // Nothing left open: only the parts and their manifests.
+    let leftovers: Vec<String> = partition_entries(&t.join("dataset"))
+        .into_iter()
+        .filter_map(|rel| rel.rsplit('/').next().map(String::from))
+        .filter(|n| !n.starts_with("part-") && !n.starts_with("_part-"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}\n{logs}");
     for (name, table) in &all {

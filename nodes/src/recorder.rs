@@ -1,7 +1,7 @@
 //! `ppt node recorder`: `/tracks` in, the pseudo-labeled trajectory dataset out in rolling,
-//! atomically committed shards (the recorder stage `ppt run` uses), and optionally a rosbag2
+//! atomically committed parts of a Hive partition (the recorder stage `ppt run` uses), and optionally a rosbag2
 //! bag of what it received (the tracks, and raw detections when a topic is given). SIGINT or
-//! SIGTERM commits the open shard and closes the bag; a crash loses at most the open shard.
+//! SIGTERM commits the open part and closes the bag; a crash loses at most the open part.
 
 use std::path::PathBuf;
 
@@ -138,12 +138,12 @@ impl StageNode for RecorderNode {
         self.idle.done()
     }
 
-    /// Commits the open shard and closes the bag.
+    /// Commits the open part and closes the bag.
     fn finish(mut self, node: &mut RosNode) -> Result<()> {
         if let Some(stage) = self.stage.take() {
-            let shards = stage.finish().context("committing the open shard")?;
+            let shards = stage.finish().context("committing the open part")?;
             node.info(&format!(
-                "dataset: {} shard(s) committed by this run",
+                "dataset: {} part(s) committed by this run",
                 shards.len()
             ));
         }

@@ -339,9 +339,10 @@ stage_params! {
     RecorderParams = "recorder" {
         /// Tracks to record (autoware TrackedObjects in map).
         input_topic: String = crate::names::TRACKS_TOPIC.into(),
-        /// Dataset folder of the shards (required by the node; resumed when it exists).
+        /// Dataset folder, a Hive tree: the parts go to `source=S/log=L/` (required by the node;
+        /// a partition that exists is resumed).
         output: String = String::new(),
-        /// Seconds of stamps per committed shard.
+        /// Seconds of stamps per committed part.
         shard_seconds: f64 = 60.0,
         /// Detector name of the tracks, for the rows' source and the provenance (`ppt run`
         /// takes its `--detector` profile's name when this is left at the default).

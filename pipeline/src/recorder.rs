@@ -1,6 +1,7 @@
 //! The `recorder` stage: `TrackedObjects` in, the pseudo-labeled trajectory dataset out, in
-//! rolling shards of a span of stamps each, committed atomically by
-//! [`ppt_dataset::ShardWriter`] (a crash loses at most the open shard).
+//! rolling parts of a span of stamps each, in the Hive partition `source=S/log=L` of its source
+//! and log, committed atomically by [`ppt_dataset::ShardWriter`] (a crash loses at most the open
+//! part).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -16,7 +17,7 @@ use crate::Counters;
 /// Where and how the recorder writes.
 #[derive(Debug, Clone)]
 pub struct RecorderConfig {
-    /// Dataset folder holding the shards.
+    /// Dataset folder (the root of the Hive tree) holding the partition.
     pub out: PathBuf,
     /// Span of stamps one shard covers.
     pub shard_ns: StampNs,
@@ -70,9 +71,11 @@ pub struct RecorderStage {
 impl RecorderStage {
     /// Opens (or resumes) the dataset folder `cfg.out`.
     pub fn open(cfg: RecorderConfig) -> Result<Self> {
-        let shards = ShardWriter::open(&cfg.out).map_err(|source| PipelineError::Dataset {
-            path: cfg.out.clone(),
-            source,
+        let shards = ShardWriter::open(&cfg.out, &cfg.source, &cfg.log).map_err(|source| {
+            PipelineError::Dataset {
+                path: cfg.out.clone(),
+                source,
+            }
         })?;
         Ok(Self {
             cfg,
@@ -126,7 +129,7 @@ impl RecorderStage {
         Ok(())
     }
 
-    /// Commits the open shard (if it holds anything) and returns every committed shard.
+    /// Commits the open part (if it holds anything) and returns every part committed.
     pub fn finish(mut self) -> Result<Vec<PathBuf>> {
         self.commit()?;
         Ok(self.shards.into_committed())
@@ -148,7 +151,7 @@ impl RecorderStage {
             })?
             .is_some()
         {
-            self.counters.inc("shards");
+            self.counters.inc("parts");
         }
         Ok(())
     }
@@ -159,7 +162,7 @@ mod tests {
     use super::*;
     use crate::convert::{test_car, tracked_objects_msg, TrackedState};
     use nalgebra::Point3;
-    use ppt_dataset::SHARD_PREFIX;
+    use ppt_dataset::PART_PREFIX;
     use std::path::Path;
 
     fn frame(stamp: StampNs, ids: &[u64]) -> TrackedObjects {
@@ -181,13 +184,14 @@ mod tests {
     }
 
     #[test]
-    fn shards_roll_by_time_and_resume_after_a_crash() {
+    fn parts_roll_by_time_and_resume_after_a_crash() {
         let dir = tempfile::tempdir().unwrap();
         let mut rec = RecorderStage::open(config(dir.path())).unwrap();
         for k in 0..25 {
             rec.handle_tracks(&frame(k * 100_000_000, &[1, 2])).unwrap();
         }
-        // 2.5 s at 1 s per shard: two committed, one open.
+        // 2.5 s at 1 s per part: two committed, one open.
+        let part_dir = dir.path().join("source=test/log=log");
         let on_disk = |d: &Path| {
             std::fs::read_dir(d)
                 .unwrap()
@@ -196,26 +200,30 @@ mod tests {
                         .unwrap()
                         .file_name()
                         .to_string_lossy()
-                        .starts_with(SHARD_PREFIX)
+                        .starts_with(PART_PREFIX)
                 })
                 .count()
         };
-        assert_eq!(on_disk(dir.path()), 2);
-        let (m, t) = ppt_dataset::read_dataset(&dir.path().join("shard_00000")).unwrap();
-        assert_eq!((m.rows, t.tracks.len()), (20, 2));
-        // A crash mid-write leaves an open shard; a new recorder removes it and continues numbering.
+        assert_eq!(on_disk(&part_dir), 2);
+        let (t, report) =
+            ppt_dataset::read_dataset_tree(&part_dir.join("part-00000.parquet")).unwrap();
+        assert_eq!((t.num_rows(), t.tracks.len(), report.parts), (20, 2, 1));
+        // A crash mid-write leaves an open part; a new recorder removes it and continues numbering.
         drop(rec);
-        std::fs::create_dir(dir.path().join(".open-shard_00002")).unwrap();
+        std::fs::create_dir(part_dir.join(".open-part-00002")).unwrap();
         std::fs::write(
-            dir.path().join(".open-shard_00002/trajectories.parquet"),
+            part_dir.join(".open-part-00002/trajectories.parquet"),
             b"partial",
         )
         .unwrap();
         let mut rec = RecorderStage::open(config(dir.path())).unwrap();
-        assert!(!dir.path().join(".open-shard_00002").exists());
+        assert!(!part_dir.join(".open-part-00002").exists());
         rec.handle_tracks(&frame(5_000_000_000, &[3])).unwrap();
-        let shards = rec.finish().unwrap();
-        assert_eq!(shards, vec![dir.path().join("shard_00002")]);
-        assert!(ppt_dataset::read_dataset(&dir.path().join("shard_00001")).is_ok());
+        let parts = rec.finish().unwrap();
+        assert_eq!(parts, vec![part_dir.join("part-00002.parquet")]);
+        assert_eq!(
+            ppt_dataset::read_dataset_tree(dir.path()).unwrap().1.parts,
+            3
+        );
     }
 }

@@ -17,8 +17,9 @@ is in one, then:
      leftovers removed, the dataset otherwise untouched; then, without AWS credentials, an s3://
      --dest is refused (exit 2) and an s3:// bag is a per-bag failure that says so, tried once;
   5. runs `ppt run` on every good bag alone with each source's options and checks that the rows
-     and tracks of each (bag, source) equal what its shards' manifests say, and that the parts
-     are byte-identical to the shards;
+     and tracks of each (bag, source) equal what its parts' manifests say, and that the fleet's
+     parts and manifests are byte-identical to that run's own (its dataset is the same Hive
+     partition);
   6. reads the whole dataset with pyarrow.dataset (hive partitioning), and DuckDB and Polars where
      they are installed, and checks the row count, the columns and the partition values; the
      same with a staging folder planted (a partition being committed): none of them sees it;
@@ -291,10 +292,13 @@ def main() -> int:
                 continue
             out = os.path.join(solo, name, log)
             run([ppt, "run", bag, "--out", out, *args, "--params-file", params], timeout=300)
-            shards = sorted(glob.glob(os.path.join(out, "dataset", "shard_*")))
+            # ppt run's own dataset: one partition, named as the fleet's.
+            shards = sorted(glob.glob(os.path.join(out, "dataset", f"source={name}", f"log={log}", "part-*.parquet")))
+            manifests = [os.path.join(os.path.dirname(p), "_" + os.path.basename(p)[:-len(".parquet")] + ".manifest.json")
+                         for p in shards]
             rows = tracks = 0
-            for sd in shards:
-                with open(os.path.join(sd, "manifest.json")) as f:
+            for mp in manifests:
+                with open(mp) as f:
                     m = json.load(f)
                 rows += m["rows"]
                 tracks += m["tracks"]
@@ -304,18 +308,18 @@ def main() -> int:
             with open(rec_path) as f:
                 rec = json.load(f)
             ok = check(rec["rows"] == rows and rec["tracks"] == tracks and len(rec["parts"]) == len(shards),
-                       f"{name}/{log}: {rows} rows, {tracks} tracks, {len(shards)} shard(s) as ppt run alone "
+                       f"{name}/{log}: {rows} rows, {tracks} tracks, {len(shards)} part(s) as ppt run alone "
                        f"(fleet: {rec['rows']}, {rec['tracks']}, {len(rec['parts'])})", quiet=True)
             if ok:
                 part_dir = os.path.join(dest, f"source={name}", f"log={log}")
-                for n, sd in enumerate(shards):
+                for n, (sd, smd) in enumerate(zip(shards, manifests)):
                     part = os.path.join(part_dir, f"part-{n:05d}.parquet")
-                    same = os.path.exists(part) and sha256(part) == sha256(os.path.join(sd, "trajectories.parquet"))
+                    same = os.path.exists(part) and sha256(part) == sha256(sd)
                     if not same:
                         check(False, f"{name}/{log}: {os.path.basename(part)} is byte-identical to {os.path.basename(sd)} of ppt run alone")
                     man = os.path.join(part_dir, f"_part-{n:05d}.manifest.json")
-                    if not (os.path.exists(man) and sha256(man) == sha256(os.path.join(sd, "manifest.json"))):
-                        check(False, f"{name}/{log}: {os.path.basename(man)} equals {os.path.basename(sd)}/manifest.json")
+                    if not (os.path.exists(man) and sha256(man) == sha256(smd)):
+                        check(False, f"{name}/{log}: {os.path.basename(man)} equals {os.path.basename(smd)} of ppt run alone")
             expected_rows += rows
             compared += 1
     n_fail = len(FAILURES) - fails_before

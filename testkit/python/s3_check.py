@@ -210,9 +210,9 @@ def checks(a, ppt: str, work: str, env: dict) -> int:
             with open(params, "w") as f:
                 f.write(f"recorder:\n  ros__parameters:\n    source: {json.dumps(SOURCE)}\n")
             run([ppt, "run", bags[log], "--out", solo, *SOURCE_ARGS.split(), "--params-file", params])
-            shards = sorted(glob.glob(os.path.join(solo, "dataset", "shard_*")))
+            shards = sorted(glob.glob(os.path.join(solo, "dataset", f"source={SOURCE}", f"log={log}", "part-*.parquet")))
             same = len(shards) == len(rec["parts"]) and all(
-                open(os.path.join(sd, "trajectories.parquet"), "rb").read()
+                open(sd, "rb").read()
                 == fs.open_input_stream(f"{BUCKET}/ds/source={SOURCE}/log={log}/{pt['name']}").read()
                 for sd, pt in zip(shards, rec["parts"]))
             check(same, f"{log} (an s3:// bag): parts byte-identical to ppt run on a local copy")

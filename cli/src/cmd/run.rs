@@ -30,7 +30,8 @@ use super::recover::Recovering;
 pub struct RunArgs {
     /// Input bag with the detections (`/detections`) and `/tf`.
     bag: PathBuf,
-    /// Output folder: `bag/` (with /tracks and /predictions) and `dataset/` (trajectory shards).
+    /// Output folder: `bag/` (with /tracks and /predictions) and `dataset/` (the trajectories, a
+    /// Hive tree `source=S/log=L/part-N.parquet`).
     #[arg(long)]
     out: PathBuf,
     /// The nodes' params file (`launch_scripts/params.yaml` layout): every stage parameter a
@@ -53,7 +54,7 @@ pub struct RunArgs {
     /// `detector_profile`, else scores are taken as probabilities (with a warning).
     #[arg(long, value_name = "NAME|FILE")]
     detector: Option<String>,
-    /// Seconds of stamps per committed dataset shard (default 60).
+    /// Seconds of stamps per committed dataset part (default 60).
     #[arg(long)]
     shard_seconds: Option<f64>,
     /// Fail on the first damaged part of the input bag; by default damaged chunks are skipped
@@ -218,7 +219,7 @@ impl RunArgs {
         println!("  track boxes:           {tracks} ({tracks_topic})");
         println!("  forecasts:             {forecasts} objects x K paths ({predictions_topic})");
         println!(
-            "  trajectories recorded: {} shard(s) in {} ({recorder_counters})",
+            "  trajectories recorded: {} part(s) in {} ({recorder_counters})",
             shards.len(),
             self.out.join("dataset").display()
         );

@@ -54,7 +54,7 @@ fn dataset_info_and_train_read_shards_and_hive_trees() {
     let dir = tempfile::tempdir().unwrap();
     let shards = run_dataset(dir.path(), "run", &["--detector", "lidar_good"]);
     let (table, report) = read_dataset_tree(&shards).unwrap();
-    assert!(report.folders >= 3, "{report:?}");
+    assert!(report.parts >= 3 && report.folders == 0, "{report:?}");
     let info = common::ppt(&["dataset", "info", shards.to_str().unwrap()]);
     let info = String::from_utf8_lossy(&info.stdout).into_owned();
     assert_eq!(line(&info, "rows:"), table.num_rows().to_string());
@@ -74,7 +74,10 @@ fn dataset_info_and_train_read_shards_and_hive_trees() {
         line(&info, "source lidar_good+ab3dmot:"),
         format!("{} rows", table.num_rows())
     );
-    let manifest = std::fs::read_to_string(shards.join("shard_00000/manifest.json")).unwrap();
+    let manifest = std::fs::read_to_string(
+        shards.join("source=lidar_good+ab3dmot/log=sample_urban/_part-00000.manifest.json"),
+    )
+    .unwrap();
     assert!(
         manifest.contains("\"detector\": \"lidar_good\""),
         "{manifest}"

@@ -98,7 +98,7 @@ fn run_dataset_exports_to_av2_and_positions_round_trip() {
 
     // The dataset, by (log, track id) and stamp.
     let (table, tree) = read_dataset_tree(&dataset).unwrap();
-    assert!(tree.folders >= 3, "{tree:?}");
+    assert!(tree.parts >= 3, "{tree:?}");
     // One bag, one detector: one (source, log), and track ids are unique in it.
     assert_eq!(table.logs(), ["drive"]);
     let sources: std::collections::BTreeSet<&str> =

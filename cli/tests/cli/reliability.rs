@@ -324,10 +324,9 @@ fn a_truncated_bag_is_used_up_to_the_damage_unless_strict() {
         stdout.contains("1 damaged part(s) of the input skipped") && stdout.contains("lost after"),
         "{stdout}"
     );
-    let shards: Vec<_> = std::fs::read_dir(out.join("dataset")).unwrap().collect();
-    assert_eq!(shards.len(), 1);
-    let (manifest, _) = ppt_dataset::read_dataset(&shards[0].as_ref().unwrap().path()).unwrap();
-    assert!(manifest.rows > 1000, "{} rows", manifest.rows);
+    let (table, tree) = ppt_dataset::read_dataset_tree(&out.join("dataset")).unwrap();
+    assert_eq!(tree.parts, 1);
+    assert!(table.num_rows() > 1000, "{} rows", table.num_rows());
     let tracked = ppt_rosbag::BagReader::open(out.join("bag")).unwrap();
     let frames = tracked.messages(&["/tracks"]).count();
     assert!(

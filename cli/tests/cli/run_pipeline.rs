@@ -129,17 +129,21 @@ fn run_is_deterministic_and_matches_offline_tracking() {
     markers_match_tracks_and_forecasts(&bag, &a.join("bag"), &online, &predictions);
     viewer_configs_show_the_runs_topics(&a.join("bag"));
 
-    // 20 s at 10 s per shard: two committed shards, each a readable dataset.
-    let shards: Vec<_> = std::fs::read_dir(a.join("dataset"))
-        .unwrap()
-        .map(|e| e.unwrap().file_name().into_string().unwrap())
+    // 20 s at 10 s per part: two committed parts of one partition, each with its manifest.
+    let entries: Vec<String> = common::partition_entries(&a.join("dataset"))
+        .into_iter()
+        .map(|(_, n)| n)
         .collect();
     assert_eq!(
-        shards.iter().filter(|s| s.starts_with("shard_")).count(),
-        2,
-        "{shards:?}"
+        entries,
+        [
+            "_part-00000.manifest.json",
+            "_part-00001.manifest.json",
+            "part-00000.parquet",
+            "part-00001.parquet"
+        ],
+        "{entries:?}"
     );
-    assert!(!shards.iter().any(|s| s.starts_with(".open-")));
 }
 
 /// The run's bag shows the scene on its own: it carries the input's transforms, and markers
@@ -337,13 +341,12 @@ fn long_sim(bag: &Path) {
     ]);
 }
 
-/// Waits (up to 10 s) until `dataset` holds a committed shard.
-fn wait_for_a_committed_shard(dataset: &Path) {
+/// Waits (up to 10 s) until `dataset` holds a committed part.
+fn wait_for_a_committed_part(dataset: &Path) {
     for _ in 0..400 {
-        let committed = std::fs::read_dir(dataset).is_ok_and(|d| {
-            d.filter_map(|e| e.ok())
-                .any(|e| e.file_name().to_string_lossy().starts_with("shard_"))
-        });
+        let committed = common::partition_entries(dataset)
+            .iter()
+            .any(|(_, n)| n.starts_with("part-"));
         if committed {
             return;
         }
@@ -351,8 +354,8 @@ fn wait_for_a_committed_shard(dataset: &Path) {
     }
 }
 
-/// SIGKILL at 100 random moments of a `ppt run` (#16): every time, each committed shard reads
-/// back whole (checksum, rows), no open shard is visible under a committed name, and the output
+/// SIGKILL at 100 random moments of a `ppt run` (#16): every time, each committed part reads
+/// back whole (checksum, rows), no open part is visible under a committed name, and the output
 /// bag, whose writer died without its summary, is rebuilt by `ppt bag reindex` into a bag that
 /// reads to the end and holds no more than the uninterrupted run.
 #[test]
@@ -407,15 +410,24 @@ fn sigkill_at_100_random_moments_leaves_shards_readable_and_the_bag_reindexable(
 
         let dataset = out.join("dataset");
         let mut shards = 0;
-        for e in std::fs::read_dir(&dataset).into_iter().flatten() {
-            let name = e.unwrap().file_name().into_string().unwrap();
-            if name.starts_with("shard_") {
-                let (manifest, table) = ppt_dataset::read_dataset(&dataset.join(&name))
+        for (dir, name) in common::partition_entries(&dataset) {
+            if name.starts_with("part-") {
+                let (table, _) = ppt_dataset::read_dataset_tree(&dir.join(&name))
                     .unwrap_or_else(|e| panic!("{what}: {name}: {e}"));
+                let manifest = ppt_dataset::Manifest::read(&dir.join(format!(
+                    "_{}.manifest.json",
+                    name.trim_end_matches(".parquet")
+                )))
+                .unwrap_or_else(|e| panic!("{what}: {name}'s manifest: {e}"));
                 assert_eq!(manifest.rows, table.num_rows(), "{what}: {name}");
                 shards += 1;
             } else {
-                assert!(name.starts_with(".open-"), "{what}: unexpected {name}");
+                // An open part, or the manifest of a part whose rename the kill cut off (no
+                // reader looks at a manifest without its part).
+                assert!(
+                    name.starts_with(".open-") || name.starts_with("_part-"),
+                    "{what}: unexpected {name}"
+                );
             }
         }
         with_shards += usize::from(shards > 0);
@@ -456,7 +468,7 @@ fn sigkill_at_100_random_moments_leaves_shards_readable_and_the_bag_reindexable(
     );
 }
 
-/// SIGINT and SIGTERM stop `ppt run` cleanly: exit 130 / 143, the open shard committed, the
+/// SIGINT and SIGTERM stop `ppt run` cleanly: exit 130 / 143, the open part committed, the
 /// bag finished with its summary and metadata, and every frame that was tracked recorded.
 #[test]
 fn sigint_and_sigterm_commit_the_open_shard_and_the_bag() {
@@ -473,7 +485,7 @@ fn sigint_and_sigterm_commit_the_open_shard_and_the_bag() {
             .spawn()
             .unwrap();
         let dataset = out.join("dataset");
-        wait_for_a_committed_shard(&dataset);
+        wait_for_a_committed_part(&dataset);
         // SAFETY: kill(2) on our own child's pid.
         assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
         let done = child.wait_with_output().unwrap();
@@ -494,17 +506,18 @@ fn sigint_and_sigterm_commit_the_open_shard_and_the_bag() {
             "stopped part way: {tracks} frames"
         );
         assert!(meta.contains(&format!("message_count: {total}")), "{meta}");
-        // Every tracked frame is in a committed shard, none left open.
+        // Every tracked frame is in a committed part, none left open.
         let mut rows = 0;
-        for e in std::fs::read_dir(&dataset).unwrap() {
-            let name = e.unwrap().file_name().into_string().unwrap();
+        for (dir, name) in common::partition_entries(&dataset) {
             assert!(!name.starts_with(".open"), "{name} left open");
-            let (manifest, table) = ppt_dataset::read_dataset(&dataset.join(&name)).unwrap();
-            assert_eq!(manifest.rows, table.num_rows());
-            rows += table.num_rows();
+            if name.starts_with("part-") {
+                let (table, _) = ppt_dataset::read_dataset_tree(&dir.join(&name)).unwrap();
+                rows += table.num_rows();
+            }
         }
         assert!(
-            stdout.contains(&format!("frames_in={tracks} rows={rows}")),
+            stdout.contains(&format!("frames_in={tracks} "))
+                && stdout.contains(&format!(" rows={rows})")),
             "{stdout}"
         );
     }

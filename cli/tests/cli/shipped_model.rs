@@ -71,7 +71,7 @@ fn shipped_model_matches_its_training_command_and_metrics() {
         "--shard-seconds",
         "3600",
     ]);
-    let shard = run.join("dataset/shard_00000");
+    let shard = run.join("dataset");
     let out = dir.path().join("metrics.json");
     common::ppt(&[
         "eval",

@@ -77,3 +77,30 @@ pub fn files_under(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out.sort();
     out
 }
+
+/// Every entry (file or folder name) of every Hive partition `source=*/log=*/` of a dataset
+/// folder a run wrote, with the partition's folder.
+pub fn partition_entries(dataset: &Path) -> Vec<(PathBuf, String)> {
+    let mut out = Vec::new();
+    let list = |d: &Path| -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(d)
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect();
+        v.sort();
+        v
+    };
+    for source in list(dataset) {
+        for log in list(&source) {
+            for entry in list(&log) {
+                let name = entry
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                out.push((log.clone(), name));
+            }
+        }
+    }
+    out
+}

@@ -25,7 +25,7 @@ pub use import_table::{parse_table, ColumnSpec, TableColumn, TableImportOptions}
 pub use kitti::{kitti_objects_to_tracks, KittiTrackSource};
 pub use manifest::{sha256_file, Manifest, Provenance, SCHEMA_VERSION};
 pub use parquet_io::{read_parquet, table_columns, write_parquet};
-pub use shards::{ShardWriter, SHARD_PREFIX};
+pub use shards::{part_file, part_manifest_file, partition_dir, ShardWriter, PART_PREFIX};
 pub use store::{read_dataset, read_datasets, write_dataset, MANIFEST_FILE, TABLE_FILE};
 pub use track::{fill_velocities, State, Track, TrajectoryTable};
 pub use tree::{list_dataset_tables, read_dataset_tree, TableKind, TableRef, TreeReport};

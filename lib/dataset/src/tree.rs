@@ -2,11 +2,12 @@
 //! path or URI (`ppt export`, `ppt train`, `ppt dataset info`):
 //!
 //! - a dataset folder: `trajectories.parquet` + `manifest.json` ([`crate::write_dataset`]);
-//! - a folder of committed shards, `shard_NNNNN/` (the recorder, `ppt run`'s `DIR/dataset`);
-//!   open shards (`.open-shard_NNNNN`) are not data and are skipped;
+//! - a folder of dataset folders, e.g. `shard_NNNNN/` (what the recorder wrote before it wrote
+//!   Hive partitions); hidden ones (`.open-shard_NNNNN`) are not data and are skipped;
 //! - one table file, `*.parquet` (a dataset's `trajectories.parquet`, a Hive part);
 //! - a Hive-partitioned tree, `source=S/log=L/part-NNNNN.parquet` with
-//!   `_part-NNNNN.manifest.json` beside each part (`ppt_fleet`); where the tree has a `_commits`
+//!   `_part-NNNNN.manifest.json` beside each part (the recorder, `ppt run`'s `DIR/dataset`,
+//!   `ppt_fleet`; [`crate::ShardWriter`]); where the tree has a `_commits`
 //!   folder, a partition without its commit record `_commits/S/L.json` is not committed and is
 //!   skipped, as the fleet job's readers do.
 //!

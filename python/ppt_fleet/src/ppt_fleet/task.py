@@ -9,6 +9,7 @@ failure the same way.
 from __future__ import annotations
 
 import hashlib
+import glob
 import json
 import os
 import re
@@ -168,31 +169,37 @@ def _ppt_on(spec: dict, work: str, env: dict, link: str, out: str) -> tuple[str,
     return out, seconds, (link if link != bag else None)
 
 
+def _run_parts(dataset: str) -> list[tuple[str, str]]:
+    """(part, manifest) paths of a `ppt run`'s dataset, a Hive tree with one partition (the
+    source's name, the log's), in part order."""
+    parts = sorted(glob.glob(os.path.join(glob.escape(dataset), "source=*", "log=*", "part-*.parquet")))
+    dirs = {os.path.dirname(p) for p in parts}
+    if len(dirs) > 1:
+        raise TaskError(f"ppt run wrote {len(dirs)} partitions, expected one: {sorted(dirs)}")
+    return [(p, os.path.join(os.path.dirname(p), "_" + os.path.basename(p)[: -len(".parquet")] + ".manifest.json"))
+            for p in parts]
+
+
 def _commit(spec: dict, out: str, store) -> dict:
     src = spec["source"]["name"]
     log = spec["log"]
-    dataset = os.path.join(out, "dataset")
-    shards = sorted(d for d in os.listdir(dataset) if d.startswith("shard_")) if os.path.isdir(dataset) else []
+    run_parts = _run_parts(os.path.join(out, "dataset"))
     part_dir = layout.partition(src, log)
     parts = []
-    staged = store.staging(src, log) if shards else None
-    for n, shard in enumerate(shards):
-        sd = os.path.join(dataset, shard)
-        table = os.path.join(sd, "trajectories.parquet")
-        man_path = os.path.join(sd, "manifest.json")
+    staged = store.staging(src, log) if run_parts else None
+    for n, (table, man_path) in enumerate(run_parts):
+        shard = os.path.basename(table)
         try:
             with open(man_path) as f:
                 manifest = json.load(f)
         except (OSError, ValueError) as e:
-            raise TaskError(f"{shard}: unreadable manifest.json: {e}") from None
-        if not os.path.isfile(table):
-            raise TaskError(f"{shard}: no trajectories.parquet")
+            raise TaskError(f"{shard}: unreadable manifest {os.path.basename(man_path)}: {e}") from None
         digest = sha256_file(table)
         want = manifest.get("table_sha256")
         if want and want != digest:
-            raise TaskError(f"{shard}: trajectories.parquet sha256 {digest} != manifest's {want}")
+            raise TaskError(f"{shard}: sha256 {digest} != its manifest's {want}")
         if spec.get("linked") and manifest.get("provenance", {}).get("source_bag") == spec["linked"]:
-            # ppt ran on a link named after the log: the provenance names the bag itself.
+            # ppt ran on a link named after the log (or a download): the provenance names the bag.
             manifest["provenance"]["source_bag"] = spec["bag"]
             with open(man_path, "w") as f:
                 f.write(json.dumps(manifest, indent=2) + "\n")
