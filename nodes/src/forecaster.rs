@@ -112,8 +112,9 @@ impl StageNode for ForecasterNode {
 
     fn counters(&self) -> String {
         format!(
-            "forecaster: {} {} {} {}",
+            "forecaster: {} {} {} {} {}",
             self.stage.counters(),
+            self.stage.model_report(),
             self.marker_drops,
             self.forecast_times,
             self.publish_times

@@ -44,8 +44,22 @@ pub struct ForecasterStage {
     scenes_per_batch: usize,
     /// Threads running forward passes of a model at once (`None`: the stage's own thread).
     pool: Option<rayon::ThreadPool>,
+    /// The registry whose live version the stage follows, with the version it runs.
+    follow: Option<Follow>,
     counters: Counters,
 }
+
+/// A model registry followed between frames ([`ForecasterStage::handle_tracks`]).
+struct Follow {
+    registry: ppt_forecast::registry::Registry,
+    version: u32,
+    checked: std::time::Instant,
+    /// Frames forecast by each version.
+    frames: BTreeMap<u32, u64>,
+}
+
+/// How often a followed registry's `current` is looked at.
+const FOLLOW_EVERY: std::time::Duration = std::time::Duration::from_millis(200);
 
 /// Every core this process may use.
 pub fn all_cores() -> usize {
@@ -70,6 +84,15 @@ impl ForecasterStage {
         let frozen = model.frozen().map_err(loading)?;
         let mut stage = Self::new(ForecastBackend::Model(Box::new(frozen)), saved.sample);
         stage.set_parallelism(LIVE_SCENES_PER_BATCH, 0)?;
+        if let Some(registry) = choice.registry() {
+            let (version, _) = registry.current().map_err(loading)?;
+            stage.follow = Some(Follow {
+                registry,
+                version,
+                checked: std::time::Instant::now(),
+                frames: BTreeMap::new(),
+            });
+        }
         Ok(stage)
     }
 
@@ -113,7 +136,94 @@ impl ForecasterStage {
             horizon_steps: None,
             scenes_per_batch: LIVE_SCENES_PER_BATCH,
             pool: None,
+            follow: None,
             counters: Counters::default(),
+        }
+    }
+
+    /// The registry version the stage runs (`None`: not following a registry).
+    pub fn model_version(&self) -> Option<u32> {
+        self.follow.as_ref().map(|f| f.version)
+    }
+
+    /// Frames forecast by each registry version so far, oldest version first.
+    pub fn frames_by_version(&self) -> Vec<(u32, u64)> {
+        self.follow
+            .as_ref()
+            .map(|f| f.frames.iter().map(|(v, n)| (*v, *n)).collect())
+            .unwrap_or_default()
+    }
+
+    /// `model=vNNNN frames_vNNNN=N ...` for the diagnostics line (empty when not following a
+    /// registry): the live version and the frames each version forecast.
+    pub fn model_report(&self) -> String {
+        let Some(v) = self.model_version() else {
+            return String::new();
+        };
+        let mut s = format!("model={}", ppt_forecast::registry::version_name(v));
+        for (v, n) in self.frames_by_version() {
+            s.push_str(&format!(
+                " frames_{}={n}",
+                ppt_forecast::registry::version_name(v)
+            ));
+        }
+        s
+    }
+
+    /// Between frames: when the followed registry's live version changed, loads it whole and
+    /// swaps it in (a frame is forecast by one model from start to end). A version that does
+    /// not load, or has other windows than the running one, is logged and counted, and the
+    /// running model stays.
+    fn follow_registry(&mut self) {
+        let Some(follow) = &mut self.follow else {
+            return;
+        };
+        if follow.checked.elapsed() < FOLLOW_EVERY {
+            return;
+        }
+        follow.checked = std::time::Instant::now();
+        let (version, dir) = match follow.registry.current() {
+            Ok(v) => v,
+            Err(e) => {
+                tracing::warn!("model registry: {e}");
+                self.counters.inc("model_registry_error");
+                return;
+            }
+        };
+        if version == follow.version {
+            return;
+        }
+        let loaded = ppt_forecast::load_model(&dir).and_then(|(m, saved)| Ok((m.frozen()?, saved)));
+        match loaded {
+            Ok((model, saved))
+                if ppt_forecast::SampleConfig {
+                    max_agents: self.sample.max_agents,
+                    stride: self.sample.stride,
+                    ..saved.sample
+                } == self.sample
+                    || matches!(self.backend, ForecastBackend::ConstantVelocity) =>
+            {
+                tracing::info!(
+                    "forecaster: model {} live (was {})",
+                    ppt_forecast::registry::version_name(version),
+                    ppt_forecast::registry::version_name(follow.version)
+                );
+                follow.version = version;
+                self.backend = ForecastBackend::Model(Box::new(model));
+                self.counters.inc("model_swaps");
+            }
+            Ok(_) => {
+                tracing::warn!(
+                    "model registry: version {version} has other windows than the running model; kept the running one"
+                );
+                follow.version = version;
+                self.counters.inc("model_rejected_windows");
+            }
+            Err(e) => {
+                tracing::warn!("model registry: version {version} does not load: {e}");
+                follow.version = version;
+                self.counters.inc("model_load_error");
+            }
         }
     }
 
@@ -237,6 +347,10 @@ impl ForecasterStage {
     /// Forecasts every object of one frame of tracks.
     pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> Vec<PredictedObjects> {
         self.counters.inc("frames_in");
+        self.follow_registry();
+        if let Some(f) = &mut self.follow {
+            *f.frames.entry(f.version).or_default() += 1;
+        }
         let stamp = convert::stamp_of(&msg.header.stamp);
         let ids = self.update_history(msg);
         let present: Vec<&Track> = self
@@ -478,6 +592,83 @@ mod tests {
         let mut cold = ForecasterStage::constant_velocity();
         let alone = cold.handle_tracks(&frame(5));
         assert_ne!(alone.last(), all.last());
+    }
+
+    /// A stage given a model registry follows its live version between frames: every frame is
+    /// forecast (by one version), a new version takes over within the follow period, a
+    /// rollback is followed too, and a version that does not load leaves the running one.
+    #[test]
+    fn a_followed_registry_swaps_versions_between_frames() {
+        use ppt_forecast::registry::{Registry, VersionRecord};
+        let sample = SampleConfig {
+            past_steps: 4,
+            future_steps: 6,
+            ..Default::default()
+        };
+        let config = ModelConfig {
+            d_model: 32,
+            ..ModelConfig::for_samples(&sample)
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        for (seed, d) in [(1, &a), (2, &b)] {
+            let model = ForecastModel::new(config, seed, &Device::Cpu).unwrap();
+            save_model(d, &model, &SavedConfig::untrained(config, sample)).unwrap();
+        }
+        let root = dir.path().join("models");
+        let reg = Registry::init(&root, &a, "first").unwrap();
+        let frame = |k: i64| {
+            let states: Vec<TrackedState> = (0..4u64)
+                .map(|id| test_car(id, Point3::new(k as f64, id as f64 * 5.0, 0.8)))
+                .collect();
+            tracked_objects_msg(k * sample.step_ns(), "map", &states)
+        };
+        let mut stage = ForecasterStage::from_choice(&ModelChoice::Folder(root.clone())).unwrap();
+        let mut out = Vec::new();
+        for k in 0..6 {
+            out.extend(stage.handle_tracks(&frame(k)));
+        }
+        assert_eq!(stage.model_version(), Some(1));
+        let record = |note: &str| VersionRecord {
+            version: 0,
+            parent: Some(1),
+            created_unix_s: 0.0,
+            trained_on: vec![],
+            held_out: vec![],
+            min_ade: None,
+            parent_min_ade: None,
+            note: note.into(),
+        };
+        reg.commit(&b, record("second")).unwrap();
+        std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
+        for k in 6..12 {
+            out.extend(stage.handle_tracks(&frame(k)));
+        }
+        assert_eq!(stage.model_version(), Some(2));
+        assert_eq!(stage.frames_by_version(), [(1, 6), (2, 6)]);
+        assert_eq!(out.len(), 12, "no frame lost");
+        assert_eq!(stage.counters().get("model_swaps"), 1);
+        assert!(stage
+            .model_report()
+            .starts_with("model=v0002 frames_v0001=6"));
+        // A different model forecasts the same frame differently.
+        let mut only_a = ForecasterStage::from_choice(&ModelChoice::Folder(a.clone())).unwrap();
+        let from_a: Vec<_> = (0..12)
+            .flat_map(|k| only_a.handle_tracks(&frame(k)))
+            .collect();
+        assert_eq!(from_a[5], out[5]);
+        assert_ne!(from_a[11], out[11]);
+        // Rollback, then a broken version: the stage follows the first and keeps v1 on the second.
+        reg.set_current(1).unwrap();
+        std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
+        stage.handle_tracks(&frame(12));
+        assert_eq!(stage.model_version(), Some(1));
+        let n = reg.commit(&b, record("broken")).unwrap();
+        std::fs::write(root.join(format!("v{n:04}/model.safetensors")), b"junk").unwrap();
+        std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
+        assert_eq!(stage.handle_tracks(&frame(13)).len(), 1);
+        assert_eq!(stage.counters().get("model_load_error"), 1);
+        assert_eq!(stage.counters().get("model_swaps"), 2);
     }
 
     #[test]

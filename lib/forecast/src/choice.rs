@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use crate::checkpoint::{load_model, load_model_from, SavedConfig};
 use crate::model::ForecastModel;
+use crate::registry::Registry;
 use crate::ForecastError;
 
 /// The name that picks the shipped model.
@@ -28,7 +29,8 @@ pub enum ModelChoice {
     Shipped,
     /// `cv`: constant velocity from the last two positions.
     ConstantVelocity,
-    /// Any other value: a model folder.
+    /// Any other value: a model folder, or a model registry folder ([`crate::registry`]),
+    /// which means its live version.
     Folder(PathBuf),
 }
 
@@ -64,7 +66,19 @@ impl ModelChoice {
         match self {
             ModelChoice::Shipped => shipped_model().map(Some),
             ModelChoice::ConstantVelocity => Ok(None),
+            ModelChoice::Folder(dir) if Registry::is_registry(dir) => {
+                let (_, live) = Registry::open(dir)?.current()?;
+                load_model(&live).map(Some)
+            }
             ModelChoice::Folder(dir) => load_model(dir).map(Some),
+        }
+    }
+
+    /// The registry this choice follows, if it names one.
+    pub fn registry(&self) -> Option<Registry> {
+        match self {
+            ModelChoice::Folder(dir) => Registry::open(dir).ok(),
+            _ => None,
         }
     }
 }

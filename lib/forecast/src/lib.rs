@@ -22,6 +22,7 @@ pub mod params;
 pub mod plausible;
 mod plot;
 mod predictions;
+pub mod registry;
 pub mod scene;
 pub mod split;
 pub mod stream;
