@@ -121,6 +121,45 @@ recorder:
     # Stop after this long without messages once one arrived (0: run until signalled).
     idle_timeout_s: 0.0
 
+trainer:
+  ros__parameters:
+    # The recorder's dataset folder (or `s3://BUCKET/PREFIX`) to watch for committed parts.
+    dataset: ""
+    # The model registry: its live version is finetuned, accepted candidates become its next
+    # versions (the forecaster's `model` parameter names the same folder to follow it).
+    models: ""
+    # Version 1 of a registry that does not exist yet: `default` (the shipped model) or a model
+    # folder.
+    init_model: "default"
+    # New committed parts that start a round.
+    every_parts: 4
+    # Minutes after which a round starts with fewer new parts (at least two; 0: never).
+    every_minutes: 0.0
+    # Newest new parts held back to score the candidate against the live model (never trained
+    # on).
+    held_out_parts: 1
+    # Older parts trained on again beside the new ones (replay, against forgetting).
+    replay_parts: 4
+    # Epochs of each finetuning (at the live model's learning rate x0.1, as `ppt train --init`).
+    epochs: 3
+    # Peak learning rate before the x0.1 of finetuning.
+    lr: 0.001
+    # A candidate becomes a version when its held-out minADE6 is below (1 - margin) times the
+    # live model's.
+    margin: 0.02
+    # Score candidates (false: every trained candidate becomes a version; for tests and
+    # bootstrapping).
+    gate: true
+    # Niceness of the training process (0-19), below the live nodes.
+    nice: 10
+    # Threads of the training process.
+    threads: 1
+    # Memory budget of the training process: rows of tracks it holds at once (`ppt train
+    # --window-rows`).
+    window_rows: 200000
+    # Seconds between looks at the dataset.
+    poll_s: 2.0
+
 echo:
   ros__parameters:
     # topics to record

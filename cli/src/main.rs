@@ -72,6 +72,9 @@ enum Command {
     /// Export a trajectory dataset for other forecasting frameworks (Argoverse 2 scenarios).
     #[command(subcommand)]
     Export(cmd::export::ExportCommand),
+    /// Model registries of the online trainer: versions, the live one, rollback, rounds.
+    #[command(subcommand)]
+    Models(cmd::models::ModelsCommand),
 }
 
 /// Candle runs single-threaded unless `CANDLE_NUM_THREADS` (its element-wise ops) and
@@ -141,6 +144,7 @@ fn main() -> std::process::ExitCode {
         Command::Dataset(c) => c.run(),
         Command::Experiment(c) => c.run(),
         Command::Export(c) => c.run(),
+        Command::Models(c) => c.run(),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -13,6 +13,7 @@ pub mod launch;
 mod probe;
 mod recorder;
 mod tracker;
+mod trainer;
 
 use std::time::Duration;
 
@@ -21,7 +22,7 @@ use ppt_pipeline::config::{ParamValue, PipelineConfig, StageParams};
 use ppt_ros::{Incoming, ParamDecl, RosArgs, RosEnv, RosNode};
 
 /// Names `ppt node` accepts.
-pub const NODE_NAMES: &str = "detections, tracker, forecaster, recorder, echo or probe";
+pub const NODE_NAMES: &str = "detections, tracker, forecaster, recorder, trainer, echo or probe";
 
 /// A stage run as a node.
 trait StageNode: Sized {
@@ -40,6 +41,10 @@ trait StageNode: Sized {
     }
     /// Stage counters appended to the diagnostics line.
     fn counters(&self) -> String;
+    /// Called on every 100 ms tick, between messages (the trainer's work is here).
+    fn on_tick(&mut self, _node: &mut RosNode) -> Result<()> {
+        Ok(())
+    }
     /// Whether the node is done (e.g. the recorder went idle).
     fn done(&self) -> bool {
         false
@@ -51,11 +56,12 @@ trait StageNode: Sized {
 }
 
 /// The nodes `ppt node` runs, in pipeline order.
-pub const NODES: [&str; 6] = [
+pub const NODES: [&str; 7] = [
     "detections",
     "tracker",
     "forecaster",
     "recorder",
+    "trainer",
     "echo",
     "probe",
 ];
@@ -67,6 +73,7 @@ pub fn node_params(name: &str) -> Option<Vec<ParamDecl>> {
         "tracker" => tracker::TrackerNode::params(),
         "forecaster" => forecaster::ForecasterNode::params(),
         "recorder" => recorder::RecorderNode::params(),
+        "trainer" => trainer::TrainerNode::params(),
         "echo" => echo::EchoNode::params(),
         "probe" => probe::ProbeNode::params(),
         _ => return None,
@@ -103,6 +110,7 @@ pub fn run(name: &str, help_params: bool, ros_args: &[String]) -> Result<()> {
         "tracker" => run_stage::<tracker::TrackerNode>(ros_args),
         "forecaster" => run_stage::<forecaster::ForecasterNode>(ros_args),
         "recorder" => run_stage::<recorder::RecorderNode>(ros_args),
+        "trainer" => run_stage::<trainer::TrainerNode>(ros_args),
         "echo" => run_stage::<echo::EchoNode>(ros_args),
         "probe" => run_stage::<probe::ProbeNode>(ros_args),
         other => bail!("unknown node {other:?} ({NODE_NAMES})"),
@@ -244,7 +252,7 @@ fn run_stage<S: StageNode>(ros_args: &[String]) -> Result<()> {
                 _ = interrupt.recv() => break,
                 _ = terminate.recv() => break,
                 received = node.next() => stage.on_messages(&mut node, &received)?,
-                _ = timer.tick() => {}
+                _ = timer.tick() => stage.on_tick(&mut node)?,
             }
             node.tick(&stage.counters());
         }

@@ -364,6 +364,51 @@ stage_params! {
     }
 }
 
+stage_params! {
+    /// The `trainer` node (`ppt node trainer`): finetunes the live forecaster on the recorder's
+    /// newly committed parts and makes a candidate the next version of a model registry only
+    /// when it beats the live one on the newest parts it did not train on.
+    TrainerParams = "trainer" {
+        /// The recorder's dataset folder (or `s3://BUCKET/PREFIX`) to watch for committed parts.
+        dataset: String = String::new(),
+        /// The model registry: its live version is finetuned, accepted candidates become its
+        /// next versions (the forecaster's `model` parameter names the same folder to follow it).
+        models: String = String::new(),
+        /// Version 1 of a registry that does not exist yet: `default` (the shipped model) or a
+        /// model folder.
+        init_model: String = ppt_forecast::SHIPPED.into(),
+        /// New committed parts that start a round.
+        every_parts: usize = 4,
+        /// Minutes after which a round starts with fewer new parts (at least two; 0: never).
+        every_minutes: f64 = 0.0,
+        /// Newest new parts held back to score the candidate against the live model (never
+        /// trained on).
+        held_out_parts: usize = 1,
+        /// Older parts trained on again beside the new ones (replay, against forgetting).
+        replay_parts: usize = 4,
+        /// Epochs of each finetuning (at the live model's learning rate x0.1, as `ppt train
+        /// --init`).
+        epochs: usize = 3,
+        /// Peak learning rate before the x0.1 of finetuning.
+        lr: f64 = 1e-3,
+        /// A candidate becomes a version when its held-out minADE6 is below (1 - margin) times
+        /// the live model's.
+        margin: f64 = 0.02,
+        /// Score candidates (false: every trained candidate becomes a version; for tests and
+        /// bootstrapping).
+        gate: bool = true,
+        /// Niceness of the training process (0-19), below the live nodes.
+        nice: usize = 10,
+        /// Threads of the training process.
+        threads: usize = 1,
+        /// Memory budget of the training process: rows of tracks it holds at once
+        /// (`ppt train --window-rows`).
+        window_rows: usize = 200_000,
+        /// Seconds between looks at the dataset.
+        poll_s: f64 = 2.0,
+    }
+}
+
 /// The whole pipeline's configuration, one section per stage.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PipelineConfig {

@@ -27,6 +27,7 @@ pub mod names;
 pub mod recorder;
 pub mod tf;
 pub mod tracker;
+pub mod trainer;
 
 use std::path::Path;
 
@@ -37,6 +38,7 @@ pub use error::{PipelineError, Result};
 pub use forecaster::ForecasterStage;
 pub use recorder::{RecorderConfig, RecorderStage};
 pub use tracker::{TrackerStage, TrackerStageConfig};
+pub use trainer::TrainerStage;
 
 /// A tracked state at `stamp` as a row of the trajectory dataset (the forecaster's history and
 /// the recorder's output share it).

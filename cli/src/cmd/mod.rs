@@ -24,6 +24,7 @@ pub mod import;
 pub mod interrupt;
 pub mod kitti_tracking;
 pub mod launch;
+pub mod models;
 pub mod node;
 pub mod play;
 pub mod recover;

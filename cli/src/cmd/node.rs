@@ -7,7 +7,7 @@ use clap::Args;
 /// Arguments of `ppt node`.
 #[derive(Args)]
 pub struct NodeArgs {
-    /// Stage to run: detections, tracker, forecaster, recorder, echo or probe.
+    /// Stage to run: detections, tracker, forecaster, recorder, trainer, echo or probe.
     pub name: String,
     /// Print the node's parameters with their defaults and exit.
     #[arg(long)]

@@ -40,8 +40,12 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
     /// Validation logs (comma-separated); default: 20% of the logs drawn from the seed.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', conflicts_with = "val_data")]
     val_logs: Vec<String>,
+    /// Datasets to validate on instead of a split of `--data`'s logs (any layout `--data`
+    /// takes): every table of `--data` trains, every table of these validates.
+    #[arg(long, num_args = 1..)]
+    val_data: Vec<PathBuf>,
     /// Scenes per step.
     #[arg(long, default_value_t = 16)]
     batch_scenes: usize,
@@ -151,6 +155,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         &sample,
         StreamOptions {
             val_logs: (!args.val_logs.is_empty()).then(|| args.val_logs.clone()),
+            val_roots: args.val_data.clone(),
             labeled_fraction: args.labeled_fraction,
             seed: args.seed,
             window_rows: args.window_rows,
@@ -159,7 +164,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let val_logs = data.val_logs();
     anyhow::ensure!(
         !val_logs.is_empty(),
-        "need at least two logs (or --val-logs) to validate"
+        "need at least two logs (or --val-logs, or --val-data) to validate"
     );
     let s = data.summary().clone();
     eprintln!(

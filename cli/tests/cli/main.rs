@@ -14,6 +14,7 @@ mod experiments_quick;
 mod export;
 mod fuzz;
 mod kitti_import;
+mod models;
 mod reliability;
 mod render;
 mod report_html;

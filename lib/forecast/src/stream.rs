@@ -47,8 +47,12 @@ const VAL_CHUNK: usize = 1024;
 #[derive(Debug, Clone, PartialEq)]
 pub struct StreamOptions {
     /// Validation logs; `None`: 20% of the logs drawn from the seed
-    /// ([`crate::split::pick_val_logs`]).
+    /// ([`crate::split::pick_val_logs`]). Not used with `val_roots`.
     pub val_logs: Option<Vec<String>>,
+    /// Datasets to validate on instead of a split of the training logs: every table of `roots`
+    /// then trains and every table of these validates, whatever their logs (the online trainer
+    /// holds back the newest parts of a log it trains on).
+    pub val_roots: Vec<std::path::PathBuf>,
     /// Share of the training tracks kept ([`crate::split::select_tracks`]).
     pub labeled_fraction: f64,
     /// Seed of the split, the subset and the group order.
@@ -61,6 +65,7 @@ impl Default for StreamOptions {
     fn default() -> Self {
         Self {
             val_logs: None,
+            val_roots: Vec::new(),
             labeled_fraction: 1.0,
             seed: 0,
             window_rows: DEFAULT_WINDOW_ROWS,
@@ -75,6 +80,9 @@ struct Group {
     rows: usize,
     has_val: bool,
     has_train: bool,
+    /// `Some(true)`: every track validates, `Some(false)`: every track trains (`val_roots`);
+    /// `None`: split by the validation logs.
+    role: Option<bool>,
 }
 
 /// The tracks of some groups ([`DatasetStream::load`]).
@@ -133,15 +141,20 @@ impl DatasetStream {
         for root in roots {
             tables.extend(list_dataset_tables(root)?.0);
         }
+        let n_train_tables = tables.len();
+        for root in &options.val_roots {
+            tables.extend(list_dataset_tables(root)?.0);
+        }
+        let roles = !options.val_roots.is_empty();
         // Pass 1a: logs, rows and (for a subset) the track keys of every table.
         let mut table_logs: Vec<BTreeSet<String>> = Vec::with_capacity(tables.len());
         let mut table_rows = Vec::with_capacity(tables.len());
         let mut keys: Vec<TrackKey> = Vec::new();
-        for t in &tables {
+        for (i, t) in tables.iter().enumerate() {
             let table = t.read()?;
             table_logs.push(table.tracks.iter().map(|x| x.log.clone()).collect());
             table_rows.push(table.num_rows());
-            if options.labeled_fraction < 1.0 {
+            if options.labeled_fraction < 1.0 && i < n_train_tables {
                 keys.extend(
                     table
                         .tracks
@@ -152,6 +165,7 @@ impl DatasetStream {
         }
         let all_logs: BTreeSet<&String> = table_logs.iter().flatten().collect();
         let val_logs: BTreeSet<String> = match &options.val_logs {
+            _ if roles => BTreeSet::new(),
             Some(v) => v.iter().cloned().collect(),
             None => pick_val_log_names(
                 all_logs.iter().map(|s| s.to_string()).collect(),
@@ -165,7 +179,16 @@ impl DatasetStream {
             keys.retain(|k| !val_logs.contains(&k.1));
             kept_track_keys(keys, options.labeled_fraction, options.seed)
         });
-        let groups = group_tables(&tables, &table_logs, &table_rows, &val_logs);
+        let groups = if roles {
+            let (tt, vt) = tables.split_at(n_train_tables);
+            let (tl, vl) = table_logs.split_at(n_train_tables);
+            let (tr, vr) = table_rows.split_at(n_train_tables);
+            let mut g = group_tables(tt, tl, tr, &val_logs, Some(false));
+            g.extend(group_tables(vt, vl, vr, &val_logs, Some(true)));
+            g
+        } else {
+            group_tables(&tables, &table_logs, &table_rows, &val_logs, None)
+        };
         let mut stream = Self {
             summary: StreamSummary {
                 tables: tables.len(),
@@ -211,9 +234,20 @@ impl DatasetStream {
         &self.summary
     }
 
-    /// The validation logs.
+    /// The validation logs (with `val_roots`: the logs of those tables).
     pub fn val_logs(&self) -> Vec<String> {
-        self.val_logs.iter().cloned().collect()
+        if self.options.val_roots.is_empty() {
+            return self.val_logs.iter().cloned().collect();
+        }
+        let mut logs = BTreeSet::new();
+        for g in self.groups.iter().filter(|g| g.role == Some(true)) {
+            for t in &g.tables {
+                if let Ok(table) = t.read() {
+                    logs.extend(table.logs());
+                }
+            }
+        }
+        logs.into_iter().collect()
     }
 
     fn val_sample(&self) -> SampleConfig {
@@ -226,19 +260,25 @@ impl DatasetStream {
     /// The (train, validation) tracks of some groups, pieces of split tracks joined and the
     /// training subset applied.
     fn load(&self, groups: &[usize]) -> Result<Loaded, ForecastError> {
-        let mut table = TrajectoryTable::default();
+        let (mut val, mut train) = (Vec::new(), Vec::new());
+        let mut joined = 0;
         for &g in groups {
-            if let Some(group) = self.groups.get(g) {
-                for t in &group.tables {
-                    table.extend(t.read()?);
-                }
+            let Some(group) = self.groups.get(g) else {
+                continue;
+            };
+            let mut table = TrajectoryTable::default();
+            for t in &group.tables {
+                table.extend(t.read()?);
             }
+            joined += table.merge_split_tracks();
+            let (v, t): (Vec<_>, Vec<_>) =
+                table.tracks.into_iter().partition(|t| match group.role {
+                    Some(is_val) => is_val,
+                    None => self.val_logs.contains(&t.log),
+                });
+            val.extend(v);
+            train.extend(t);
         }
-        let joined = table.merge_split_tracks();
-        let (val, train): (Vec<_>, Vec<_>) = table
-            .tracks
-            .into_iter()
-            .partition(|t| self.val_logs.contains(&t.log));
         let train = match &self.keep {
             Some(keep) => train
                 .into_iter()
@@ -283,6 +323,7 @@ fn group_tables(
     logs: &[BTreeSet<String>],
     rows: &[usize],
     val_logs: &BTreeSet<String>,
+    role: Option<bool>,
 ) -> Vec<Group> {
     let mut parent: Vec<usize> = (0..tables.len()).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
@@ -323,19 +364,22 @@ fn group_tables(
             groups.push(Group {
                 tables: Vec::new(),
                 rows: 0,
-                has_val: false,
-                has_train: false,
+                has_val: role == Some(true),
+                has_train: role == Some(false),
+                role,
             });
             groups.len() - 1
         });
         if let Some(group) = groups.get_mut(g) {
             group.tables.push(t.clone());
             group.rows += rows.get(i).copied().unwrap_or(0);
-            for log in logs.get(i).into_iter().flatten() {
-                if val_logs.contains(log) {
-                    group.has_val = true;
-                } else {
-                    group.has_train = true;
+            if role.is_none() {
+                for log in logs.get(i).into_iter().flatten() {
+                    if val_logs.contains(log) {
+                        group.has_val = true;
+                    } else {
+                        group.has_train = true;
+                    }
                 }
             }
         }

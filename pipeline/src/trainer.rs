@@ -1,0 +1,420 @@
+//! The `trainer`: closes the loop from the recorder's pseudo-labels back to the forecaster.
+//!
+//! Each round takes the parts the recorder committed since the last round, holds back the
+//! newest `held_out_parts` of them, and finetunes the registry's live version on the rest plus
+//! `replay_parts` older ones, in a child `ppt train --init LIVE --val-data HELD` process
+//! (niced, with its own thread count and memory budget, so the live nodes keep their cores and a
+//! crash or kill of the training leaves the registry as it was). The gate then scores the
+//! candidate and the live version on the held-out parts; only a candidate better by `margin`
+//! becomes the next version ([`ppt_forecast::registry`]), which forecasters following the
+//! registry pick up between frames. Every round is a line of the registry's `decisions.jsonl`,
+//! which is also what a restarted trainer reads to know which parts it has used.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Instant;
+
+use ppt_dataset::{list_dataset_tables, TrajectoryTable};
+use ppt_forecast::registry::{now_unix, version_name, Registry, VersionRecord, DECISIONS_FILE};
+use ppt_forecast::{
+    build_scenes, evaluate, load_model, ModelChoice, ModelForecaster, SampleConfig,
+};
+
+use crate::config::TrainerParams;
+use crate::error::{PipelineError, Result};
+use crate::Counters;
+
+/// A training process under way.
+struct Round {
+    number: u64,
+    child: Child,
+    candidate: PathBuf,
+    parent: (u32, PathBuf),
+    train: Vec<String>,
+    held: Vec<String>,
+    started: Instant,
+}
+
+/// The trainer's state between ticks.
+pub struct TrainerStage {
+    p: TrainerParams,
+    ppt: PathBuf,
+    registry: Registry,
+    /// Parts trained on or held out by an earlier round.
+    used: BTreeSet<String>,
+    rounds: u64,
+    round: Option<Round>,
+    last_round: Instant,
+    last_poll: Option<Instant>,
+    counters: Counters,
+}
+
+fn err(what: impl std::fmt::Display) -> PipelineError {
+    PipelineError::Forecaster(format!("trainer: {what}"))
+}
+
+impl TrainerStage {
+    /// Opens (or starts, from `init_model`) the registry; `ppt` is the binary that trains.
+    pub fn new(p: TrainerParams, ppt: PathBuf) -> Result<Self> {
+        if p.dataset.is_empty() || p.models.is_empty() {
+            return Err(err("needs -p dataset:=DIR and -p models:=REGISTRY_DIR"));
+        }
+        if !(0.0..1.0).contains(&p.margin) || p.held_out_parts == 0 || p.every_parts < 2 {
+            return Err(err(format!(
+                "margin {} must be in [0, 1), held_out_parts at least 1, every_parts at least 2",
+                p.margin
+            )));
+        }
+        let root = PathBuf::from(&p.models);
+        let registry = if Registry::is_registry(&root) {
+            Registry::open(&root)
+        } else {
+            init_registry(&root, &p.init_model)
+        }
+        .map_err(|e| err(format!("registry {}: {e}", root.display())))?;
+        // Candidates of a trainer that died are not versions.
+        if let Ok(entries) = std::fs::read_dir(&root) {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(".candidate-") {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        let used = used_parts(&root);
+        let rounds = count_rounds(&root);
+        Ok(Self {
+            p,
+            ppt,
+            registry,
+            used,
+            rounds,
+            round: None,
+            last_round: Instant::now(),
+            last_poll: None,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Rounds run, versions made, candidates rejected, failures.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// `live=vNNNN training=yes|no` for the diagnostics line.
+    pub fn report(&self) -> String {
+        let live = self
+            .registry
+            .current()
+            .map_or_else(|_| "?".into(), |(n, _)| version_name(n));
+        format!(
+            "live={live} training={}",
+            if self.round.is_some() { "yes" } else { "no" }
+        )
+    }
+
+    /// Whether a round is training now.
+    pub fn training(&self) -> bool {
+        self.round.is_some()
+    }
+
+    /// Looks at the dataset (every `poll_s`) and at the training process: starts a round when
+    /// one is due, finishes one whose process ended. Returns the decision of a finished round.
+    pub fn tick(&mut self) -> Result<Option<serde_json::Value>> {
+        if let Some(round) = &mut self.round {
+            let status = round
+                .child
+                .try_wait()
+                .map_err(|e| err(format!("waiting: {e}")))?;
+            let Some(status) = status else {
+                return Ok(None);
+            };
+            let Some(round) = self.round.take() else {
+                return Ok(None);
+            };
+            return self.finish(round, status).map(Some);
+        }
+        let due_poll = self
+            .last_poll
+            .is_none_or(|t| t.elapsed().as_secs_f64() >= self.p.poll_s);
+        if !due_poll {
+            return Ok(None);
+        }
+        self.last_poll = Some(Instant::now());
+        self.maybe_start()?;
+        Ok(None)
+    }
+
+    /// Runs rounds until `rounds` more have finished (for scripts and tests: `ppt models
+    /// watch --rounds N`), polling every `poll_s`.
+    pub fn run_rounds(&mut self, rounds: u64) -> Result<Vec<serde_json::Value>> {
+        let mut out = Vec::new();
+        while (out.len() as u64) < rounds {
+            if let Some(d) = self.tick()? {
+                out.push(d);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        Ok(out)
+    }
+
+    fn maybe_start(&mut self) -> Result<()> {
+        let (tables, _) = match list_dataset_tables(Path::new(&self.p.dataset)) {
+            Ok(t) => t,
+            Err(_) => return Ok(()), // nothing committed yet
+        };
+        // Newest last: by modification time where the part is a local file, else by name.
+        let mut fresh: Vec<(Option<std::time::SystemTime>, String)> = tables
+            .iter()
+            .map(|t| t.name())
+            .filter(|n| !self.used.contains(n))
+            .map(|n| (std::fs::metadata(&n).and_then(|m| m.modified()).ok(), n))
+            .collect();
+        fresh.sort();
+        let by_time = self.p.every_minutes > 0.0
+            && self.last_round.elapsed().as_secs_f64() >= self.p.every_minutes * 60.0
+            && fresh.len() > self.p.held_out_parts;
+        if fresh.len() < self.p.every_parts.max(self.p.held_out_parts + 1) && !by_time {
+            return Ok(());
+        }
+        let names: Vec<String> = fresh.into_iter().map(|(_, n)| n).collect();
+        let split = names.len() - self.p.held_out_parts;
+        let (new, held) = names.split_at(split);
+        let mut train: Vec<String> = new.to_vec();
+        // Replay: older parts, drawn from the round number.
+        let older: Vec<&String> = self.used.iter().collect();
+        if !older.is_empty() {
+            let k = self.p.replay_parts.min(older.len());
+            let start = (self.rounds as usize * 7919) % older.len();
+            train.extend((0..k).map(|i| older[(start + i) % older.len()].clone()));
+        }
+        let parent = self
+            .registry
+            .current()
+            .map_err(|e| err(format!("registry: {e}")))?;
+        self.rounds += 1;
+        let candidate = self.registry.root().join(format!(
+            ".candidate-{:04}-{}",
+            self.rounds,
+            std::process::id()
+        ));
+        let mut cmd = Command::new("nice");
+        cmd.arg("-n")
+            .arg(self.p.nice.min(19).to_string())
+            .arg(&self.ppt)
+            .arg("train")
+            .arg("--init")
+            .arg(&parent.1)
+            .arg("--data")
+            .args(&train)
+            .arg("--val-data")
+            .args(held)
+            .arg("--out")
+            .arg(&candidate)
+            .args(["--epochs", &self.p.epochs.max(1).to_string()])
+            .args(["--lr", &self.p.lr.to_string()])
+            .args(["--window-rows", &self.p.window_rows.max(1).to_string()])
+            .args(["--seed", &self.rounds.to_string()])
+            .env("RAYON_NUM_THREADS", self.p.threads.max(1).to_string())
+            .env("CANDLE_NUM_THREADS", self.p.threads.max(1).to_string())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        let child = cmd
+            .spawn()
+            .map_err(|e| err(format!("starting {} train: {e}", self.ppt.display())))?;
+        tracing::info!(
+            "trainer: round {} finetunes {} on {} parts ({} new, {} replayed), {} held out",
+            self.rounds,
+            version_name(parent.0),
+            train.len(),
+            new.len(),
+            train.len() - new.len(),
+            held.len()
+        );
+        self.counters.inc("rounds_started");
+        self.used.extend(new.iter().cloned());
+        self.used.extend(held.iter().cloned());
+        self.round = Some(Round {
+            number: self.rounds,
+            child,
+            candidate,
+            parent,
+            train,
+            held: held.to_vec(),
+            started: Instant::now(),
+        });
+        Ok(())
+    }
+
+    fn finish(
+        &mut self,
+        mut round: Round,
+        status: std::process::ExitStatus,
+    ) -> Result<serde_json::Value> {
+        self.last_round = Instant::now();
+        let mut stderr = String::new();
+        if let Some(mut e) = round.child.stderr.take() {
+            use std::io::Read;
+            let _ = e.read_to_string(&mut stderr);
+        }
+        let mut decision = serde_json::json!({
+            "round": round.number,
+            "unix_s": now_unix(),
+            "parent": round.parent.0,
+            "trained_on": round.train,
+            "held_out": round.held,
+            "train_seconds": round.started.elapsed().as_secs_f64(),
+        });
+        let outcome = if status.success() {
+            self.gate(&round)
+        } else {
+            let tail: Vec<&str> = stderr.lines().rev().take(3).collect();
+            Err(err(format!(
+                "training exited with {status}: {}",
+                tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+            )))
+        };
+        match outcome {
+            Ok((cand, live)) => {
+                let accept = !self.p.gate || cand < live * (1.0 - self.p.margin);
+                decision["candidate_min_ade"] = cand.into();
+                decision["live_min_ade"] = live.into();
+                decision["accepted"] = accept.into();
+                if accept {
+                    let record = VersionRecord {
+                        version: 0,
+                        parent: Some(round.parent.0),
+                        created_unix_s: now_unix(),
+                        trained_on: round.train.clone(),
+                        held_out: round.held.clone(),
+                        min_ade: Some(cand),
+                        parent_min_ade: Some(live),
+                        note: format!(
+                            "trainer round {}: {} epochs at lr {} x0.1{}",
+                            round.number,
+                            self.p.epochs,
+                            self.p.lr,
+                            if self.p.gate { "" } else { ", gate off" }
+                        ),
+                    };
+                    let n = self
+                        .registry
+                        .commit(&round.candidate, record)
+                        .map_err(|e| err(format!("committing the version: {e}")))?;
+                    decision["version"] = n.into();
+                    self.counters.inc("versions");
+                    tracing::info!(
+                        "trainer: round {}: {} live (held-out minADE6 {cand:.3} m against {live:.3} m)",
+                        round.number,
+                        version_name(n)
+                    );
+                } else {
+                    self.counters.inc("rejected");
+                    tracing::info!(
+                        "trainer: round {}: candidate rejected (held-out minADE6 {cand:.3} m against the live {live:.3} m, margin {})",
+                        round.number,
+                        self.p.margin
+                    );
+                }
+            }
+            Err(e) => {
+                decision["accepted"] = false.into();
+                decision["error"] = e.to_string().into();
+                self.counters.inc("rounds_failed");
+                tracing::warn!("trainer: round {}: {e}", round.number);
+            }
+        }
+        let _ = std::fs::remove_dir_all(&round.candidate);
+        self.registry
+            .log_decision(&decision)
+            .map_err(|e| err(format!("logging the decision: {e}")))?;
+        Ok(decision)
+    }
+
+    /// Held-out minADE6 of the candidate and of the live version, on the same scenes.
+    fn gate(&self, round: &Round) -> Result<(f64, f64)> {
+        let mut table = TrajectoryTable::default();
+        for name in &round.held {
+            let (t, _) = ppt_dataset::read_dataset_tree(Path::new(name))
+                .map_err(|e| err(format!("reading held-out {name}: {e}")))?;
+            table.extend(t);
+        }
+        table.merge_split_tracks();
+        let score = |dir: &Path| -> Result<f64> {
+            let (model, saved) =
+                load_model(dir).map_err(|e| err(format!("loading {}: {e}", dir.display())))?;
+            let sample = SampleConfig {
+                stride: 1,
+                ..saved.sample
+            };
+            let scenes = build_scenes(&table, &sample);
+            let m = evaluate(
+                &ModelForecaster {
+                    model: &model,
+                    sample,
+                    batch_scenes: 32,
+                    pool: None,
+                },
+                &scenes,
+            )
+            .map_err(|e| err(format!("scoring {}: {e}", dir.display())))?;
+            if m.overall.count == 0 {
+                return Err(err("the held-out parts have no forecasting target"));
+            }
+            Ok(m.overall.min_ade)
+        };
+        Ok((score(&round.candidate)?, score(&round.parent.1)?))
+    }
+
+    /// Stops a round under way (its process is killed; the registry is unchanged).
+    pub fn stop(&mut self) {
+        if let Some(mut round) = self.round.take() {
+            let _ = round.child.kill();
+            let _ = round.child.wait();
+            let _ = std::fs::remove_dir_all(&round.candidate);
+        }
+    }
+}
+
+/// Starts a registry at `root` whose version 1 is the model `init` (`default` or a model folder).
+pub fn init_registry(
+    root: &Path,
+    init: &str,
+) -> std::result::Result<Registry, ppt_forecast::ForecastError> {
+    let choice: ModelChoice = init.parse()?;
+    let Some((model, saved)) = choice.load()? else {
+        return Err(ppt_forecast::ForecastError::Data(
+            "init_model `cv` is not a model to finetune; give `default` or a model folder".into(),
+        ));
+    };
+    let tmp = tempfile::tempdir().map_err(|e| ppt_forecast::ForecastError::Data(e.to_string()))?;
+    ppt_forecast::save_model(tmp.path(), &model, &saved)?;
+    Registry::init(root, tmp.path(), &format!("version 1: {choice}"))
+}
+
+/// Parts named by earlier rounds' decisions.
+fn used_parts(root: &Path) -> BTreeSet<String> {
+    let mut used = BTreeSet::new();
+    let Ok(text) = std::fs::read_to_string(root.join(DECISIONS_FILE)) else {
+        return used;
+    };
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        for key in ["trained_on", "held_out"] {
+            for n in v[key].as_array().into_iter().flatten() {
+                if let Some(s) = n.as_str() {
+                    used.insert(s.to_string());
+                }
+            }
+        }
+    }
+    used
+}
+
+fn count_rounds(root: &Path) -> u64 {
+    std::fs::read_to_string(root.join(DECISIONS_FILE)).map_or(0, |t| {
+        t.lines().filter(|l| !l.trim().is_empty()).count() as u64
+    })
+}
