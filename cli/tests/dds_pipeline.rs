@@ -787,3 +787,116 @@ fn dds_soak_minute_loses_nothing_over_a_looped_drive() {
     );
     assert!(lines.count() >= 50, "{rss}");
 }
+
+/// The loop closed over DDS (issue #18): recorder -> trainer -> forecaster on a simulated drive,
+/// the gate forced open. The forecaster follows the registry and switches from v0001 to the
+/// trainer's versions mid-stream; every `/tracks` frame gets its `/predictions` frame, and the
+/// forecaster's diagnostics count the frames each version forecast.
+#[test]
+fn dds_trainer_hot_swaps_the_forecasters_model_without_losing_a_frame() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("dds_trainer_hot_swaps_the_forecasters_model_without_losing_a_frame") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    // An urban drive seen by a good lidar, tracked with its profile: long tracks, so 6 s parts
+    // hold whole 5 s windows.
+    ppt_ok(&[
+        "sim",
+        "--scenario",
+        "urban",
+        "--seconds",
+        "30",
+        "--seed",
+        "3",
+        "--detectors",
+        "lidar_good",
+        "--default-detector",
+        "lidar_good",
+        "--out",
+        t.join("sim").to_str().unwrap(),
+    ]);
+    ppt_ok(&["models", "init", t.join("models").to_str().unwrap()]);
+    let script = "
+$PPT node echo --ros-args -p output:=$T/live -p 'topics:=[/tracks, /predictions]' \
+  -p 'types:=[autoware_perception_msgs/msg/TrackedObjects, autoware_perception_msgs/msg/PredictedObjects]' \
+  -p idle_timeout_s:=5.0 >$T/echo.log 2>&1 &
+E=$!
+$PPT node recorder --ros-args -p output:=$T/ds -p shard_seconds:=6.0 >$T/recorder.log 2>&1 &
+R=$!
+$PPT node trainer --ros-args -p dataset:=$T/ds -p models:=$T/models -p gate:=false \
+  -p every_parts:=2 -p epochs:=1 -p poll_s:=0.3 -p diagnostics_period_s:=1.0 >$T/trainer.log 2>&1 &
+TN=$!
+$PPT node forecaster --ros-args -p model:=$T/models -p every_frame:=true \
+  -p diagnostics_period_s:=1.0 >$T/forecaster.log 2>&1 &
+F=$!
+$PPT node tracker --ros-args -p detector_profile:=lidar_good >$T/tracker.log 2>&1 &
+TR=$!
+$PPT node detections --ros-args -p use_sim_time:=true >$T/det.log 2>&1 &
+D=$!
+$PPT play $T/sim --clock --rate 1 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1 &
+PL=$!
+wait $PL; P=$?
+wait $E
+kill -TERM $F $TN $R $TR $D
+wait $F; FC=$?
+wait $TN; TC=$?
+wait $R $TR $D
+echo play=$P forecaster=$FC trainer=$TC
+";
+    let out = in_netns(script, t, 150);
+    let logs = format!(
+        "stdout: {}\ntrainer:\n{}\nforecaster:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "trainer.log"),
+        log(t, "forecaster.log"),
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("play=0 forecaster=0 trainer=0"),
+        "{logs}"
+    );
+    let reader = BagReader::open(t.join("live")).unwrap();
+    let (tracks, predictions) = (
+        reader.messages(&["/tracks"]).count() as u64,
+        reader.messages(&["/predictions"]).count() as u64,
+    );
+    assert!(tracks > 200, "{tracks} frames\n{logs}");
+    assert_eq!(
+        predictions, tracks,
+        "a /predictions frame per /tracks frame\n{logs}"
+    );
+    // The forecaster's last diagnostics line: the live version and the frames of each.
+    let forecaster = log(t, "forecaster.log");
+    let last = forecaster
+        .lines()
+        .rev()
+        .find(|l| l.contains("frames_v0001="))
+        .unwrap_or_else(|| panic!("no model report\n{logs}"));
+    // frames_vNNNN=N for every version that forecast.
+    let by_version: Vec<(String, u64)> = last
+        .split_whitespace()
+        .filter_map(|w| w.strip_prefix("frames_v"))
+        .filter_map(|w| w.split_once('='))
+        .filter_map(|(v, n)| Some((format!("v{v}"), n.parse().ok()?)))
+        .collect();
+    let swaps: u64 = last
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("model_swaps="))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        by_version.len() >= 2 && by_version.iter().all(|(_, n)| *n > 0),
+        "at least two versions forecast: {last}\n{logs}"
+    );
+    assert_eq!(by_version[0].0, "v0001", "{last}");
+    assert_eq!(swaps as usize, by_version.len() - 1, "{last}");
+    assert_eq!(
+        by_version.iter().map(|(_, n)| n).sum::<u64>(),
+        tracks,
+        "every frame forecast by one version: {last}"
+    );
+    let decisions = std::fs::read_to_string(t.join("models/decisions.jsonl")).unwrap();
+    assert!(decisions.contains("\"version\":2"), "{decisions}");
+    println!("frames by model version: {by_version:?} of {tracks}");
+}

@@ -69,6 +69,9 @@ pub enum PipelineError {
     /// A forecaster setting cannot be used with this model.
     #[error("forecaster: {0}")]
     Forecaster(String),
+    /// The online trainer cannot go on (parameters, registry, training process).
+    #[error("trainer: {0}")]
+    Trainer(String),
     /// The driver's sink (the caller's output) failed.
     #[error(transparent)]
     Sink(Box<dyn std::error::Error + Send + Sync>),

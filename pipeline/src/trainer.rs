@@ -51,7 +51,7 @@ pub struct TrainerStage {
 }
 
 fn err(what: impl std::fmt::Display) -> PipelineError {
-    PipelineError::Forecaster(format!("trainer: {what}"))
+    PipelineError::Trainer(what.to_string())
 }
 
 impl TrainerStage {
