@@ -73,11 +73,20 @@ pub struct BenchPipelineArgs {
     /// The `scripts/netns` launcher to re-execute under (default: the workspace's).
     #[arg(long)]
     netns: Option<PathBuf>,
+    /// Also run each count with `ppt node trainer` beside the pipeline (finetuning the shipped
+    /// model on the recorder's 4 s parts as they come, gate open, niced, one thread; the
+    /// forecaster follows its registry), right after the run without, and print both.
+    #[arg(long)]
+    with_trainer: bool,
 }
 
 /// What one run measured.
 struct RunResult {
     agents: usize,
+    /// The trainer ran beside the pipeline.
+    trainer: bool,
+    /// Model versions the forecaster ran (with the trainer).
+    versions: usize,
     frames: usize,
     detections_per_frame: f64,
     tracks_per_frame: f64,
@@ -110,11 +119,22 @@ impl BenchPipelineArgs {
         let (work, profile) = prepare_work(self.work.as_deref(), "pipeline")?;
         let ppt = std::env::current_exe().context("finding the ppt binary")?;
         let mut results = Vec::new();
-        for (round, &n) in (0..self.repeat).flat_map(|r| self.agents.iter().map(move |n| (r, n))) {
+        let variants: &[bool] = if self.with_trainer {
+            &[false, true]
+        } else {
+            &[false]
+        };
+        let runs = (0..self.repeat).flat_map(|r| {
+            self.agents
+                .iter()
+                .flat_map(move |n| variants.iter().map(move |t| (r, *n, *t)))
+        });
+        for (round, n, trainer) in runs {
+            let tag = if trainer { "_trainer" } else { "" };
             let dir = if self.repeat == 1 {
-                work.join(format!("agents_{n}"))
+                work.join(format!("agents_{n}{tag}"))
             } else {
-                work.join(format!("agents_{n}_run{}", round + 1))
+                work.join(format!("agents_{n}{tag}_run{}", round + 1))
             };
             if dir.exists() {
                 std::fs::remove_dir_all(&dir)
@@ -122,13 +142,14 @@ impl BenchPipelineArgs {
             }
             std::fs::create_dir_all(&dir)?;
             eprintln!(
-                "bench pipeline: {n} agents, run {} of {} ({})",
+                "bench pipeline: {n} agents{}, run {} of {} ({})",
+                if trainer { " with the trainer" } else { "" },
                 round + 1,
                 self.repeat,
                 dir.display()
             );
             results.push(
-                self.run_one(&ppt, &profile, &dir, n)
+                self.run_one(&ppt, &profile, &dir, n, trainer)
                     .with_context(|| format!("run with {n} agents (logs in {})", dir.display()))?,
             );
         }
@@ -139,7 +160,7 @@ impl BenchPipelineArgs {
         Ok(())
     }
 
-    fn harness<'a>(&'a self, ppt: &'a Path, profile: &'a Path) -> Harness<'a> {
+    fn harness<'a>(&'a self, ppt: &'a Path, profile: &'a Path, trainer: bool) -> Harness<'a> {
         Harness {
             ppt,
             profile,
@@ -147,11 +168,19 @@ impl BenchPipelineArgs {
             qos_depth: self.qos_depth,
             model: self.model.as_deref(),
             forecaster_params: &self.forecaster_params,
+            trainer,
         }
     }
 
-    fn run_one(&self, ppt: &Path, profile: &Path, dir: &Path, agents: usize) -> Result<RunResult> {
-        let harness = self.harness(ppt, profile);
+    fn run_one(
+        &self,
+        ppt: &Path,
+        profile: &Path,
+        dir: &Path,
+        agents: usize,
+        trainer: bool,
+    ) -> Result<RunResult> {
+        let harness = self.harness(ppt, profile, trainer);
         let bag = harness.simulate(dir, agents, self.seconds)?;
         let mut running = harness.start(dir, &bag, &[])?;
         // Sample the nodes' CPU time until playback ends.
@@ -218,8 +247,25 @@ impl BenchPipelineArgs {
             .into_iter()
             .map(|l| (l.name, l.sent.saturating_sub(l.received)))
             .collect();
+        // Versions the forecaster ran: `frames_vNNNN=` of its last diagnostics line.
+        let versions = procs
+            .iter()
+            .find(|p| p.name == "forecaster")
+            .and_then(|p| p.log.as_deref())
+            .and_then(|l| std::fs::read_to_string(l).ok())
+            .and_then(|text| {
+                let last = text.lines().rev().find(|l| l.contains("diagnostics: "))?;
+                Some(
+                    last.split_whitespace()
+                        .filter(|w| w.starts_with("frames_v"))
+                        .count(),
+                )
+            })
+            .unwrap_or(0);
         Ok(RunResult {
             agents,
+            trainer,
+            versions,
             frames,
             detections_per_frame: mean_objects(&probe, T_DET),
             tracks_per_frame: mean_objects(&probe, T_TRACKS),
@@ -257,10 +303,11 @@ impl BenchPipelineArgs {
             self.qos_depth
         );
         let cols = [
-            "agents", "det/fr", "trk/fr", "frames", "e2e med", "e2e p99", "e2e max", "trk p99",
-            "step p99", "fc p99", "dropped", "det%", "trk%", "fc%", "rec%", "load",
+            "agents", "trainer", "det/fr", "trk/fr", "frames", "e2e med", "e2e p99", "e2e max",
+            "trk p99", "step p99", "fc p99", "dropped", "det%", "trk%", "fc%", "rec%", "trn%",
+            "load",
         ];
-        let widths = [7, 8, 8, 8, 9, 9, 9, 9, 10, 8, 9, 7, 7, 7, 7, 7];
+        let widths = [7, 9, 8, 8, 8, 9, 9, 9, 9, 10, 8, 9, 7, 7, 7, 7, 7, 7];
         let row = |cells: Vec<String>| {
             cells
                 .iter()
@@ -283,6 +330,11 @@ impl BenchPipelineArgs {
                 "{}",
                 row(vec![
                     r.agents.to_string(),
+                    if r.trainer {
+                        format!("{} v", r.versions)
+                    } else {
+                        "-".into()
+                    },
                     format!("{:.1}", r.detections_per_frame),
                     format!("{:.1}", r.tracks_per_frame),
                     r.frames.to_string(),
@@ -297,6 +349,7 @@ impl BenchPipelineArgs {
                     cpu("tracker"),
                     cpu("forecaster"),
                     cpu("recorder"),
+                    cpu("trainer"),
                     format!("{:.1}", r.load_1min),
                 ])
             );
@@ -305,25 +358,34 @@ impl BenchPipelineArgs {
             "ms; e2e: probe receipt of /detections to /predictions of the same stamp; trk: \
              /detections/valid/primary to /tracks (one DDS hop + the tracker); step / fc: the \
              tracker's step and the forecaster's call inside their nodes (10 us resolution); \
-             CPU: % of one core over the playback window; load: 1-min load average after the \
-             run ({} cores)",
+             CPU: % of one core over the playback window (trn: the trainer node and its \
+             training processes' share is not in it, see docs/online.md); trainer: model \
+             versions the forecaster ran; load: 1-min load average after the run ({} cores)",
             std::thread::available_parallelism().map_or(0, |n| n.get())
         );
-        if self.repeat > 1 {
-            for &n in &self.agents {
-                let mut p99: Vec<f64> = results
-                    .iter()
-                    .filter(|r| r.agents == n)
-                    .filter_map(|r| r.e2e_ms.map(|e| e[1]))
-                    .collect();
-                p99.sort_by(f64::total_cmp);
-                if let (Some(lo), Some(hi)) = (p99.first(), p99.last()) {
+        let median_p99 = |n: usize, trainer: bool| -> Option<(usize, f64, f64, f64)> {
+            let mut p99: Vec<f64> = results
+                .iter()
+                .filter(|r| r.agents == n && r.trainer == trainer)
+                .filter_map(|r| r.e2e_ms.map(|e| e[1]))
+                .collect();
+            p99.sort_by(f64::total_cmp);
+            Some((p99.len(), *p99.first()?, quantile(&p99, 0.5), *p99.last()?))
+        };
+        for &n in &self.agents {
+            for trainer in [false, true] {
+                if let Some((k, lo, med, hi)) = median_p99(n, trainer).filter(|_| self.repeat > 1) {
                     println!(
-                        "  {n} agents: e2e p99 over {} runs: min {lo:.2}, median {:.2}, max {hi:.2} ms",
-                        p99.len(),
-                        quantile(&p99, 0.5)
+                        "  {n} agents{}: e2e p99 over {k} runs: min {lo:.2}, median {med:.2}, max {hi:.2} ms",
+                        if trainer { " with the trainer" } else { "" }
                     );
                 }
+            }
+            if let (Some(a), Some(b)) = (median_p99(n, false), median_p99(n, true)) {
+                println!(
+                    "  {n} agents: e2e p99 with the trainer / without: {:.2} (median over runs)",
+                    b.2 / a.2
+                );
             }
         }
         for r in results {
@@ -364,6 +426,8 @@ pub(crate) struct Harness<'a> {
     pub model: Option<&'a str>,
     /// Further forecaster parameters `name:=value`.
     pub forecaster_params: &'a [String],
+    /// Run `ppt node trainer` beside the pipeline, the forecaster following its registry.
+    pub trainer: bool,
 }
 
 /// The processes of a started run.
@@ -437,7 +501,16 @@ impl Harness<'_> {
             ("recorder", format!("output:={}", dataset.display())),
             ("detections", "use_sim_time:=true".into()),
         ];
-        if let Some(m) = self.model {
+        let models = dir.join("models");
+        if self.trainer {
+            ppt_pipeline::trainer::init_registry(
+                &models,
+                self.model.unwrap_or(ppt_forecast::SHIPPED),
+            )
+            .with_context(|| format!("starting the registry {}", models.display()))?;
+            per_node.push(("forecaster", format!("model:={}", models.display())));
+            per_node.push(("recorder", "shard_seconds:=4.0".into()));
+        } else if let Some(m) = self.model {
             per_node.push(("forecaster", format!("model:={m}")));
         }
         per_node.extend(
@@ -446,6 +519,19 @@ impl Harness<'_> {
                 .map(|p| ("forecaster", p.clone())),
         );
         procs.extend(spec.start_pipeline(&per_node)?);
+        if self.trainer {
+            procs.push(spec.start_node(
+                "trainer",
+                &[
+                    format!("dataset:={}", dataset.display()),
+                    format!("models:={}", models.display()),
+                    "gate:=false".into(),
+                    "every_parts:=2".into(),
+                    "epochs:=20".into(),
+                    "poll_s:=0.5".into(),
+                ],
+            )?);
+        }
         let mut args: Vec<String> = [
             "play",
             &bag.display().to_string(),
