@@ -398,7 +398,11 @@ stage_params! {
         /// bootstrapping).
         gate: bool = true,
         /// Niceness of the training process (0-19), below the live nodes.
-        nice: usize = 10,
+        nice: usize = 19,
+        /// Also run the training process under the idle scheduling class (`chrt --idle`, where
+        /// util-linux's chrt is installed): it then runs only on cycles the live nodes leave,
+        /// and their wake-ups do not wait for it.
+        idle_class: bool = true,
         /// Threads of the training process.
         threads: usize = 1,
         /// Memory budget of the training process: rows of tracks it holds at once

@@ -56,7 +56,13 @@ struct Follow {
     checked: std::time::Instant,
     /// Frames forecast by each version.
     frames: BTreeMap<u32, u64>,
+    /// A version being loaded on its own thread.
+    pending: Option<(u32, std::sync::mpsc::Receiver<LoadedModel>)>,
 }
+
+/// A model loaded for a swap, or why it did not load.
+type LoadedModel =
+    std::result::Result<(ForecastModel, ppt_forecast::SavedConfig), ppt_forecast::ForecastError>;
 
 /// How often a followed registry's `current` is looked at.
 const FOLLOW_EVERY: std::time::Duration = std::time::Duration::from_millis(200);
@@ -91,6 +97,7 @@ impl ForecasterStage {
                 version,
                 checked: std::time::Instant::now(),
                 frames: BTreeMap::new(),
+                pending: None,
             });
         }
         Ok(stage)
@@ -170,14 +177,57 @@ impl ForecasterStage {
         s
     }
 
-    /// Between frames: when the followed registry's live version changed, loads it whole and
-    /// swaps it in (a frame is forecast by one model from start to end). A version that does
-    /// not load, or has other windows than the running one, is logged and counted, and the
-    /// running model stays.
+    /// Between frames: when the followed registry's live version changed, loads it whole on a
+    /// thread of its own (the frames go on with the running model meanwhile) and swaps it in at
+    /// the first frame after the load finished, so a frame is forecast by one model from start
+    /// to end and no frame waits for a load. A version that does not load, or has other windows
+    /// than the running one, is logged and counted, and the running model stays.
     fn follow_registry(&mut self) {
         let Some(follow) = &mut self.follow else {
             return;
         };
+        if let Some((version, rx)) = &follow.pending {
+            let version = *version;
+            let loaded = match rx.try_recv() {
+                Ok(loaded) => loaded,
+                Err(std::sync::mpsc::TryRecvError::Empty) => return,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => Err(
+                    ppt_forecast::ForecastError::Data("the loading thread died".into()),
+                ),
+            };
+            follow.pending = None;
+            let was = follow.version;
+            follow.version = version;
+            match loaded {
+                Ok((model, saved))
+                    if ppt_forecast::SampleConfig {
+                        max_agents: self.sample.max_agents,
+                        stride: self.sample.stride,
+                        ..saved.sample
+                    } == self.sample
+                        || matches!(self.backend, ForecastBackend::ConstantVelocity) =>
+                {
+                    tracing::info!(
+                        "forecaster: model {} live (was {})",
+                        ppt_forecast::registry::version_name(version),
+                        ppt_forecast::registry::version_name(was)
+                    );
+                    self.backend = ForecastBackend::Model(Box::new(model));
+                    self.counters.inc("model_swaps");
+                }
+                Ok(_) => {
+                    tracing::warn!(
+                        "model registry: version {version} has other windows than the running model; kept the running one"
+                    );
+                    self.counters.inc("model_rejected_windows");
+                }
+                Err(e) => {
+                    tracing::warn!("model registry: version {version} does not load: {e}");
+                    self.counters.inc("model_load_error");
+                }
+            }
+            return;
+        }
         if follow.checked.elapsed() < FOLLOW_EVERY {
             return;
         }
@@ -193,38 +243,13 @@ impl ForecasterStage {
         if version == follow.version {
             return;
         }
-        let loaded = ppt_forecast::load_model(&dir).and_then(|(m, saved)| Ok((m.frozen()?, saved)));
-        match loaded {
-            Ok((model, saved))
-                if ppt_forecast::SampleConfig {
-                    max_agents: self.sample.max_agents,
-                    stride: self.sample.stride,
-                    ..saved.sample
-                } == self.sample
-                    || matches!(self.backend, ForecastBackend::ConstantVelocity) =>
-            {
-                tracing::info!(
-                    "forecaster: model {} live (was {})",
-                    ppt_forecast::registry::version_name(version),
-                    ppt_forecast::registry::version_name(follow.version)
-                );
-                follow.version = version;
-                self.backend = ForecastBackend::Model(Box::new(model));
-                self.counters.inc("model_swaps");
-            }
-            Ok(_) => {
-                tracing::warn!(
-                    "model registry: version {version} has other windows than the running model; kept the running one"
-                );
-                follow.version = version;
-                self.counters.inc("model_rejected_windows");
-            }
-            Err(e) => {
-                tracing::warn!("model registry: version {version} does not load: {e}");
-                follow.version = version;
-                self.counters.inc("model_load_error");
-            }
-        }
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let loaded =
+                ppt_forecast::load_model(&dir).and_then(|(m, saved)| Ok((m.frozen()?, saved)));
+            let _ = tx.send(loaded);
+        });
+        follow.pending = Some((version, rx));
     }
 
     /// The windows and rate the stage forecasts with.
@@ -640,33 +665,43 @@ mod tests {
             note: note.into(),
         };
         reg.commit(&b, record("second")).unwrap();
+        // The frame after the follow period starts the load; the running model forecasts it and
+        // the frames until the load is done, the new one the frames after.
+        let settle = std::time::Duration::from_millis(600);
         std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
-        for k in 6..12 {
+        out.extend(stage.handle_tracks(&frame(6)));
+        assert_eq!(stage.model_version(), Some(1));
+        std::thread::sleep(settle);
+        for k in 7..12 {
             out.extend(stage.handle_tracks(&frame(k)));
         }
         assert_eq!(stage.model_version(), Some(2));
-        assert_eq!(stage.frames_by_version(), [(1, 6), (2, 6)]);
+        assert_eq!(stage.frames_by_version(), [(1, 7), (2, 5)]);
         assert_eq!(out.len(), 12, "no frame lost");
         assert_eq!(stage.counters().get("model_swaps"), 1);
         assert!(stage
             .model_report()
-            .starts_with("model=v0002 frames_v0001=6"));
+            .starts_with("model=v0002 frames_v0001=7"));
         // A different model forecasts the same frame differently.
         let mut only_a = ForecasterStage::from_choice(&ModelChoice::Folder(a.clone())).unwrap();
         let from_a: Vec<_> = (0..12)
             .flat_map(|k| only_a.handle_tracks(&frame(k)))
             .collect();
-        assert_eq!(from_a[5], out[5]);
+        assert_eq!(from_a[6], out[6]);
         assert_ne!(from_a[11], out[11]);
         // Rollback, then a broken version: the stage follows the first and keeps v1 on the second.
         reg.set_current(1).unwrap();
         std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
         stage.handle_tracks(&frame(12));
+        std::thread::sleep(settle);
+        stage.handle_tracks(&frame(13));
         assert_eq!(stage.model_version(), Some(1));
         let n = reg.commit(&b, record("broken")).unwrap();
         std::fs::write(root.join(format!("v{n:04}/model.safetensors")), b"junk").unwrap();
         std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
-        assert_eq!(stage.handle_tracks(&frame(13)).len(), 1);
+        stage.handle_tracks(&frame(14));
+        std::thread::sleep(settle);
+        assert_eq!(stage.handle_tracks(&frame(15)).len(), 1);
         assert_eq!(stage.counters().get("model_load_error"), 1);
         assert_eq!(stage.counters().get("model_swaps"), 2);
     }

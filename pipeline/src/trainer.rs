@@ -3,7 +3,7 @@
 //! Each round takes the parts the recorder committed since the last round, holds back the
 //! newest `held_out_parts` of them, and finetunes the registry's live version on the rest plus
 //! `replay_parts` older ones, in a child `ppt train --init LIVE --val-data HELD` process
-//! (niced, with its own thread count and memory budget, so the live nodes keep their cores and a
+//! (niced and in the idle scheduling class, with its own thread count and memory budget, so the live nodes keep their cores and a
 //! crash or kill of the training leaves the registry as it was). The gate then scores the
 //! candidate and the live version on the held-out parts; only a candidate better by `margin`
 //! becomes the next version ([`ppt_forecast::registry`]), which forecasters following the
@@ -56,7 +56,11 @@ fn err(what: impl std::fmt::Display) -> PipelineError {
 
 impl TrainerStage {
     /// Opens (or starts, from `init_model`) the registry; `ppt` is the binary that trains.
+    /// Lowers this process's own priority first (`nice`, and the idle class with
+    /// `idle_class`): the gate's scoring runs here, and it too must not take cycles from the
+    /// live nodes.
     pub fn new(p: TrainerParams, ppt: PathBuf) -> Result<Self> {
+        lower_own_priority(p.nice, p.idle_class);
         if p.dataset.is_empty() || p.models.is_empty() {
             return Err(err("needs -p dataset:=DIR and -p models:=REGISTRY_DIR"));
         }
@@ -198,7 +202,11 @@ impl TrainerStage {
             self.rounds,
             std::process::id()
         ));
-        let mut cmd = Command::new("nice");
+        let idle = self.p.idle_class && which("chrt");
+        let mut cmd = Command::new(if idle { "chrt" } else { "nice" });
+        if idle {
+            cmd.args(["--idle", "0", "nice"]);
+        }
         cmd.arg("-n")
             .arg(self.p.nice.min(19).to_string())
             .arg(&self.ppt)
@@ -390,6 +398,32 @@ pub fn init_registry(
     let tmp = tempfile::tempdir().map_err(|e| ppt_forecast::ForecastError::Data(e.to_string()))?;
     ppt_forecast::save_model(tmp.path(), &model, &saved)?;
     Registry::init(root, tmp.path(), &format!("version 1: {choice}"))
+}
+
+/// Sets this process's niceness to `nice` and, with `idle`, its scheduling class to
+/// `SCHED_IDLE`; threads and children started afterwards inherit both. Failures (a container
+/// that forbids it) are logged, not fatal.
+fn lower_own_priority(nice: usize, idle: bool) {
+    let nice = nice.min(19) as libc::c_int;
+    // SAFETY: setpriority and sched_setscheduler on the calling process (pid 0) with a valid
+    // value and a zeroed sched_param; they read nothing of ours beyond the param.
+    unsafe {
+        if libc::setpriority(libc::PRIO_PROCESS, 0, nice) != 0 {
+            tracing::warn!("trainer: setpriority: {}", std::io::Error::last_os_error());
+        }
+        if idle {
+            let param: libc::sched_param = std::mem::zeroed();
+            if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
+                tracing::warn!("trainer: SCHED_IDLE: {}", std::io::Error::last_os_error());
+            }
+        }
+    }
+}
+
+/// Whether `program` is on the `PATH`.
+fn which(program: &str) -> bool {
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join(program).is_file()))
 }
 
 /// Parts named by earlier rounds' decisions.

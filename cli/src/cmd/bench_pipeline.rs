@@ -78,6 +78,10 @@ pub struct BenchPipelineArgs {
     /// forecaster follows its registry), right after the run without, and print both.
     #[arg(long)]
     with_trainer: bool,
+    /// Extra trainer node parameter `name:=value` (repeatable) for `--with-trainer`, e.g.
+    /// `gate:=true` (the bench opens the gate by default, so that versions are swapped in).
+    #[arg(long = "trainer-param", value_name = "NAME:=VALUE")]
+    trainer_params: Vec<String>,
 }
 
 /// What one run measured.
@@ -168,7 +172,7 @@ impl BenchPipelineArgs {
             qos_depth: self.qos_depth,
             model: self.model.as_deref(),
             forecaster_params: &self.forecaster_params,
-            trainer,
+            trainer: trainer.then_some(self.trainer_params.as_slice()),
         }
     }
 
@@ -426,8 +430,9 @@ pub(crate) struct Harness<'a> {
     pub model: Option<&'a str>,
     /// Further forecaster parameters `name:=value`.
     pub forecaster_params: &'a [String],
-    /// Run `ppt node trainer` beside the pipeline, the forecaster following its registry.
-    pub trainer: bool,
+    /// Run `ppt node trainer` beside the pipeline with these further parameters, the
+    /// forecaster following its registry.
+    pub trainer: Option<&'a [String]>,
 }
 
 /// The processes of a started run.
@@ -502,7 +507,7 @@ impl Harness<'_> {
             ("detections", "use_sim_time:=true".into()),
         ];
         let models = dir.join("models");
-        if self.trainer {
+        if self.trainer.is_some() {
             ppt_pipeline::trainer::init_registry(
                 &models,
                 self.model.unwrap_or(ppt_forecast::SHIPPED),
@@ -519,18 +524,17 @@ impl Harness<'_> {
                 .map(|p| ("forecaster", p.clone())),
         );
         procs.extend(spec.start_pipeline(&per_node)?);
-        if self.trainer {
-            procs.push(spec.start_node(
-                "trainer",
-                &[
-                    format!("dataset:={}", dataset.display()),
-                    format!("models:={}", models.display()),
-                    "gate:=false".into(),
-                    "every_parts:=2".into(),
-                    "epochs:=20".into(),
-                    "poll_s:=0.5".into(),
-                ],
-            )?);
+        if let Some(extra) = self.trainer {
+            let mut params = vec![
+                format!("dataset:={}", dataset.display()),
+                format!("models:={}", models.display()),
+                "gate:=false".into(),
+                "every_parts:=2".into(),
+                "epochs:=20".into(),
+                "poll_s:=0.5".into(),
+            ];
+            params.extend(extra.iter().cloned());
+            procs.push(spec.start_node("trainer", &params)?);
         }
         let mut args: Vec<String> = [
             "play",

@@ -80,7 +80,7 @@ impl BenchSoakArgs {
         let (work, profile) = prepare_work(self.work.as_deref(), "soak")?;
         let ppt = std::env::current_exe().context("finding the ppt binary")?;
         let harness = Harness {
-            trainer: false,
+            trainer: None,
             ppt: &ppt,
             profile: &profile,
             scenario: &self.scenario,
