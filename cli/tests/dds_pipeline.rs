@@ -677,9 +677,10 @@ fn dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table() {
         .unwrap_or_else(|| panic!("no row for 10 agents:\n{stdout}"))
         .split_whitespace()
         .collect();
-    assert_eq!(row.len(), 16, "{stdout}");
-    assert_eq!(row[3], "30", "frames seen by the probe\n{stdout}");
-    for (i, cell) in row.iter().enumerate().skip(4).take(6) {
+    assert_eq!(row.len(), 18, "{stdout}");
+    assert_eq!(row[1], "-", "no trainer\n{stdout}");
+    assert_eq!(row[4], "30", "frames seen by the probe\n{stdout}");
+    for (i, cell) in row.iter().enumerate().skip(5).take(6) {
         assert!(
             cell.parse::<f64>().is_ok_and(|v| v >= 0.0),
             "column {i} is not a latency: {cell}\n{stdout}"
@@ -688,7 +689,7 @@ fn dds_bench_pipeline_reexecs_in_a_namespace_and_prints_its_table() {
 }
 
 /// SIGTERM to `ppt launch` mid-playback: every node stops gracefully (on tokio's signal
-/// handling), the recorder commits its open shard, and the launch exits 143.
+/// handling), the recorder commits its open part, and the launch exits 143.
 #[test]
 fn dds_launch_stops_gracefully_on_sigterm() {
     let _serial = SERIAL.lock();
