@@ -540,23 +540,33 @@ mod tests {
     use nalgebra::{Point3, UnitQuaternion, Vector3};
     use ppt_forecast::{save_model, Device, ModelConfig, SavedConfig};
 
-    /// A model-backed stage publishes the same objects, in the same order and with the same
-    /// paths, whether it runs on its own thread or spreads batches and messages over a pool.
-    #[test]
-    fn model_forecasts_do_not_depend_on_the_threads() {
-        let sample = SampleConfig {
+    /// The windows of [`tiny_model`].
+    fn tiny_sample() -> SampleConfig {
+        SampleConfig {
             past_steps: 4,
             future_steps: 6,
             ..Default::default()
-        };
+        }
+    }
+
+    /// An untrained small model (seed `seed`) at [`tiny_sample`]'s windows, saved in `dir`.
+    fn tiny_model(dir: &std::path::Path, seed: u64) {
+        let sample = tiny_sample();
         let config = ModelConfig {
             d_model: 32,
             ..ModelConfig::for_samples(&sample)
         };
-        let model = ForecastModel::new(config, 7, &Device::Cpu).unwrap();
+        let model = ForecastModel::new(config, seed, &Device::Cpu).unwrap();
+        save_model(dir, &model, &SavedConfig::untrained(config, sample)).unwrap();
+    }
+
+    /// A model-backed stage publishes the same objects, in the same order and with the same
+    /// paths, whether it runs on its own thread or spreads batches and messages over a pool.
+    #[test]
+    fn model_forecasts_do_not_depend_on_the_threads() {
+        let sample = tiny_sample();
         let dir = tempfile::tempdir().unwrap();
-        let saved = SavedConfig::untrained(config, sample);
-        save_model(dir.path(), &model, &saved).unwrap();
+        tiny_model(dir.path(), 7);
         // 150 cars on a 10 x 15 grid, 8 m apart, driving along x: several scenes a frame.
         let frame = |k: i64| {
             let stamp = k * sample.step_ns();
@@ -625,21 +635,11 @@ mod tests {
     #[test]
     fn a_followed_registry_swaps_versions_between_frames() {
         use ppt_forecast::registry::{Registry, VersionRecord};
-        let sample = SampleConfig {
-            past_steps: 4,
-            future_steps: 6,
-            ..Default::default()
-        };
-        let config = ModelConfig {
-            d_model: 32,
-            ..ModelConfig::for_samples(&sample)
-        };
+        let sample = tiny_sample();
         let dir = tempfile::tempdir().unwrap();
         let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-        for (seed, d) in [(1, &a), (2, &b)] {
-            let model = ForecastModel::new(config, seed, &Device::Cpu).unwrap();
-            save_model(d, &model, &SavedConfig::untrained(config, sample)).unwrap();
-        }
+        tiny_model(&a, 1);
+        tiny_model(&b, 2);
         let root = dir.path().join("models");
         let reg = Registry::init(&root, &a, "first").unwrap();
         let frame = |k: i64| {

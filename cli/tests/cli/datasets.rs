@@ -12,20 +12,9 @@ use crate::common;
 /// `extra` options.
 fn run_dataset(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
     let bag = common::workspace_root().join("bags/sample_urban");
-    let out = dir.join(name);
-    let mut args = vec![
-        "run",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--model",
-        "cv",
-        "--shard-seconds",
-        "5",
-    ];
+    let mut args = vec!["--shard-seconds", "5"];
     args.extend(extra);
-    common::ppt(&args);
-    out.join("dataset")
+    common::run_cv(&bag, &dir.join(name), &args)
 }
 
 /// `copies` copies of `table` under log names `copy000`..., one Hive part each.

@@ -25,20 +25,11 @@ fn drive(dir: &Path) -> PathBuf {
         "--out",
         bag.to_str().unwrap(),
     ]);
-    let out = dir.join("run");
-    common::ppt(&[
-        "run",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--model",
-        "cv",
-        "--detector",
-        "lidar_good",
-        "--shard-seconds",
-        "8",
-    ]);
-    out.join("dataset")
+    common::run_cv(
+        &bag,
+        &dir.join("run"),
+        &["--detector", "lidar_good", "--shard-seconds", "8"],
+    )
 }
 
 fn watch(registry: &Path, dataset: &Path, extra: &[&str]) -> String {

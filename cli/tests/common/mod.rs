@@ -104,3 +104,19 @@ pub fn partition_entries(dataset: &Path) -> Vec<(PathBuf, String)> {
     }
     out
 }
+
+/// `ppt run BAG --out OUT --model cv EXTRA…` (constant velocity: the runs that feed dataset
+/// tests need tracks, not forecasts); returns `OUT/dataset`.
+pub fn run_cv(bag: &Path, out: &Path, extra: &[&str]) -> PathBuf {
+    let mut args = vec![
+        "run",
+        bag.to_str().expect("utf-8 path"),
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--model",
+        "cv",
+    ];
+    args.extend(extra);
+    ppt(&args);
+    out.join("dataset")
+}

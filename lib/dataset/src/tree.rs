@@ -423,7 +423,7 @@ mod tests {
     use crate::{write_dataset, write_parquet, Provenance, Track};
     use ppt_geometry::ObjectClass;
 
-    fn table(log: &str, id: i64) -> TrajectoryTable {
+    pub(super) fn table(log: &str, id: i64) -> TrajectoryTable {
         TrajectoryTable {
             tracks: vec![Track {
                 source: "s".into(),
@@ -493,26 +493,11 @@ mod tests {
 
 #[cfg(test)]
 mod remote_tests {
+    use super::tests::table;
     use super::*;
-    use crate::{write_dataset, write_parquet, Provenance, Track};
+    use crate::{write_dataset, write_parquet, Provenance};
     use object_store::memory::InMemory;
     use object_store::{ObjectStoreExt, PutPayload};
-    use ppt_geometry::ObjectClass;
-
-    fn table(log: &str, id: i64) -> TrajectoryTable {
-        TrajectoryTable {
-            tracks: vec![Track {
-                source: "s".into(),
-                log: log.into(),
-                track_id: id,
-                class: ObjectClass::Car,
-                states: vec![
-                    crate::track::tests::state(0.0, 1.0, 2.0),
-                    crate::track::tests::state(0.1, 1.5, 2.0),
-                ],
-            }],
-        }
-    }
 
     /// Uploads every file under `dir` to `store` under `prefix`.
     fn upload(store: &InMemory, dir: &Path, prefix: &str) {
