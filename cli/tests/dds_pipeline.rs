@@ -789,8 +789,8 @@ fn dds_soak_minute_loses_nothing_over_a_looped_drive() {
     assert!(lines.count() >= 50, "{rss}");
 }
 
-/// The loop closed over DDS (issue #18): recorder -> trainer -> forecaster on a simulated drive,
-/// the gate forced open. The forecaster follows the registry and switches from v0001 to the
+/// The loop closed over DDS (issue #18), as `ppt launch --models` starts it: recorder ->
+/// trainer -> forecaster on a simulated drive, the gate forced open. The forecaster follows the registry and switches from v0001 to the
 /// trainer's versions mid-stream; every `/tracks` frame gets its `/predictions` frame, and the
 /// forecaster's diagnostics count the frames each version forecast.
 #[test]
@@ -818,43 +818,24 @@ fn dds_trainer_hot_swaps_the_forecasters_model_without_losing_a_frame() {
         "--out",
         t.join("sim").to_str().unwrap(),
     ]);
-    ppt_ok(&["models", "init", t.join("models").to_str().unwrap()]);
+    // `ppt launch --models` starts the registry (the shipped model as v0001) and the trainer
+    // beside the four nodes, the forecaster following the registry.
     let script = "
-$PPT node echo --ros-args -p output:=$T/live -p 'topics:=[/tracks, /predictions]' \
-  -p 'types:=[autoware_perception_msgs/msg/TrackedObjects, autoware_perception_msgs/msg/PredictedObjects]' \
-  -p idle_timeout_s:=5.0 >$T/echo.log 2>&1 &
-E=$!
-$PPT node recorder --ros-args -p output:=$T/ds -p shard_seconds:=6.0 >$T/recorder.log 2>&1 &
-R=$!
-$PPT node trainer --ros-args -p dataset:=$T/ds -p models:=$T/models -p gate:=false \
-  -p every_parts:=2 -p epochs:=1 -p poll_s:=0.3 -p diagnostics_period_s:=1.0 >$T/trainer.log 2>&1 &
-TN=$!
-$PPT node forecaster --ros-args -p model:=$T/models -p every_frame:=true \
-  -p diagnostics_period_s:=1.0 >$T/forecaster.log 2>&1 &
-F=$!
-$PPT node tracker --ros-args -p detector_profile:=lidar_good >$T/tracker.log 2>&1 &
-TR=$!
-$PPT node detections --ros-args -p use_sim_time:=true >$T/det.log 2>&1 &
-D=$!
-$PPT play $T/sim --clock --rate 1 --topics /tf,/detections --wait-subscribers 1 --start-delay 2 >$T/play.log 2>&1 &
-PL=$!
-wait $PL; P=$?
-wait $E
-kill -TERM $F $TN $R $TR $D
-wait $F; FC=$?
-wait $TN; TC=$?
-wait $R $TR $D
-echo play=$P forecaster=$FC trainer=$TC
+$PPT launch --bag $T/sim --rate 1 --dataset $T/ds --models $T/models --record $T/live \
+  --param recorder.shard_seconds:=6.0 --param tracker.detector_profile:=lidar_good \
+  --param forecaster.every_frame:=true --param forecaster.diagnostics_period_s:=1.0 \
+  --param trainer.gate:=false --param trainer.every_parts:=2 --param trainer.epochs:=1 \
+  --param trainer.poll_s:=0.3 >$T/launch.log 2>&1
+echo launch=$?
 ";
     let out = in_netns(script, t, 150);
+    let launch_log = log(t, "launch.log");
     let logs = format!(
-        "stdout: {}\ntrainer:\n{}\nforecaster:\n{}",
+        "stdout: {}\nlaunch:\n{launch_log}",
         String::from_utf8_lossy(&out.stdout),
-        log(t, "trainer.log"),
-        log(t, "forecaster.log"),
     );
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("play=0 forecaster=0 trainer=0"),
+        String::from_utf8_lossy(&out.stdout).contains("launch=0"),
         "{logs}"
     );
     let reader = BagReader::open(t.join("live")).unwrap();
@@ -868,8 +849,7 @@ echo play=$P forecaster=$FC trainer=$TC
         "a /predictions frame per /tracks frame\n{logs}"
     );
     // The forecaster's last diagnostics line: the live version and the frames of each.
-    let forecaster = log(t, "forecaster.log");
-    let last = forecaster
+    let last = launch_log
         .lines()
         .rev()
         .find(|l| l.contains("frames_v0001="))

@@ -34,8 +34,14 @@ pub struct LaunchArgs {
     /// Also record /tracks and /predictions, and their markers, into this bag (`ppt node echo`).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Close the loop online: a model registry (started from `--model`, else the shipped model,
+    /// when it does not exist) that the forecaster follows, and `ppt node trainer` finetuning
+    /// it on the recorder's `--dataset` as parts are committed (docs/online.md). Trainer
+    /// parameters with `--param trainer.NAME:=VALUE`.
+    #[arg(long, requires = "dataset", value_name = "DIR")]
+    models: Option<PathBuf>,
     /// Extra parameter of one node, `NODE.NAME:=VALUE` (repeatable), e.g.
-    /// `forecaster.threads:=1`.
+    /// `forecaster.threads:=1`, `trainer.epochs:=5`.
     #[arg(long = "param", value_name = "NODE.NAME:=VALUE")]
     node_params: Vec<String>,
 }
@@ -83,19 +89,39 @@ impl LaunchArgs {
         if let Some(d) = &self.dataset {
             per_node.push(("recorder", format!("output:={}", d.display())));
         }
-        if let Some(m) = &self.model {
+        let mut trainer_params: Vec<String> = Vec::new();
+        if let Some(models) = &self.models {
+            if !ppt_forecast::registry::Registry::is_registry(models) {
+                let first = self.model.as_deref().unwrap_or(ppt_forecast::SHIPPED);
+                ppt_pipeline::trainer::init_registry(models, first)
+                    .with_context(|| format!("starting the model registry {}", models.display()))?;
+            }
+            per_node.push(("forecaster", format!("model:={}", models.display())));
+            if let Some(d) = &self.dataset {
+                trainer_params.push(format!("dataset:={}", d.display()));
+            }
+            trainer_params.push(format!("models:={}", models.display()));
+        } else if let Some(m) = &self.model {
             per_node.push(("forecaster", format!("model:={m}")));
         }
         for p in &self.node_params {
             let (node, param) = p
                 .split_once('.')
-                .filter(|(n, _)| ppt_nodes::launch::PIPELINE.contains(n))
+                .filter(|(n, _)| {
+                    ppt_nodes::launch::PIPELINE.contains(n)
+                        || (*n == "trainer" && self.models.is_some())
+                })
                 .with_context(|| {
                     format!(
-                        "--param {p:?}: expected NODE.NAME:=VALUE with NODE one of the pipeline's"
+                        "--param {p:?}: expected NODE.NAME:=VALUE with NODE one of the pipeline's \
+                         (or trainer, with --models)"
                     )
                 })?;
-            per_node.push((node, param.to_string()));
+            if node == "trainer" {
+                trainer_params.push(param.to_string());
+            } else {
+                per_node.push((node, param.to_string()));
+            }
         }
 
         let runtime = tokio::runtime::Builder::new_current_thread()
@@ -130,6 +156,9 @@ impl LaunchArgs {
                 })
                 .transpose()?;
             let mut nodes = spec.start_pipeline(&per_node)?;
+            if self.models.is_some() {
+                nodes.push(spec.start_node("trainer", &trainer_params)?);
+            }
             let mut play = match &self.bag {
                 Some(bag) => Some(spec.start(
                     "play",
