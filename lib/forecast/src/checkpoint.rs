@@ -201,8 +201,10 @@ fn min_parameters(m: &ModelConfig) -> u64 {
     // with the horizon).
     let path = n(m.future_steps).saturating_mul(2);
     let traj = d
-        .saturating_mul(2 * d)
-        .saturating_add(path.saturating_mul(n(crate::batch::NUM_CLASSES * m.modes)))
+        .saturating_mul(d.saturating_mul(2))
+        .saturating_add(
+            path.saturating_mul(n(crate::batch::NUM_CLASSES).saturating_mul(n(m.modes))),
+        )
         .saturating_add(path.saturating_mul(d));
     // Per block: q, k, v, o (d x d each) and the feed-forward d -> 2d -> d.
     let blocks = n(m.temporal_layers)
@@ -506,5 +508,11 @@ mod tests {
                 "{cfg:?}: bound {bound}, actual {actual}"
             );
         }
+        // Absurd sizes (a damaged config) saturate instead of overflowing (the fuzzer found
+        // `d_model` = 2^64 - 1 panicking here in debug builds).
+        let mut cfg = ModelConfig::for_samples(&sample());
+        cfg.d_model = usize::MAX;
+        cfg.modes = usize::MAX;
+        assert_eq!(min_parameters(&cfg), u64::MAX);
     }
 }

@@ -283,7 +283,16 @@ mod tests {
         assert!(crate::load_model(&live).is_ok());
         let versions = reg.versions().unwrap();
         assert_eq!(versions.len(), 2);
-        assert_eq!(versions[1], VersionRecord { version: 2, ..rec });
+        // JSON keeps the time to about a microsecond, not to the last bit.
+        assert!((versions[1].created_unix_s - rec.created_unix_s).abs() < 1e-5);
+        assert_eq!(
+            versions[1],
+            VersionRecord {
+                version: 2,
+                created_unix_s: versions[1].created_unix_s,
+                ..rec
+            }
+        );
         reg.set_current(1).unwrap();
         assert_eq!(reg.current().unwrap().0, 1);
         assert!(reg.set_current(7).is_err());

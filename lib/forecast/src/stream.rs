@@ -40,8 +40,10 @@ use crate::ForecastError;
 /// Rows of tracks a window holds by default: about 0.2 GB with their grids.
 pub const DEFAULT_WINDOW_ROWS: usize = 1_000_000;
 
-/// Validation scenes forecast at a time.
-const VAL_CHUNK: usize = 1024;
+/// Validation scenes forecast at a time: their forecasts (K paths per agent) are held until
+/// scored, about 3 kB an agent, so this bounds that memory (at 1024 it grew with the validation
+/// windows: +32 % peak at 8x the data).
+const VAL_CHUNK: usize = 64;
 
 /// How [`DatasetStream::open`] splits and selects the data.
 #[derive(Debug, Clone, PartialEq)]
