@@ -346,6 +346,28 @@ fn stage_decls<P: StageParams>() -> Vec<ParamDecl> {
         .collect()
 }
 
+/// The trainer's parameters from `NAME:=VALUE` overrides, resolved as `ppt node trainer`
+/// resolves `-p` (YAML values, unknown names refused): for `ppt models watch`, the same rounds
+/// without DDS.
+pub fn trainer_params(overrides: &[String]) -> Result<ppt_pipeline::config::TrainerParams> {
+    let pairs: Vec<(String, String)> = overrides
+        .iter()
+        .map(|kv| {
+            kv.split_once(":=")
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .with_context(|| format!("-p {kv}: expected NAME:=VALUE"))
+        })
+        .collect::<Result<_>>()?;
+    let none: [&std::path::Path; 0] = [];
+    let set = ppt_ros::ParamSet::resolve(
+        &stage_decls::<ppt_pipeline::config::TrainerParams>(),
+        "/trainer",
+        &none,
+        &pairs,
+    )?;
+    stage_params(&set)
+}
+
 /// A stage's parameters from the node's resolved ROS parameters.
 fn stage_params<P: StageParams>(p: &ppt_ros::ParamSet) -> Result<P> {
     let mut out = P::default();

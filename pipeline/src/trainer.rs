@@ -117,11 +117,6 @@ impl TrainerStage {
         )
     }
 
-    /// Whether a round is training now.
-    pub fn training(&self) -> bool {
-        self.round.is_some()
-    }
-
     /// Looks at the dataset (every `poll_s`) and at the training process: starts a round when
     /// one is due, finishes one whose process ended. Returns the decision of a finished round.
     pub fn tick(&mut self) -> Result<Option<serde_json::Value>> {

@@ -73,8 +73,9 @@ pub enum DatasetCommand {
     /// Print a dataset's tables, rows, columns, sources and logs, and per-class track counts
     /// (and the manifest of a single dataset folder). Every table is read and checked.
     Info {
-        /// A dataset in any layout ppt writes: a dataset folder, a folder of shards (`ppt run`'s
-        /// `OUT/dataset`), a Hive tree (`source=S/log=L/part-N.parquet`) or one table.
+        /// A dataset in any layout ppt writes, local or `s3://BUCKET/PREFIX`: a Hive tree
+        /// (`source=S/log=L/part-N.parquet`, `ppt run`'s `OUT/dataset`), a dataset folder, a
+        /// folder of older `shard_NNNNN` folders, or one table.
         dir: PathBuf,
     },
 }

@@ -13,8 +13,9 @@ use ppt_dataset::scenarionet::export_scenarionet;
 /// The flags both exports share: the dataset, the output and how scenarios are cut.
 #[derive(Args)]
 pub struct ScenarioArgs {
-    /// The dataset: a dataset folder, a folder of shards (`ppt run`'s `DIR/dataset`), a
-    /// Hive-partitioned `source=S/log=L/part-N.parquet` tree, or one `.parquet` table.
+    /// The dataset: a Hive-partitioned `source=S/log=L/part-N.parquet` tree (`ppt run`'s
+    /// `DIR/dataset`, ppt-fleet's), a dataset folder, a folder of older `shard_NNNNN` folders, or
+    /// one `.parquet` table; local or `s3://BUCKET/PREFIX`.
     dataset: PathBuf,
     /// Output folder (must be absent or empty).
     #[arg(long)]

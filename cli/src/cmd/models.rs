@@ -79,37 +79,7 @@ impl ModelsCommand {
                 Ok(())
             }
             ModelsCommand::Watch { rounds, params } => {
-                use ppt_pipeline::config::{ParamValue, StageParams};
-                let mut p = ppt_pipeline::config::TrainerParams::default();
-                for kv in &params {
-                    let (name, value) = kv
-                        .split_once(":=")
-                        .with_context(|| format!("-p {kv}: expected NAME:=VALUE"))?;
-                    let current = p
-                        .fields()
-                        .into_iter()
-                        .find(|f| f.name == name)
-                        .with_context(|| format!("-p {kv}: the trainer has no parameter {name}"))?;
-                    let v = match current.value {
-                        ParamValue::Bool(_) => ParamValue::Bool(
-                            value
-                                .parse()
-                                .with_context(|| format!("-p {kv}: not true/false"))?,
-                        ),
-                        ParamValue::Int(_) => ParamValue::Int(
-                            value
-                                .parse()
-                                .with_context(|| format!("-p {kv}: not an integer"))?,
-                        ),
-                        ParamValue::Double(_) => ParamValue::Double(
-                            value
-                                .parse()
-                                .with_context(|| format!("-p {kv}: not a number"))?,
-                        ),
-                        _ => ParamValue::String(value.to_string()),
-                    };
-                    p.set(name, &v)?;
-                }
+                let p = ppt_nodes::trainer_params(&params)?;
                 let ppt = std::env::current_exe().context("finding the ppt binary")?;
                 let mut stage = ppt_pipeline::TrainerStage::new(p, ppt)?;
                 for d in stage.run_rounds(rounds)? {

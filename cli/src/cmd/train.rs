@@ -15,10 +15,10 @@ use ppt_forecast::{
 /// Arguments of `ppt train`.
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Datasets to train on (pseudo-labels for pretraining, labels for finetuning): dataset
-    /// folders, folders of shards (`ppt run`'s `OUT/dataset`), Hive trees
-    /// (`source=S/log=L/part-N.parquet`, ppt-fleet's) or single tables. They are streamed from
-    /// disk, a window of tables at a time (`--window-rows`).
+    /// Datasets to train on (pseudo-labels for pretraining, labels for finetuning): Hive trees
+    /// (`source=S/log=L/part-N.parquet`: `ppt run`'s `OUT/dataset`, ppt-fleet's), dataset
+    /// folders, folders of older `shard_NNNNN` folders or single tables, local or
+    /// `s3://BUCKET/PREFIX`. They are streamed, a window of tables at a time (`--window-rows`).
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<PathBuf>,
     /// Output model folder (weights, config, curves).

@@ -28,4 +28,4 @@ pub use parquet_io::{read_parquet, table_columns, write_parquet};
 pub use shards::{part_file, part_manifest_file, partition_dir, ShardWriter, PART_PREFIX};
 pub use store::{read_dataset, read_datasets, write_dataset, MANIFEST_FILE, TABLE_FILE};
 pub use track::{fill_velocities, State, Track, TrajectoryTable};
-pub use tree::{list_dataset_tables, read_dataset_tree, TableKind, TableRef, TreeReport};
+pub use tree::{list_dataset_tables, read_dataset_tree, TableRef, TreeReport};

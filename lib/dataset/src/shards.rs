@@ -107,11 +107,6 @@ impl ShardWriter {
         })
     }
 
-    /// The partition folder.
-    pub fn dir(&self) -> &Path {
-        &self.dir
-    }
-
     /// Writes `table` as the next part and commits it; an empty table writes nothing and
     /// returns `None`.
     pub fn commit(
@@ -202,7 +197,6 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let mut w = ShardWriter::open(dir.path(), "det+trk", "drive 1").unwrap();
         let part_dir = dir.path().join("source=det+trk/log=drive%201");
-        assert_eq!(w.dir(), part_dir);
         assert!(w
             .commit(&TrajectoryTable::default(), Provenance::default())
             .unwrap()

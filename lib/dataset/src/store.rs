@@ -68,7 +68,7 @@ pub fn read_dataset(dir: &Path) -> Result<(Manifest, TrajectoryTable), DatasetEr
 }
 
 /// Reads several datasets, each in any layout [`crate::read_dataset_tree`] reads (a dataset
-/// folder, a folder of shards, a Hive tree, one table), into one table (e.g. pseudo-labels of
+/// folder, a folder of dataset folders, a Hive tree, one table), into one table (e.g. pseudo-labels of
 /// several trackers), with the pieces of tracks split over several shards joined
 /// ([`TrajectoryTable::merge_split_tracks`]).
 pub fn read_datasets(dirs: &[std::path::PathBuf]) -> Result<TrajectoryTable, DatasetError> {

@@ -44,7 +44,7 @@ impl TreeReport {
 
 /// What a table is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TableKind {
+pub(crate) enum TableKind {
     /// A dataset folder (`trajectories.parquet` + `manifest.json`), checked as [`read_dataset`]
     /// checks it.
     Folder,
@@ -70,11 +70,6 @@ pub struct TableRef {
 }
 
 impl TableRef {
-    /// Folder or part.
-    pub fn kind(&self) -> TableKind {
-        self.kind
-    }
-
     /// The folder, file or URI, for messages.
     pub fn name(&self) -> String {
         match &self.at {

@@ -123,7 +123,10 @@ pub struct StreamSummary {
 pub struct DatasetStream {
     groups: Vec<Group>,
     sample: SampleConfig,
+    /// The logs that split validation from training (empty with `val_roots`).
     val_logs: BTreeSet<String>,
+    /// The logs validated on, for the user.
+    val_log_names: Vec<String>,
     keep: Option<Vec<TrackKey>>,
     options: StreamOptions,
     anchors: AnchorSamples,
@@ -191,6 +194,12 @@ impl DatasetStream {
         } else {
             group_tables(&tables, &table_logs, &table_rows, &val_logs, None)
         };
+        let val_log_names: Vec<String> = if roles {
+            let names: BTreeSet<&String> = table_logs[n_train_tables..].iter().flatten().collect();
+            names.into_iter().cloned().collect()
+        } else {
+            val_logs.iter().cloned().collect()
+        };
         let mut stream = Self {
             summary: StreamSummary {
                 tables: tables.len(),
@@ -202,6 +211,7 @@ impl DatasetStream {
             groups,
             sample: *sample,
             val_logs,
+            val_log_names,
             keep,
             anchors: AnchorSamples::new(sample, options.seed),
             options,
@@ -238,18 +248,7 @@ impl DatasetStream {
 
     /// The validation logs (with `val_roots`: the logs of those tables).
     pub fn val_logs(&self) -> Vec<String> {
-        if self.options.val_roots.is_empty() {
-            return self.val_logs.iter().cloned().collect();
-        }
-        let mut logs = BTreeSet::new();
-        for g in self.groups.iter().filter(|g| g.role == Some(true)) {
-            for t in &g.tables {
-                if let Ok(table) = t.read() {
-                    logs.extend(table.logs());
-                }
-            }
-        }
-        logs.into_iter().collect()
+        self.val_log_names.clone()
     }
 
     fn val_sample(&self) -> SampleConfig {
