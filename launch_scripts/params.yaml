@@ -70,6 +70,9 @@ forecaster:
     # Forecaster: `default` (the model shipped in the binary), `cv` (constant velocity) or a
     # model folder from `ppt train`.
     model: "default"
+    # The model version that forecast each frame (ppt_msgs/ModelVersion, one message per output
+    # frame with its header; empty: not published).
+    model_topic: "/predictions/model"
     # K: most paths per object, most probable first (0: every mode of the model, 1 for constant
     # velocity).
     modes: 0

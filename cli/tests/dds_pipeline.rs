@@ -877,6 +877,39 @@ echo launch=$?
         tracks,
         "every frame forecast by one version: {last}"
     );
+    // The version of every frame is recorded beside it (/predictions/model, same stamps):
+    // versions only go up with the gate open, and the counts are the diagnostics'.
+    let stamps: Vec<i64> = self::predictions(&t.join("live")).into_keys().collect();
+    let mut versions: Vec<(i64, u32)> = reader
+        .messages(&["/predictions/model"])
+        .map(|m| {
+            let v: ppt_msgs::ppt_msgs::ModelVersion =
+                ppt_msgs::cdr::from_bytes(&m.unwrap().data).unwrap();
+            assert!(v.model.ends_with("models"), "{}", v.model);
+            let s =
+                i64::from(v.header.stamp.sec) * 1_000_000_000 + i64::from(v.header.stamp.nanosec);
+            (s, v.version)
+        })
+        .collect();
+    versions.sort();
+    assert_eq!(
+        versions.iter().map(|(s, _)| *s).collect::<Vec<_>>(),
+        stamps,
+        "one version message per /predictions frame"
+    );
+    assert!(
+        versions.windows(2).all(|w| w[0].1 <= w[1].1),
+        "{versions:?}"
+    );
+    let mut counted: BTreeMap<String, u64> = BTreeMap::new();
+    for (_, v) in &versions {
+        *counted.entry(format!("v{v:04}")).or_default() += 1;
+    }
+    assert_eq!(
+        counted.into_iter().collect::<Vec<_>>(),
+        by_version,
+        "recorded versions against the diagnostics"
+    );
     let decisions = std::fs::read_to_string(t.join("models/decisions.jsonl")).unwrap();
     assert!(decisions.contains("\"version\":2"), "{decisions}");
     println!("frames by model version: {by_version:?} of {tracks}");

@@ -1,11 +1,13 @@
 //! `ppt node forecaster`: `/tracks` (autoware TrackedObjects in `map`) in, `/predictions`
 //! (autoware PredictedObjects, K paths per object with `confidence` = mode probability) out,
-//! with a trained model or constant velocity, as `ppt run` does.
+//! with a trained model or constant velocity, as `ppt run` does; after each frame, the model
+//! version that forecast it on `/predictions/model` (ppt_msgs/ModelVersion).
 
 use std::time::Duration;
 
 use anyhow::Result;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
+use ppt_msgs::ppt_msgs::ModelVersion;
 use ppt_msgs::RosMessage;
 use ppt_ros::qos;
 use ppt_ros::{Incoming, ParamDecl, RosNode, SubId, TypedPublisher};
@@ -19,6 +21,8 @@ pub(super) struct ForecasterNode {
     stage: ForecasterStage,
     tracks: SubId,
     output: TypedPublisher<PredictedObjects>,
+    /// The model version of each frame, and the `model` parameter it names, unless turned off.
+    versions: Option<(TypedPublisher<ModelVersion>, String)>,
     /// The markers publisher and the markers' lifetime, unless turned off.
     markers: super::Markers,
     /// Forecasts left out of the markers, by reason.
@@ -46,6 +50,14 @@ impl StageNode for ForecasterNode {
         let output = node
             .publisher::<PredictedObjects>(&p.output_topic, &q)
             .map_err(node_err)?;
+        let versions = if p.model_topic.is_empty() {
+            None
+        } else {
+            let publisher = node
+                .publisher::<ModelVersion>(&p.model_topic, &q)
+                .map_err(node_err)?;
+            Some((publisher, p.model.clone()))
+        };
         let markers = super::marker_publisher(node, p.markers_output()?)?;
         node.info(&format!(
             "forecasting with {} (model `{}`)",
@@ -56,6 +68,7 @@ impl StageNode for ForecasterNode {
             stage,
             tracks,
             output,
+            versions,
             markers,
             marker_drops: Default::default(),
             forecast_times: CallTimes::new("forecast"),
@@ -77,6 +90,14 @@ impl StageNode for ForecasterNode {
             self.publish_times
                 .time(|| node.publish(output, &p))
                 .map_err(node_err)?;
+            if let Some((publisher, model)) = &self.versions {
+                let version = ModelVersion {
+                    header: p.header.clone(),
+                    version: stage.model_version().unwrap_or(0),
+                    model: model.clone(),
+                };
+                node.publish(publisher, &version).map_err(node_err)?;
+            }
             if let Some((publisher, lifetime_s)) = &self.markers {
                 let markers = ppt_pipeline::markers::prediction_markers(
                     &p,

@@ -309,6 +309,9 @@ stage_params! {
         /// Forecaster: `default` (the model shipped in the binary), `cv` (constant velocity) or
         /// a model folder from `ppt train`.
         model: String = ppt_forecast::SHIPPED.into(),
+        /// The model version that forecast each frame (ppt_msgs/ModelVersion, one message per
+        /// output frame with its header; empty: not published).
+        model_topic: String = crate::names::MODEL_VERSION_TOPIC.into(),
         /// K: most paths per object, most probable first (0: every mode of the model, 1 for
         /// constant velocity).
         modes: usize = 0,

@@ -52,7 +52,11 @@ pub struct ForecasterStage {
 /// A model registry followed between frames ([`ForecasterStage::handle_tracks`]).
 struct Follow {
     registry: ppt_forecast::registry::Registry,
+    /// The version forecasting.
     version: u32,
+    /// The newest version looked at: the running one, or one that did not load or fit (not
+    /// tried again until `current` names another).
+    seen: u32,
     checked: std::time::Instant,
     /// Frames forecast by each version.
     frames: BTreeMap<u32, u64>,
@@ -95,6 +99,7 @@ impl ForecasterStage {
             stage.follow = Some(Follow {
                 registry,
                 version,
+                seen: version,
                 checked: std::time::Instant::now(),
                 frames: BTreeMap::new(),
                 pending: None,
@@ -196,8 +201,8 @@ impl ForecasterStage {
                 ),
             };
             follow.pending = None;
+            follow.seen = version;
             let was = follow.version;
-            follow.version = version;
             match loaded {
                 Ok((model, saved))
                     if ppt_forecast::SampleConfig {
@@ -213,6 +218,7 @@ impl ForecasterStage {
                         ppt_forecast::registry::version_name(was)
                     );
                     self.backend = ForecastBackend::Model(Box::new(model));
+                    follow.version = version;
                     self.counters.inc("model_swaps");
                 }
                 Ok(_) => {
@@ -240,7 +246,7 @@ impl ForecasterStage {
                 return;
             }
         };
-        if version == follow.version {
+        if version == follow.seen {
             return;
         }
         let (tx, rx) = std::sync::mpsc::channel();
@@ -704,6 +710,16 @@ mod tests {
         assert_eq!(stage.handle_tracks(&frame(15)).len(), 1);
         assert_eq!(stage.counters().get("model_load_error"), 1);
         assert_eq!(stage.counters().get("model_swaps"), 2);
+        // The frames after it are v1's, not the broken version's, and it is not tried again.
+        std::thread::sleep(FOLLOW_EVERY + std::time::Duration::from_millis(50));
+        stage.handle_tracks(&frame(16));
+        assert_eq!(stage.model_version(), Some(1));
+        assert!(
+            stage.frames_by_version().iter().all(|(v, _)| *v != n),
+            "{:?}",
+            stage.frames_by_version()
+        );
+        assert_eq!(stage.counters().get("model_load_error"), 1);
     }
 
     #[test]

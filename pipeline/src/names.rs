@@ -14,6 +14,9 @@ pub const CAMERA_INFO_TOPIC: &str = "/camera_info";
 pub const TRACKS_TOPIC: &str = "/tracks";
 /// Multi-modal forecasts (`autoware_perception_msgs/PredictedObjects`).
 pub const PREDICTIONS_TOPIC: &str = "/predictions";
+/// The model version that forecast each `/predictions` frame (`ppt_msgs/ModelVersion`, one
+/// message per frame with its header).
+pub const MODEL_VERSION_TOPIC: &str = "/predictions/model";
 /// Markers of the tracks and the ego for RViz and Foxglove (`visualization_msgs/MarkerArray`).
 pub const TRACK_MARKERS_TOPIC: &str = "/tracks/markers";
 /// Markers of the forecast modes (`visualization_msgs/MarkerArray`).

@@ -31,7 +31,8 @@ pub struct LaunchArgs {
     /// file's, else `default`).
     #[arg(long, value_name = "default|cv|DIR")]
     model: Option<String>,
-    /// Also record /tracks and /predictions, and their markers, into this bag (`ppt node echo`).
+    /// Also record /tracks, /predictions, the model version of each frame (/predictions/model)
+    /// and the markers into this bag (`ppt node echo`).
     #[arg(long)]
     record: Option<PathBuf>,
     /// Close the loop online: a model registry (started from `--model`, else the shipped model,
@@ -140,12 +141,13 @@ impl LaunchArgs {
                     let mut p = vec![
                         format!("output:={}", r.display()),
                         format!(
-                            "topics:=[/tracks, /predictions, {}, {}]",
+                            "topics:=[/tracks, /predictions, {}, {}, {}]",
+                            names::MODEL_VERSION_TOPIC,
                             names::TRACK_MARKERS_TOPIC,
                             names::PREDICTION_MARKERS_TOPIC
                         ),
                         "types:=[autoware_perception_msgs/msg/TrackedObjects, \
-                         autoware_perception_msgs/msg/PredictedObjects, \
+                         autoware_perception_msgs/msg/PredictedObjects, ppt_msgs/msg/ModelVersion, \
                          visualization_msgs/msg/MarkerArray, visualization_msgs/msg/MarkerArray]"
                             .into(),
                     ];
