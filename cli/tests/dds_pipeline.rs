@@ -914,3 +914,107 @@ echo launch=$?
     assert!(decisions.contains("\"version\":2"), "{decisions}");
     println!("frames by model version: {by_version:?} of {tracks}");
 }
+
+/// `ppt experiment` on an online study (issue #18), shortened: one seed's drive through the
+/// live nodes with the loop (gate open) and without. Both arms forecast every frame; the loop
+/// swaps versions, the report attributes every frame to one; and the arm without the loop
+/// scores exactly what `ppt run` with the same model scores on the drive.
+#[test]
+fn online_study_runs_both_arms_through_the_live_nodes() {
+    let _serial = SERIAL.lock();
+    if !netns_or_skip("online_study_runs_both_arms_through_the_live_nodes") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    std::fs::write(
+        t.join("online.toml"),
+        r#"
+name = "online (test)"
+kind = "online"
+seeds = [1, 2, 3]
+window_s = 10.0
+[start]
+scenario = "highway"
+drives = 2
+seconds = 15.0
+epochs = 1
+stride = 2
+[drive]
+scenario = "urban"
+seconds = 30.0
+detector = "lidar_good"
+shard_seconds = 6.0
+rate = 1.0
+[trainer]
+every_parts = 2
+epochs = 1
+gate = false
+poll_s = 0.3
+[quick]
+seeds = [1]
+"#,
+    )
+    .unwrap();
+    let out = in_netns(
+        "$PPT experiment $T/online.toml --quick --out $T/study >$T/experiment.log 2>&1\necho experiment=$?\n",
+        t,
+        300,
+    );
+    let logs = format!(
+        "stdout: {}\nexperiment:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        log(t, "experiment.log")
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("experiment=0"),
+        "{logs}"
+    );
+    let results: serde_json::Value =
+        serde_json::from_str(&log(&t.join("study"), "results.json")).unwrap();
+    let run = &results["runs"][0];
+    let frames: Vec<u64> = (0..4).map(|i| run["frames"][i].as_u64().unwrap()).collect();
+    assert!(frames[2] > 200, "{frames:?}\n{logs}");
+    assert_eq!(frames[0], frames[2], "loop: a forecast per /tracks frame");
+    assert_eq!(frames[1], frames[3], "fixed: a forecast per /tracks frame");
+    let by_version: u64 = run["frames_by_version"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(by_version, frames[0], "every frame has its version");
+    let versions = run["versions"].as_array().unwrap();
+    assert!(versions.len() >= 2, "a version swapped in: {run}");
+    assert!(run["accepted"].as_u64().unwrap() >= 1, "{run}");
+    assert_eq!(run["with_loop"].as_array().unwrap().len(), 3, "{run}");
+    for f in ["report.md", "report.html", "min_ade.png", "min_fde.png"] {
+        assert!(t.join("study").join(f).is_file(), "{f}");
+    }
+    // The fixed arm through DDS against `ppt run` in one process, same model and drive.
+    let work = t.join("study/work");
+    let printed = ppt_ok(&[
+        "run",
+        work.join("s1_drive").to_str().unwrap(),
+        "--out",
+        t.join("run").to_str().unwrap(),
+        "--model",
+        work.join("start_model").to_str().unwrap(),
+        "--detector",
+        "lidar_good",
+    ]);
+    let all = printed
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some("all") && l.split_whitespace().count() == 9)
+        .unwrap_or_else(|| panic!("no `all` row in ppt run's output:\n{printed}"));
+    let cols: Vec<&str> = all.split_whitespace().collect();
+    let whole = &run["whole_without"];
+    assert_eq!(
+        (cols[5], cols[7]),
+        (
+            format!("{:.3}", whole[0].as_f64().unwrap()).as_str(),
+            format!("{:.3}", whole[1].as_f64().unwrap()).as_str()
+        ),
+        "fixed arm's whole-drive minADE6/minFDE6 against ppt run's: {all}"
+    );
+}

@@ -680,11 +680,11 @@ pub(crate) fn reexec_in_netns(netns: Option<&Path>) -> Result<()> {
     anyhow::ensure!(
         netns.is_file(),
         "this host has network interfaces besides loopback and {} is missing: run the \
-         benchmark under scripts/netns (or pass --netns)",
+         command under scripts/netns",
         netns.display()
     );
     eprintln!(
-        "bench: re-running inside a loopback-only namespace ({})",
+        "ppt: re-running inside a loopback-only namespace ({})",
         netns.display()
     );
     let exe = std::env::current_exe().context("finding the ppt binary")?;
@@ -696,7 +696,7 @@ pub(crate) fn reexec_in_netns(netns: Option<&Path>) -> Result<()> {
         .with_context(|| format!("running {}", netns.display()))?;
     anyhow::ensure!(
         status.success(),
-        "the benchmark under {} failed ({status})",
+        "the command under {} failed ({status})",
         netns.display()
     );
     Ok(())

@@ -158,65 +158,130 @@ pub fn evaluate_forecast_bags(
     predictions_path: &Path,
     opts: &E2eBagOptions,
 ) -> Result<E2eBagEvaluation> {
-    let gt = read_bag_tracks(gt_path, &opts.gt_topic, opts.strict)?;
-    let mut forecasts = read_bag_forecasts(predictions_path, &opts.predictions_topic, opts.strict)?;
-    if gt.frame_id != forecasts.frame_id {
-        bail!(
-            "ground truth is in frame {:?} but forecasts are in {:?}",
-            gt.frame_id,
-            forecasts.frame_id
-        );
+    let bags = ScoredBags::read(gt_path, predictions_path, opts)?;
+    let report = evaluate_end_to_end(&bags.agents, &bags.forecasts, &opts.config);
+    Ok(bags.evaluation(report))
+}
+
+/// As [`evaluate_forecast_bags`], and the forecasts of each `window_ns` of the drive scored
+/// apart: `(window start, report)` for every window from the ground truth's first stamp to
+/// the last forecast (windows without forecasts hold an empty report).
+pub fn evaluate_forecast_bags_by_window(
+    gt_path: &Path,
+    predictions_path: &Path,
+    opts: &E2eBagOptions,
+    window_ns: i64,
+) -> Result<(E2eBagEvaluation, Vec<(StampNs, E2eReport)>)> {
+    anyhow::ensure!(window_ns > 0, "the scoring window must be positive");
+    let bags = ScoredBags::read(gt_path, predictions_path, opts)?;
+    let first = bags.agents.keys().next().copied().unwrap_or_default();
+    let last = bags.forecasts.keys().next_back().copied().unwrap_or(first);
+    let mut windows = Vec::new();
+    let mut start = first;
+    while start <= last {
+        let end = start.saturating_add(window_ns);
+        let part: BTreeMap<StampNs, Vec<ForecastObject>> = bags
+            .forecasts
+            .range(start..end)
+            .map(|(s, f)| (*s, f.clone()))
+            .collect();
+        windows.push((
+            start,
+            evaluate_end_to_end(&bags.agents, &part, &opts.config),
+        ));
+        start = end;
     }
-    let (visibility, scope) = if opts.whole_world {
-        (None, GtScope::WholeWorld)
-    } else {
-        match read_bag_visibility(gt_path, &opts.visibility_topic, opts.strict)? {
-            Some(v) => (Some(v), GtScope::Visible),
-            None => (None, GtScope::WholeWorldNoVisibility),
+    let report = evaluate_end_to_end(&bags.agents, &bags.forecasts, &opts.config);
+    Ok((bags.evaluation(report), windows))
+}
+
+/// Both bags read and matched up for scoring.
+struct ScoredBags {
+    agents: BTreeMap<StampNs, Vec<GtAgent>>,
+    forecasts: BTreeMap<StampNs, Vec<ForecastObject>>,
+    scope: GtScope,
+    skipped_objects: usize,
+    horizon: (usize, i64),
+    max_paths: usize,
+    frames_in_gaps: usize,
+    damage: Vec<String>,
+}
+
+impl ScoredBags {
+    fn read(gt_path: &Path, predictions_path: &Path, opts: &E2eBagOptions) -> Result<Self> {
+        let gt = read_bag_tracks(gt_path, &opts.gt_topic, opts.strict)?;
+        let mut forecasts =
+            read_bag_forecasts(predictions_path, &opts.predictions_topic, opts.strict)?;
+        if gt.frame_id != forecasts.frame_id {
+            bail!(
+                "ground truth is in frame {:?} but forecasts are in {:?}",
+                gt.frame_id,
+                forecasts.frame_id
+            );
         }
-    };
-    // A forecast at a stamp whose ground truth (or visibility) was lost would score as
-    // unmatched: those frames are left out.
-    let mut gaps = vec![&gt.gaps];
-    gaps.extend(visibility.as_ref().map(|v| &v.gaps));
-    let before = forecasts.frames.len();
-    forecasts
-        .frames
-        .retain(|s, _| !gaps.iter().any(|g| g.contains(*s)));
-    let frames_in_gaps = before - forecasts.frames.len();
-    let damage: Vec<String> = gaps
-        .iter()
-        .copied()
-        .chain([&forecasts.gaps])
-        .filter_map(|g| g.summary.clone())
-        .collect();
-    let agents: BTreeMap<StampNs, Vec<GtAgent>> = gt
-        .frames
-        .iter()
-        .map(|(stamp, objects)| {
-            let seen = visibility.as_ref().and_then(|v| v.frames.get(stamp));
-            let agents = objects
-                .iter()
-                .map(|o| GtAgent {
-                    id: o.id,
-                    class: o.class,
-                    position: [o.bbox.center.x, o.bbox.center.y],
-                    visible: seen.and_then(|f| f.get(&o.id)).copied().unwrap_or(true),
-                })
-                .collect();
-            (*stamp, agents)
+        let (visibility, scope) = if opts.whole_world {
+            (None, GtScope::WholeWorld)
+        } else {
+            match read_bag_visibility(gt_path, &opts.visibility_topic, opts.strict)? {
+                Some(v) => (Some(v), GtScope::Visible),
+                None => (None, GtScope::WholeWorldNoVisibility),
+            }
+        };
+        // A forecast at a stamp whose ground truth (or visibility) was lost would score as
+        // unmatched: those frames are left out.
+        let mut gaps = vec![&gt.gaps];
+        gaps.extend(visibility.as_ref().map(|v| &v.gaps));
+        let before = forecasts.frames.len();
+        forecasts
+            .frames
+            .retain(|s, _| !gaps.iter().any(|g| g.contains(*s)));
+        let frames_in_gaps = before - forecasts.frames.len();
+        let damage: Vec<String> = gaps
+            .iter()
+            .copied()
+            .chain([&forecasts.gaps])
+            .filter_map(|g| g.summary.clone())
+            .collect();
+        let agents: BTreeMap<StampNs, Vec<GtAgent>> = gt
+            .frames
+            .iter()
+            .map(|(stamp, objects)| {
+                let seen = visibility.as_ref().and_then(|v| v.frames.get(stamp));
+                let agents = objects
+                    .iter()
+                    .map(|o| GtAgent {
+                        id: o.id,
+                        class: o.class,
+                        position: [o.bbox.center.x, o.bbox.center.y],
+                        visible: seen.and_then(|f| f.get(&o.id)).copied().unwrap_or(true),
+                    })
+                    .collect();
+                (*stamp, agents)
+            })
+            .collect();
+        Ok(Self {
+            agents,
+            scope,
+            skipped_objects: gt.skipped_objects + forecasts.skipped_objects,
+            horizon: (forecasts.max_steps, forecasts.time_step_ns),
+            max_paths: forecasts.max_paths,
+            forecasts: forecasts.frames,
+            frames_in_gaps,
+            damage,
         })
-        .collect();
-    let report = evaluate_end_to_end(&agents, &forecasts.frames, &opts.config);
-    Ok(E2eBagEvaluation {
-        report,
-        scope,
-        skipped_objects: gt.skipped_objects + forecasts.skipped_objects,
-        horizon: (forecasts.max_steps, forecasts.time_step_ns),
-        max_paths: forecasts.max_paths,
-        frames_in_gaps,
-        damage,
-    })
+    }
+
+    fn evaluation(self, report: E2eReport) -> E2eBagEvaluation {
+        E2eBagEvaluation {
+            report,
+            scope: self.scope,
+            skipped_objects: self.skipped_objects,
+            horizon: self.horizon,
+            max_paths: self.max_paths,
+            frames_in_gaps: self.frames_in_gaps,
+            damage: self.damage,
+        }
+    }
 }
 
 fn metric(v: f64) -> String {

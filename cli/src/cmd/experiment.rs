@@ -2,7 +2,8 @@
 //! One config writes `DIR/report.md`, `DIR/report.html`, `DIR/results.json` and the plots;
 //! several write each study into `DIR/<config stem>/` and an index `DIR/report.md` (and
 //! `DIR/report.html`, self-contained like each study's page) holding every study's tables, so
-//! `ppt experiment experiments/*.toml --out DIR` reruns the whole suite into one report.
+//! `ppt experiment experiments/*.toml --out DIR` reruns the whole suite into one report. An
+//! online study (`kind = "online"`) runs the live nodes ([`super::experiment_online`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -28,6 +29,16 @@ pub struct ExperimentArgs {
 impl ExperimentArgs {
     /// Runs the studies and writes their reports.
     pub fn run(self) -> anyhow::Result<()> {
+        // An online study runs the nodes over DDS: only inside a loopback-only namespace.
+        let mut online = false;
+        for c in &self.configs {
+            let text =
+                std::fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
+            online |= super::experiment_online::is_online(&text);
+        }
+        if online && !super::bench_pipeline::only_loopback()? {
+            return super::bench_pipeline::reexec_in_netns(None);
+        }
         if let [only] = self.configs.as_slice() {
             return run_one(only, &self.out, self.quick);
         }
@@ -88,15 +99,18 @@ impl ExperimentArgs {
 fn run_one(config: &Path, out: &Path, quick: bool) -> anyhow::Result<()> {
     let text =
         std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
-    let mut cfg = StudyConfig::from_toml(&text, &config.display().to_string())?;
-    if quick {
-        cfg = cfg.quick();
-    }
     if out.join("report.md").exists() {
         bail!(
             "{} already holds a report; choose a fresh --out",
             out.display()
         );
+    }
+    if super::experiment_online::is_online(&text) {
+        return super::experiment_online::run(config, &text, out, quick);
+    }
+    let mut cfg = StudyConfig::from_toml(&text, &config.display().to_string())?;
+    if quick {
+        cfg = cfg.quick();
     }
     let start = Instant::now();
     let name = cfg.name.clone();

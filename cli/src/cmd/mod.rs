@@ -18,6 +18,7 @@ pub mod eval_detections;
 pub mod eval_forecast;
 pub mod eval_tracking;
 pub mod experiment;
+pub mod experiment_online;
 pub mod export;
 pub mod fresh;
 pub mod import;
