@@ -1,13 +1,26 @@
-//! Fused forward-only kernels for inference through a frozen model.
+//! Fused kernels: the forward passes of inference through a frozen model, and two with a
+//! backward pass of their own, which training uses too.
 //!
-//! The differentiable modules of [`crate::nn`] are compositions of elementary candle ops, which
-//! is what training needs but costs a pass over memory (and an allocation) per op, and splits
-//! attention into thousands of tiny batched matrix products. When nothing needs a gradient
-//! (every input and weight is a plain tensor, see [`crate::ParamStore::frozen`]) the modules call
-//! these kernels instead: the same functions in one pass each. They have no backward pass, so
-//! candle refuses to differentiate through them rather than silently dropping a gradient.
+//! The differentiable modules of [`crate::nn`] are mostly compositions of elementary candle
+//! ops, which is what training needs but costs a pass over memory (and an allocation) per op,
+//! and splits attention into thousands of tiny batched matrix products. When nothing needs a
+//! gradient (every input and weight is a plain tensor, see [`crate::ParamStore::frozen`]) the
+//! modules call these kernels instead: the same functions in one pass each. Those without a
+//! backward pass make candle refuse to differentiate through them rather than silently drop a
+//! gradient.
+//!
+//! [`linear`] and [`layer_norm`] carry their own backward pass and are the only implementation
+//! of `Linear` and `LayerNorm`, trained or frozen. Composed from candle ops, the gradient of
+//! every bias, gain and normalisation runs through candle-core 0.11's sum over a leading
+//! dimension, which computes an index per element (a fifth of a training step's time,
+//! docs/performance.md): here those gradients are row sums over contiguous memory.
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
+
+/// The f32 values of a tensor, row-major (a copy only when it is not contiguous on the CPU).
+fn host_f32(t: &Tensor) -> candle_core::Result<Vec<f32>> {
+    t.flatten_all()?.to_vec1::<f32>()
+}
 
 use crate::ForecastError;
 
@@ -72,12 +85,69 @@ impl CustomOp3 for LayerNormOp {
         }
         Ok((CpuStorage::F32(out), lx.shape().clone()))
     }
+
+    /// With `n = (x - mean) / s` per row (`s` the standard deviation with `eps`) and `h` the
+    /// output's gradient times the gain: `dx = (h - mean(h) - n * mean(h * n)) / s`, the gain's
+    /// gradient the sum over rows of `grad * n`, the bias's the sum of `grad`.
+    fn bwd(
+        &self,
+        x: &Tensor,
+        g: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (xs, gs, dy) = (host_f32(x)?, host_f32(g)?, host_f32(grad)?);
+        let d = gs.len();
+        if d == 0 || xs.len() != dy.len() || xs.len() % d != 0 {
+            candle_core::bail!("layer norm backward: input {:?}, gain {d}", x.shape());
+        }
+        let mut dx = vec![0f32; xs.len()];
+        let (mut dg, mut db) = (vec![0f32; d], vec![0f32; d]);
+        let (mut n, mut h) = (vec![0f32; d], vec![0f32; d]);
+        for ((row, dyr), dxr) in xs
+            .chunks_exact(d)
+            .zip(dy.chunks_exact(d))
+            .zip(dx.chunks_exact_mut(d))
+        {
+            let mean = sum(row) / d as f32;
+            for (c, v) in n.iter_mut().zip(row) {
+                *c = v - mean;
+            }
+            let var = dot(&n, &n) / d as f32;
+            let inv = 1.0 / (var + self.eps).sqrt();
+            for c in n.iter_mut() {
+                *c *= inv;
+            }
+            for (((hk, dyk), gk), (dgk, (dbk, nk))) in h
+                .iter_mut()
+                .zip(dyr)
+                .zip(&gs)
+                .zip(dg.iter_mut().zip(db.iter_mut().zip(&n)))
+            {
+                *hk = dyk * gk;
+                *dgk += dyk * nk;
+                *dbk += dyk;
+            }
+            let mean_h = sum(&h) / d as f32;
+            let mean_hn = dot(&h, &n) / d as f32;
+            for ((o, hk), nk) in dxr.iter_mut().zip(&h).zip(&n) {
+                *o = (hk - mean_h - nk * mean_hn) * inv;
+            }
+        }
+        let dev = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, x.shape(), dev)?),
+            Some(Tensor::from_vec(dg, g.shape(), dev)?),
+            Some(Tensor::from_vec(db, g.shape(), dev)?),
+        ))
+    }
 }
 
-/// `layer_norm(x) * g + b` over the last dimension of `x`.
+/// `layer_norm(x) * g + b` over the last dimension of `x`, differentiable in all three.
 pub(crate) fn layer_norm(x: &Tensor, g: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor> {
     Ok(x.contiguous()?
-        .apply_op3_no_bwd(g, b, &LayerNormOp { eps })?)
+        .apply_op3(&g.contiguous()?, &b.contiguous()?, LayerNormOp { eps })?)
 }
 
 /// `x @ w + b` over the last dimension of `x` (`w` stored `[in, out]`), optionally followed by a
@@ -157,12 +227,48 @@ impl CustomOp3 for LinearOp {
         }
         Ok((CpuStorage::F32(out), Shape::from(dims)))
     }
+
+    /// `dx = g @ wᵀ`, `dw = xᵀ @ g` (candle's matrix products) and `db` the sum of `g`'s rows,
+    /// with `g` the output's gradient, zero where the ReLU cut.
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (inp, out) = w.dims2()?;
+        let rows = x.elem_count() / inp.max(1);
+        let g = if self.relu {
+            grad.mul(&res.gt(0f32)?.to_dtype(candle_core::DType::F32)?)?
+        } else {
+            grad.clone()
+        };
+        let g = g.reshape((rows, out))?;
+        let dx = g.matmul(&w.t()?)?.reshape(x.shape())?;
+        let dw = x.reshape((rows, inp))?.t()?.matmul(&g)?;
+        let mut db = vec![0f32; out];
+        if out > 0 {
+            for row in host_f32(&g)?.chunks_exact(out) {
+                for (a, v) in db.iter_mut().zip(row) {
+                    *a += v;
+                }
+            }
+        }
+        Ok((
+            Some(dx),
+            Some(dw),
+            Some(Tensor::from_vec(db, b.shape(), b.device())?),
+        ))
+    }
 }
 
-/// `x @ w + b` on the last dimension of `x` (then a ReLU when `relu`), `w` stored `[in, out]`.
+/// `x @ w + b` on the last dimension of `x` (then a ReLU when `relu`), `w` stored `[in, out]`,
+/// differentiable in all three.
 pub(crate) fn linear(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
     Ok(x.contiguous()?
-        .apply_op3_no_bwd(&w.contiguous()?, b, &LinearOp { relu })?)
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp { relu })?)
 }
 
 /// Sizes of one attention call.
@@ -618,6 +724,103 @@ mod tests {
         if let Some((i, (g, w))) = got.iter().zip(want).enumerate().find(|(_, (g, w))| g != w) {
             panic!("{what}: element {i} is {g}, expected {w}");
         }
+    }
+
+    /// Gradients of `sum(f(inputs) * weights)` with respect to each input (as `Var`s), the
+    /// weights random so that every output element's gradient differs.
+    fn gradients(
+        inputs: &[(&[f32], &[usize])],
+        weights: &[f32],
+        f: &dyn Fn(&[Tensor]) -> candle_core::Result<Tensor>,
+    ) -> candle_core::Result<Vec<Vec<f32>>> {
+        let vars = inputs
+            .iter()
+            .map(|(v, d)| candle_core::Var::from_tensor(&tensor(v, d)?))
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+        let y = f(&ts)?;
+        let w = tensor(weights, y.dims())?;
+        let grads = (y * w)?.sum_all()?.backward()?;
+        vars.iter()
+            .map(|v| {
+                grads
+                    .get(v.as_tensor())
+                    .ok_or_else(|| candle_core::Error::Msg("an input got no gradient".into()))
+                    .and_then(host)
+            })
+            .collect()
+    }
+
+    /// Largest difference relative to the largest magnitude of `want` (at least 1).
+    fn grad_err(got: &[f32], want: &[f32]) -> f64 {
+        assert_eq!(got.len(), want.len());
+        let scale = want.iter().fold(1f32, |m, v| m.max(v.abs()));
+        got.iter().zip(want).fold(0.0, |m, (g, w)| {
+            assert!(g.is_finite(), "gradient {g}");
+            m.max(f64::from((g - w).abs() / scale))
+        })
+    }
+
+    /// The backward passes of [`linear`] (with and without its ReLU) and [`layer_norm`] give
+    /// the gradients candle's composed ops give, for every input, on inputs of 2 to 4 dims.
+    #[test]
+    fn linear_and_layer_norm_gradients_match_the_composed_ops() -> Result<()> {
+        let mut rng = Rng(11);
+        let shapes: [(&[usize], usize); 6] = [
+            (&[1, 1], 1),
+            (&[3, 5], 7),
+            (&[17, 9], 33),
+            (&[2, 3, 12], 20),
+            (&[2, 2, 5, 40], 9),
+            (&[130, 24], 72),
+        ];
+        let mut worst_err = 0f64;
+        for (dims, out) in shapes {
+            let inp = dims[dims.len() - 1];
+            let n: usize = dims.iter().product();
+            let x = rng.uniform(n, -1.0, 1.0);
+            let w = rng.uniform(inp * out, -1.0, 1.0);
+            let b = rng.uniform(out, -1.0, 1.0);
+            let weights = rng.uniform(n / inp * out, -1.0, 1.0);
+            let inputs: [(&[f32], &[usize]); 3] = [(&x, dims), (&w, &[inp, out]), (&b, &[out])];
+            for relu in [false, true] {
+                let fast = gradients(&inputs, &weights, &|t| {
+                    linear(&t[0], &t[1], &t[2], relu)
+                        .map_err(|e| candle_core::Error::Msg(e.to_string()))
+                })?;
+                let slow = gradients(&inputs, &weights, &|t| {
+                    linear_slow(&t[0], &t[1], &t[2], relu)
+                })?;
+                for (k, (f, s)) in fast.iter().zip(&slow).enumerate() {
+                    let e = grad_err(f, s);
+                    assert!(
+                        e < 1e-5,
+                        "linear {dims:?} x {out}, relu {relu}, input {k}: {e:.2e}"
+                    );
+                    worst_err = worst_err.max(e);
+                }
+            }
+            let g = rng.uniform(inp, 0.5, 1.5);
+            let bias = rng.uniform(inp, -0.5, 0.5);
+            let weights = rng.uniform(n, -1.0, 1.0);
+            let inputs: [(&[f32], &[usize]); 3] = [(&x, dims), (&g, &[inp]), (&bias, &[inp])];
+            let eps = 1e-5;
+            let fast = gradients(&inputs, &weights, &|t| {
+                layer_norm(&t[0], &t[1], &t[2], eps)
+                    .map_err(|e| candle_core::Error::Msg(e.to_string()))
+            })?;
+            let slow = gradients(&inputs, &weights, &|t| {
+                layer_norm_slow(&t[0], &t[1], &t[2], eps)
+            })?;
+            for (k, (f, s)) in fast.iter().zip(&slow).enumerate() {
+                let e = grad_err(f, s);
+                // d = 1: the normalised value is 0 whatever x, so x's gradient is 0 for both.
+                assert!(e < 1e-5, "layer norm {dims:?}, input {k}: {e:.2e}");
+                worst_err = worst_err.max(e);
+            }
+        }
+        eprintln!("gradients: worst relative difference {worst_err:.2e} against the composed ops");
+        Ok(())
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Differentiable building blocks. candle's fused `softmax_last_dim`, `layer_norm` and the
-//! `LayerNorm` module carry no gradient on CPU, so softmax and normalisation here are composed
-//! from elementary ops that do. When nothing needs a gradient (a frozen model, see
-//! [`ParamStore::frozen`]), the same functions run as the fused kernels of [`crate::fused`].
+//! `LayerNorm` module carry no gradient on CPU, so softmax here is composed from elementary ops
+//! that do, and [`Linear`] and [`LayerNorm`] are kernels of [`crate::fused`] with a backward
+//! pass of their own. When nothing needs a gradient (a frozen model, see
+//! [`ParamStore::frozen`]), softmax and attention run as fused kernels too.
 
 use candle_core::{Tensor, D};
 
@@ -15,7 +16,6 @@ type Result<T> = std::result::Result<T, ForecastError>;
 pub struct Linear {
     w: Tensor,
     b: Tensor,
-    out: usize,
 }
 
 impl Linear {
@@ -25,7 +25,6 @@ impl Linear {
         Ok(Self {
             w: p.uniform(&format!("{name}.weight"), &[inp, out], bound)?,
             b: p.uniform(&format!("{name}.bias"), &[out], bound)?,
-            out,
         })
     }
 
@@ -34,29 +33,9 @@ impl Linear {
         self.forward_then(x, false)
     }
 
-    /// The map followed by a ReLU when `relu`, in one fused pass when nothing needs a gradient.
+    /// The map followed by a ReLU when `relu`, in one fused pass (with its backward pass).
     fn forward_then(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
-        if fused::no_grad(&[x, &self.w, &self.b]) && x.dtype() == candle_core::DType::F32 {
-            return fused::linear(x, &self.w, &self.b, relu);
-        }
-        let y = self.affine(x)?;
-        Ok(if relu { y.relu()? } else { y })
-    }
-
-    /// The composed (differentiable) map.
-    fn affine(&self, x: &Tensor) -> Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let inp = dims.last().copied().unwrap_or(1);
-        let rows = x.elem_count() / inp.max(1);
-        let y = x
-            .reshape((rows, inp))?
-            .matmul(&self.w)?
-            .broadcast_add(&self.b)?;
-        let mut out_dims = dims;
-        if let Some(last) = out_dims.last_mut() {
-            *last = self.out;
-        }
-        Ok(y.reshape(out_dims)?)
+        fused::linear(x, &self.w, &self.b, relu)
     }
 }
 
@@ -78,16 +57,9 @@ impl LayerNorm {
         })
     }
 
-    /// Normalises `[..., d]`.
+    /// Normalises `[..., d]` (one fused pass, with its backward pass).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        if fused::no_grad(&[x, &self.g, &self.b]) {
-            return fused::layer_norm(x, &self.g, &self.b, LAYER_NORM_EPS);
-        }
-        let mean = x.mean_keepdim(D::Minus1)?;
-        let xc = x.broadcast_sub(&mean)?;
-        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
-        let xn = xc.broadcast_div(&(var + f64::from(LAYER_NORM_EPS))?.sqrt()?)?;
-        Ok(xn.broadcast_mul(&self.g)?.broadcast_add(&self.b)?)
+        fused::layer_norm(x, &self.g, &self.b, LAYER_NORM_EPS)
     }
 }
 
