@@ -9,8 +9,8 @@
 //! backward pass make candle refuse to differentiate through them rather than silently drop a
 //! gradient.
 //!
-//! [`linear`] and [`layer_norm`] carry their own backward pass and are the only implementation
-//! of `Linear` and `LayerNorm`, trained or frozen. Composed from candle ops, the gradient of
+//! [`linear`], [`layer_norm`] and [`softmax`] carry their own backward pass and are the only
+//! implementation of `Linear`, `LayerNorm` and softmax, trained or frozen. Composed from candle ops, the gradient of
 //! every bias, gain and normalisation runs through candle-core 0.11's sum over a leading
 //! dimension, which computes an index per element (a fifth of a training step's time,
 //! docs/performance.md): here those gradients are row sums over contiguous memory.
@@ -606,9 +606,60 @@ pub(crate) fn attention(
         .apply_op3_no_bwd(&k.contiguous()?, &v.contiguous()?, &op)?)
 }
 
-/// Softmax over the last dimension (candle's fused kernel, which has no backward pass).
+/// Softmax over the last dimension: per row `exp(x - max) / sum` (as candle's fused
+/// `softmax_last_dim`, which has no backward pass, with the sum in row order), with a backward
+/// pass.
+struct SoftmaxOp;
+
+impl candle_core::CustomOp1 for SoftmaxOp {
+    fn name(&self) -> &'static str {
+        "ppt-softmax"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous_f32(s, l)?;
+        let d = l.shape().dims().last().copied().unwrap_or(1);
+        let mut out = vec![0f32; x.len()];
+        if d > 0 {
+            for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut total = 0f32;
+                for (o, v) in o.iter_mut().zip(row) {
+                    *o = (v - max).exp();
+                    total += *o;
+                }
+                for o in o.iter_mut() {
+                    *o /= total;
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+
+    /// `dx = y * (g - sum(g * y))` per row, `y` the softmax.
+    fn bwd(&self, _x: &Tensor, res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        let (y, g) = (host_f32(res)?, host_f32(grad)?);
+        let d = res.dims().last().copied().unwrap_or(1);
+        let mut dx = vec![0f32; y.len()];
+        if d > 0 {
+            for ((yr, gr), o) in y
+                .chunks_exact(d)
+                .zip(g.chunks_exact(d))
+                .zip(dx.chunks_exact_mut(d))
+            {
+                let dotp = dot(yr, gr);
+                for ((o, yk), gk) in o.iter_mut().zip(yr).zip(gr) {
+                    *o = yk * (gk - dotp);
+                }
+            }
+        }
+        Ok(Some(Tensor::from_vec(dx, res.shape(), res.device())?))
+    }
+}
+
+/// Softmax over the last dimension, differentiable.
 pub(crate) fn softmax(x: &Tensor) -> Result<Tensor> {
-    Ok(candle_nn::ops::softmax_last_dim(&x.contiguous()?)?)
+    Ok(x.contiguous()?.apply_op1(SoftmaxOp)?)
 }
 
 #[cfg(test)]
@@ -761,10 +812,11 @@ mod tests {
         })
     }
 
-    /// The backward passes of [`linear`] (with and without its ReLU) and [`layer_norm`] give
-    /// the gradients candle's composed ops give, for every input, on inputs of 2 to 4 dims.
+    /// The backward passes of [`linear`] (with and without its ReLU), [`softmax`] and
+    /// [`layer_norm`] give the gradients candle's composed ops give, for every input, on
+    /// inputs of 2 to 4 dims.
     #[test]
-    fn linear_and_layer_norm_gradients_match_the_composed_ops() -> Result<()> {
+    fn fused_gradients_match_the_composed_ops() -> Result<()> {
         let mut rng = Rng(11);
         let shapes: [(&[usize], usize); 6] = [
             (&[1, 1], 1),
@@ -800,6 +852,16 @@ mod tests {
                     worst_err = worst_err.max(e);
                 }
             }
+            let weights = rng.uniform(n, -1.0, 1.0);
+            let fast = gradients(&[(&x, dims)], &weights, &|t| {
+                softmax(&(&t[0] * 3.0)?).map_err(|e| candle_core::Error::Msg(e.to_string()))
+            })?;
+            let slow = gradients(&[(&x, dims)], &weights, &|t| {
+                candle_nn::ops::softmax(&(&t[0] * 3.0)?, D::Minus1)
+            })?;
+            let e = grad_err(&fast[0], &slow[0]);
+            assert!(e < 1e-5, "softmax {dims:?}: {e:.2e}");
+            worst_err = worst_err.max(e);
             let g = rng.uniform(inp, 0.5, 1.5);
             let bias = rng.uniform(inp, -0.5, 0.5);
             let weights = rng.uniform(n, -1.0, 1.0);

@@ -1,8 +1,8 @@
 //! Differentiable building blocks. candle's fused `softmax_last_dim`, `layer_norm` and the
-//! `LayerNorm` module carry no gradient on CPU, so softmax here is composed from elementary ops
-//! that do, and [`Linear`] and [`LayerNorm`] are kernels of [`crate::fused`] with a backward
-//! pass of their own. When nothing needs a gradient (a frozen model, see
-//! [`ParamStore::frozen`]), softmax and attention run as fused kernels too.
+//! `LayerNorm` module carry no gradient on CPU, so [`softmax`], [`Linear`] and [`LayerNorm`]
+//! here are kernels of [`crate::fused`] with a backward pass of their own, and the rest is
+//! composed from elementary ops. When nothing needs a gradient (a frozen model, see
+//! [`ParamStore::frozen`]), attention runs as one fused kernel too.
 
 use candle_core::{Tensor, D};
 
@@ -104,12 +104,9 @@ impl Mlp {
     }
 }
 
-/// Softmax over the last dimension that keeps its gradient (fused when none is needed).
+/// Softmax over the last dimension (a fused kernel with its backward pass).
 pub fn softmax(x: &Tensor) -> Result<Tensor> {
-    if fused::no_grad(&[x]) {
-        return fused::softmax(x);
-    }
-    Ok(candle_nn::ops::softmax(x, D::Minus1)?)
+    fused::softmax(x)
 }
 
 /// Log-softmax over the last dimension, composed from differentiable ops.
