@@ -448,7 +448,8 @@ fn pm((m, s): (f64, f64)) -> String {
 /// The loop's gain over the fixed model, positive when its error is lower (as the tables').
 fn gain(with: f64, without: f64) -> String {
     if with.is_finite() && without.is_finite() && without > 0.0 {
-        format!("{:+.1}%", gain_percent(with, without, Better::Lower))
+        // `+ 0.0` turns the -0 of equal errors into 0.
+        format!("{:+.1}%", gain_percent(with, without, Better::Lower) + 0.0)
     } else {
         "-".into()
     }
@@ -727,6 +728,7 @@ gate = false
             "{md}"
         );
         assert!(md.contains("every window from 20 s"), "{md}");
+        assert!(md.contains("| 0 | 1.000 ± 0.000 | 1.000 ± 0.000 | +0.0% |"), "{md}");
         assert!(md.contains("v0002 live from 12.5 s"), "{md}");
         let json: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(dir.path().join("results.json")).unwrap(),
