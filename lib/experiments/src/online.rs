@@ -728,7 +728,10 @@ gate = false
             "{md}"
         );
         assert!(md.contains("every window from 20 s"), "{md}");
-        assert!(md.contains("| 0 | 1.000 ± 0.000 | 1.000 ± 0.000 | +0.0% |"), "{md}");
+        assert!(
+            md.contains("| 0 | 1.000 ± 0.000 | 1.000 ± 0.000 | +0.0% |"),
+            "{md}"
+        );
         assert!(md.contains("v0002 live from 12.5 s"), "{md}");
         let json: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(dir.path().join("results.json")).unwrap(),
