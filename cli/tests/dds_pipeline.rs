@@ -912,6 +912,18 @@ echo launch=$?
     );
     let decisions = std::fs::read_to_string(t.join("models/decisions.jsonl")).unwrap();
     assert!(decisions.contains("\"version\":2"), "{decisions}");
+    // The training processes were stopped while frames were in flight (each round trains
+    // for about a second, ten frames).
+    let pauses: u64 = launch_log
+        .lines()
+        .rev()
+        .find_map(|l| {
+            l.split_whitespace()
+                .find_map(|w| w.strip_prefix("pauses="))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0);
+    assert!(pauses > 0, "no pause of the training\n{logs}");
     println!("frames by model version: {by_version:?} of {tracks}");
 }
 

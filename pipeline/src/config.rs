@@ -403,8 +403,9 @@ stage_params! {
         /// Niceness of the training process (0-19), below the live nodes.
         nice: usize = 19,
         /// Also run the training process under the idle scheduling class (`chrt --idle`, where
-        /// util-linux's chrt is installed): it then runs only on cycles the live nodes leave,
-        /// and their wake-ups do not wait for it.
+        /// util-linux's chrt is installed): it then runs only on cycles the live nodes leave.
+        /// The trainer itself stays in the normal class (niced), so that it wakes at once to
+        /// pause the training when a frame starts.
         idle_class: bool = true,
         /// Threads of the training process.
         threads: usize = 1,
@@ -413,6 +414,18 @@ stage_params! {
         window_rows: usize = 200_000,
         /// Seconds between looks at the dataset.
         poll_s: f64 = 2.0,
+        /// A live frame's first topic: a message on it stops the training process (SIGSTOP)
+        /// until the frame is out on `resume_topic` (or `max_pause_ms` passed), so the training
+        /// runs only between frames and never beside one (empty: never paused).
+        pause_topic: String = crate::names::DETECTIONS_TOPIC.into(),
+        /// Message type of `pause_topic`.
+        pause_type: String = "vision_msgs/msg/Detection3DArray".into(),
+        /// A live frame's last topic: the forecaster's model version of each frame
+        /// (ppt_msgs/ModelVersion, published right after its /predictions: a few bytes, where
+        /// the forecasts would cost the forecaster a large send to one more reader).
+        resume_topic: String = crate::names::MODEL_VERSION_TOPIC.into(),
+        /// Longest pause for one frame, milliseconds (a frame whose forecasts never come).
+        max_pause_ms: f64 = 50.0,
     }
 }
 

@@ -34,6 +34,8 @@ struct Round {
     train: Vec<String>,
     held: Vec<String>,
     started: Instant,
+    /// Since when the process is stopped for a live frame ([`TrainerStage::pause`]).
+    paused: Option<Instant>,
 }
 
 /// The trainer's state between ticks.
@@ -56,11 +58,17 @@ fn err(what: impl std::fmt::Display) -> PipelineError {
 
 impl TrainerStage {
     /// Opens (or starts, from `init_model`) the registry; `ppt` is the binary that trains.
-    /// Lowers this process's own priority first (`nice`, and the idle class with
-    /// `idle_class`): the gate's scoring runs here, and it too must not take cycles from the
-    /// live nodes.
+    /// Lowers this process's own niceness first (`nice`): the gate's scoring runs here, and it
+    /// too must not take cycles from the live nodes. It stays in the normal scheduling class
+    /// (the training process goes to the idle class) so that a pause is not delayed.
     pub fn new(p: TrainerParams, ppt: PathBuf) -> Result<Self> {
-        lower_own_priority(p.nice, p.idle_class);
+        lower_own_priority(p.nice);
+        if !(p.max_pause_ms.is_finite() && p.max_pause_ms >= 0.0) {
+            return Err(err(format!(
+                "max_pause_ms {} must be a number of at least 0",
+                p.max_pause_ms
+            )));
+        }
         if p.dataset.is_empty() || p.models.is_empty() {
             return Err(err("needs -p dataset:=DIR and -p models:=REGISTRY_DIR"));
         }
@@ -120,6 +128,15 @@ impl TrainerStage {
     /// Looks at the dataset (every `poll_s`) and at the training process: starts a round when
     /// one is due, finishes one whose process ended. Returns the decision of a finished round.
     pub fn tick(&mut self) -> Result<Option<serde_json::Value>> {
+        let overdue = self
+            .round
+            .as_ref()
+            .and_then(|r| r.paused)
+            .is_some_and(|t| t.elapsed().as_secs_f64() * 1e3 >= self.p.max_pause_ms);
+        if overdue {
+            self.resume();
+            self.counters.inc("pause_timeouts");
+        }
         if let Some(round) = &mut self.round {
             let status = round
                 .child
@@ -245,6 +262,7 @@ impl TrainerStage {
             train,
             held: held.to_vec(),
             started: Instant::now(),
+            paused: None,
         });
         Ok(())
     }
@@ -369,6 +387,30 @@ impl TrainerStage {
         Ok((score(&round.candidate)?, score(&round.parent.1)?))
     }
 
+    /// A live frame started: stops the training process (SIGSTOP) until [`Self::resume`], or
+    /// until a [`Self::tick`] finds it paused for `max_pause_ms`. Nothing without a round.
+    pub fn pause(&mut self) {
+        if let Some(r) = self.round.as_mut().filter(|r| r.paused.is_none()) {
+            signal(&r.child, libc::SIGSTOP);
+            r.paused = Some(Instant::now());
+            self.counters.inc("pauses");
+        }
+    }
+
+    /// The frame's forecasts are out: the training process goes on (SIGCONT).
+    pub fn resume(&mut self) {
+        if let Some(r) = self.round.as_mut() {
+            if r.paused.take().is_some() {
+                signal(&r.child, libc::SIGCONT);
+            }
+        }
+    }
+
+    /// Whether the training process is stopped for a frame.
+    pub fn paused(&self) -> bool {
+        self.round.as_ref().is_some_and(|r| r.paused.is_some())
+    }
+
     /// Stops a round under way (its process is killed; the registry is unchanged).
     pub fn stop(&mut self) {
         if let Some(mut round) = self.round.take() {
@@ -395,22 +437,25 @@ pub fn init_registry(
     Registry::init(root, tmp.path(), &format!("version 1: {choice}"))
 }
 
-/// Sets this process's niceness to `nice` and, with `idle`, its scheduling class to
-/// `SCHED_IDLE`; threads and children started afterwards inherit both. Failures (a container
-/// that forbids it) are logged, not fatal.
-fn lower_own_priority(nice: usize, idle: bool) {
+/// Sends `sig` to a child process (one that may have exited: then nothing happens).
+fn signal(child: &Child, sig: libc::c_int) {
+    let Ok(pid) = libc::pid_t::try_from(child.id()) else {
+        return;
+    };
+    // SAFETY: kill(2) with the pid of our own child, not yet reaped (the `Child` is held).
+    if unsafe { libc::kill(pid, sig) } != 0 {
+        tracing::debug!("trainer: signal {sig}: {}", std::io::Error::last_os_error());
+    }
+}
+
+/// Sets this process's niceness to `nice`; threads and children started afterwards inherit
+/// it. Failures (a container that forbids it) are logged, not fatal.
+fn lower_own_priority(nice: usize) {
     let nice = nice.min(19) as libc::c_int;
-    // SAFETY: setpriority and sched_setscheduler on the calling process (pid 0) with a valid
-    // value and a zeroed sched_param; they read nothing of ours beyond the param.
+    // SAFETY: setpriority on the calling process (pid 0) with a valid value.
     unsafe {
         if libc::setpriority(libc::PRIO_PROCESS, 0, nice) != 0 {
             tracing::warn!("trainer: setpriority: {}", std::io::Error::last_os_error());
-        }
-        if idle {
-            let param: libc::sched_param = std::mem::zeroed();
-            if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
-                tracing::warn!("trainer: SCHED_IDLE: {}", std::io::Error::last_os_error());
-            }
         }
     }
 }
@@ -446,4 +491,87 @@ fn count_rounds(root: &Path) -> u64 {
     std::fs::read_to_string(root.join(DECISIONS_FILE)).map_or(0, |t| {
         t.lines().filter(|l| !l.trim().is_empty()).count() as u64
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::convert::{test_car, tracked_objects_msg, TrackedState};
+    use crate::recorder::{RecorderConfig, RecorderStage};
+    use nalgebra::Point3;
+    use std::os::unix::fs::PermissionsExt;
+
+    /// The state letter of process `pid` (`R`, `S`, `T` for stopped, ...), from /proc.
+    fn state(pid: u32) -> char {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+        // `pid (comm) S ...`: the state follows the command's closing parenthesis.
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        after.chars().next().unwrap()
+    }
+
+    /// A round's process is stopped by `pause`, goes on with `resume` or after `max_pause_ms`,
+    /// and nothing happens to a trainer without a round.
+    #[test]
+    fn a_pause_stops_the_training_process_until_the_frame_is_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let dataset = dir.path().join("ds");
+        let mut rec = RecorderStage::open(RecorderConfig {
+            out: dataset.clone(),
+            shard_ns: 1_000_000_000,
+            source: "test".into(),
+            log: "log".into(),
+            provenance: Default::default(),
+        })
+        .unwrap();
+        for k in 0..35i64 {
+            let states: Vec<TrackedState> = (0..2u64)
+                .map(|id| test_car(id, Point3::new(k as f64 * 0.1, id as f64, 0.8)))
+                .collect();
+            rec.handle_tracks(&tracked_objects_msg(k * 100_000_000, "map", &states))
+                .unwrap();
+        }
+        drop(rec);
+        // A stand-in for `ppt train` that only waits.
+        let fake = dir.path().join("fake-ppt");
+        std::fs::write(&fake, "#!/bin/sh\nexec sleep 30\n").unwrap();
+        std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let p = TrainerParams {
+            dataset: dataset.display().to_string(),
+            models: dir.path().join("models").display().to_string(),
+            every_parts: 2,
+            nice: 0,
+            idle_class: false,
+            max_pause_ms: 300.0,
+            ..TrainerParams::default()
+        };
+        let mut stage = TrainerStage::new(p, fake).unwrap();
+        stage.pause();
+        assert!(!stage.paused(), "no round, nothing to pause");
+        stage.tick().unwrap();
+        let pid = stage.round.as_ref().expect("a round started").child.id();
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        assert_eq!(state(pid), 'S');
+        stage.pause();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert!(stage.paused());
+        assert_eq!(state(pid), 'T', "stopped during the frame");
+        stage.resume();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert_eq!(state(pid), 'S', "going on after it");
+        // A frame whose forecasts never come: the next tick after max_pause_ms resumes.
+        stage.pause();
+        stage.tick().unwrap();
+        assert!(stage.paused(), "before max_pause_ms");
+        std::thread::sleep(std::time::Duration::from_millis(350));
+        stage.tick().unwrap();
+        assert!(!stage.paused());
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert_eq!(state(pid), 'S');
+        assert_eq!(stage.counters().get("pauses"), 2);
+        assert_eq!(stage.counters().get("pause_timeouts"), 1);
+        // Stopped processes are killed too.
+        stage.pause();
+        stage.stop();
+        assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists() || state(pid) == 'Z');
+    }
 }
