@@ -1,8 +1,10 @@
 //! Every study file in `experiments/` parses, runs at least three seeds, and its quick variant
-//! is smaller than the full one.
+//! is smaller than the full one (an online study's quick variant may run one seed: it plays
+//! its drives in real time).
 
 use std::path::Path;
 
+use ppt_experiments::online::OnlineStudyConfig;
 use ppt_experiments::study::StudyConfig;
 
 #[test]
@@ -15,6 +17,16 @@ fn every_experiment_config_parses() {
             continue;
         }
         let text = std::fs::read_to_string(&path).unwrap();
+        names.push(path.file_stem().unwrap().to_string_lossy().to_string());
+        if ppt_experiments::online::is_online(&text) {
+            let cfg = OnlineStudyConfig::from_toml(&text, &path.display().to_string())
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let quick = cfg.quick().unwrap();
+            assert!(quick.drive.seconds <= cfg.drive.seconds);
+            assert!(quick.start.seconds <= cfg.start.seconds);
+            assert!(!quick.seeds.is_empty());
+            continue;
+        }
         let cfg = StudyConfig::from_toml(&text, &path.display().to_string())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let quick = cfg.quick();
@@ -23,7 +35,6 @@ fn every_experiment_config_parses() {
         if let (Some(q), Some(f)) = (&quick.sim, &cfg.sim) {
             assert!(q.seconds <= f.seconds);
         }
-        names.push(path.file_stem().unwrap().to_string_lossy().to_string());
     }
     names.sort();
     assert_eq!(
@@ -35,6 +46,7 @@ fn every_experiment_config_parses() {
             "diversity_sim",
             "e2e_kitti",
             "e2e_sim",
+            "online",
             "postprocessing_sim",
             "quality",
             "quality_kitti",
