@@ -91,12 +91,8 @@ impl StageNode for ForecasterNode {
                 .time(|| node.publish(output, &p))
                 .map_err(node_err)?;
             if let Some((publisher, model)) = &self.versions {
-                let version = ModelVersion {
-                    header: p.header.clone(),
-                    version: stage.model_version().unwrap_or(0),
-                    model: model.clone(),
-                };
-                node.publish(publisher, &version).map_err(node_err)?;
+                node.publish(publisher, &stage.version_msg(&p, model))
+                    .map_err(node_err)?;
             }
             if let Some((publisher, lifetime_s)) = &self.markers {
                 let markers = ppt_pipeline::markers::prediction_markers(

@@ -39,6 +39,8 @@ pub enum Output {
         log_time_ns: u64,
         /// The forecasts.
         predictions: PredictedObjects,
+        /// The model version that made them (as the forecaster node publishes it).
+        version: ppt_msgs::ppt_msgs::ModelVersion,
     },
 }
 
@@ -79,6 +81,8 @@ pub struct BagDriver {
     detections: DetectionsStage,
     tracker: TrackerStage,
     forecaster: Option<ForecasterStage>,
+    /// The forecaster's `model` parameter, for the version messages.
+    model: String,
     recorder: Option<RecorderStage>,
     /// Busy time and calls of detections, tracker, forecaster.
     busy: [Busy; 3],
@@ -120,6 +124,7 @@ impl BagDriver {
                 source,
             })?,
             forecaster,
+            model: cfg.forecaster.model.clone(),
             recorder,
             busy: [Busy::default(); 3],
             last_log_time: 0,
@@ -249,7 +254,12 @@ impl BagDriver {
                     let start = Instant::now();
                     let p = f.handle_tracks(&t);
                     self.busy[2].add(start);
-                    p
+                    p.into_iter()
+                        .map(|p| {
+                            let v = f.version_msg(&p, &self.model);
+                            (p, v)
+                        })
+                        .collect()
                 }
                 None => Vec::new(),
             };
@@ -258,10 +268,11 @@ impl BagDriver {
                 tracks: t,
                 map_from_base,
             })?;
-            for p in predictions {
+            for (p, version) in predictions {
                 sink(Output::Predictions {
                     log_time_ns,
                     predictions: p,
+                    version,
                 })?;
             }
         }

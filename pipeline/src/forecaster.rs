@@ -158,6 +158,21 @@ impl ForecasterStage {
         self.follow.as_ref().map(|f| f.version)
     }
 
+    /// The `ppt_msgs/ModelVersion` of a frame of forecasts this stage just made: its header,
+    /// the registry version that made it (0 when not following a registry) and `model` (the
+    /// `model` parameter the stage was made from).
+    pub fn version_msg(
+        &self,
+        predictions: &PredictedObjects,
+        model: &str,
+    ) -> ppt_msgs::ppt_msgs::ModelVersion {
+        ppt_msgs::ppt_msgs::ModelVersion {
+            header: predictions.header.clone(),
+            version: self.model_version().unwrap_or(0),
+            model: model.into(),
+        }
+    }
+
     /// Frames forecast by each registry version so far, oldest version first.
     pub fn frames_by_version(&self) -> Vec<(u32, u64)> {
         self.follow

@@ -13,6 +13,7 @@ use clap::Args;
 use ppt_geometry::Pose;
 use ppt_kitti::devkit::KittiClass;
 use ppt_msgs::autoware_perception_msgs::{PredictedObjects, TrackedObjects};
+use ppt_msgs::ppt_msgs::ModelVersion;
 use ppt_pipeline::bagio::{offline_options, TypedBagWriter};
 use ppt_pipeline::convert::stamp_of;
 use ppt_pipeline::driver::{BagDriver, Output};
@@ -68,7 +69,8 @@ enum ToBag {
     /// A message of the input bag, for the transforms and outlines the bag shows.
     Input(RawMessage),
     Tracks(TrackedObjects, Option<Pose>),
-    Predictions(PredictedObjects),
+    /// A frame of forecasts and the model version that made it.
+    Predictions(PredictedObjects, ModelVersion),
 }
 
 impl RunArgs {
@@ -136,6 +138,7 @@ impl RunArgs {
         let bag_thread = {
             let (tracks_topic, predictions_topic) =
                 (tracks_topic.clone(), predictions_topic.clone());
+            let model_topic = cfg.forecaster.model_topic.clone();
             thread::spawn(move || -> Result<(TypedBagWriter, BagMarkers)> {
                 let mut writer = writer;
                 for m in rx {
@@ -146,9 +149,12 @@ impl RunArgs {
                             writer.write(&tracks_topic, stamp, &t)?;
                             markers.write_tracks(&mut writer, stamp, &t, ego.as_ref())?;
                         }
-                        ToBag::Predictions(p) => {
+                        ToBag::Predictions(p, v) => {
                             let stamp = stamp_of(&p.header.stamp);
                             writer.write(&predictions_topic, stamp, &p)?;
+                            if !model_topic.is_empty() {
+                                writer.write(&model_topic, stamp, &v)?;
+                            }
                             markers.write_predictions(&mut writer, stamp, &p)?;
                         }
                     }
@@ -167,9 +173,13 @@ impl RunArgs {
                     tracks += t.objects.len() as u64;
                     ToBag::Tracks(t, map_from_base)
                 }
-                Output::Predictions { predictions: p, .. } => {
+                Output::Predictions {
+                    predictions: p,
+                    version,
+                    ..
+                } => {
                     forecasts += p.objects.len() as u64;
-                    ToBag::Predictions(p)
+                    ToBag::Predictions(p, version)
                 }
             };
             tx.send(m)

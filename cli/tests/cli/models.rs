@@ -94,6 +94,19 @@ fn trainer_rounds_make_versions_the_gate_rejects_worse_and_a_kill_changes_nothin
         "--model",
         reg.to_str().unwrap(),
     ]);
+    // Its bag says so for every frame: /predictions/model, version 2, beside each /predictions.
+    let reader = ppt_rosbag::BagReader::open(run.join("bag")).unwrap();
+    let frames = reader.messages(&["/predictions"]).count();
+    let versions: Vec<u32> = reader
+        .messages(&["/predictions/model"])
+        .map(|m| {
+            ppt_msgs::cdr::from_bytes::<ppt_msgs::ppt_msgs::ModelVersion>(&m.unwrap().data)
+                .unwrap()
+                .version
+        })
+        .collect();
+    assert!(frames > 0);
+    assert_eq!(versions, vec![2; frames], "the version of every frame");
 
     // Shuffled labels: new parts whose tracks' positions are permuted in time (no motion a
     // model could learn), the newest one real, so the gate scores on the truth.
