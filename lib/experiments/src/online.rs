@@ -11,6 +11,7 @@ use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::study::html;
+use crate::study::report::{io_err, notes_section, write_files};
 use crate::study::table::{gain_percent, Better, Table};
 use crate::ExperimentError;
 
@@ -314,13 +315,6 @@ pub fn pays_off_from(summary: &[WindowSummary]) -> Option<f64> {
     from
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> ExperimentError {
-    ExperimentError::Setup {
-        what: format!("writing {}", path.display()),
-        detail: e.to_string(),
-    }
-}
-
 /// A text-free line plot over the drive: the loop (blue) and the fixed model (red), mean over
 /// seeds with a band of ±1 std, and a grey tick at the bottom where any seed's forecaster
 /// swapped in a new version. Returns the spacing of its horizontal grid lines, metres.
@@ -602,21 +596,8 @@ pub fn write_online_report(
             metric(r.whole_without.0),
         ));
     }
-    md += "\n## Runs\n\n";
-    page += "<h2>Runs</h2>\n<ul class=\"notes\">\n";
-    for n in &notes {
-        md += &format!("- {n}\n");
-        page += &format!("<li>{}</li>\n", html::inline(n));
-    }
-    page += "</ul>\n";
-
-    let report = dir.join("report.md");
-    std::fs::write(&report, md).map_err(|e| io_err(&report, e))?;
-    written.push(report);
-    let report = dir.join("report.html");
-    std::fs::write(&report, html::page(&title, &page)).map_err(|e| io_err(&report, e))?;
-    written.push(report);
-    let json = dir.join("results.json");
+    md += "\n";
+    notes_section("Runs", &notes, &mut md, &mut page);
     let value = serde_json::json!({
         "config": cfg,
         "quick": quick,
@@ -626,9 +607,7 @@ pub fn write_online_report(
         "pays_off_from_s": pays_off_from(&summary),
         "runs": runs,
     });
-    let text = serde_json::to_string_pretty(&value).map_err(|e| io_err(&json, e))?;
-    std::fs::write(&json, text).map_err(|e| io_err(&json, e))?;
-    written.push(json);
+    write_files(dir, &title, &md, &page, &value, &mut written)?;
     Ok(written)
 }
 

@@ -14,7 +14,7 @@ use crate::study::run::StudyResult;
 use crate::study::table::Table;
 use crate::ExperimentError;
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> ExperimentError {
+pub(crate) fn io_err(path: &Path, e: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Setup {
         what: format!("writing {}", path.display()),
         detail: e.to_string(),
@@ -151,21 +151,8 @@ pub fn write_report(
         page += "</div>\n";
     }
     if !result.notes.is_empty() {
-        md += "## Data\n\n";
-        page += "<h2>Data</h2>\n<ul class=\"notes\">\n";
-        for n in &result.notes {
-            md += &format!("- {n}\n");
-            page += &format!("<li>{}</li>\n", html::inline(n));
-        }
-        page += "</ul>\n";
+        notes_section("Data", &result.notes, &mut md, &mut page);
     }
-    let report = dir.join("report.md");
-    std::fs::write(&report, md).map_err(|e| io_err(&report, e))?;
-    written.push(report);
-    let report = dir.join("report.html");
-    std::fs::write(&report, html::page(&title, &page)).map_err(|e| io_err(&report, e))?;
-    written.push(report);
-    let json = dir.join("results.json");
     let value = serde_json::json!({
         "config": cfg,
         "quick": quick,
@@ -174,8 +161,40 @@ pub fn write_report(
         "notes": result.notes,
         "extra": result.extra,
     });
-    let text = serde_json::to_string_pretty(&value).map_err(|e| io_err(&json, e))?;
+    write_files(dir, &title, &md, &page, &value, &mut written)?;
+    Ok(written)
+}
+
+/// Appends a section of notes, one list item each, to the Markdown and the HTML of a report.
+pub(crate) fn notes_section(heading: &str, notes: &[String], md: &mut String, page: &mut String) {
+    *md += &format!("## {heading}\n\n");
+    *page += &format!("<h2>{}</h2>\n<ul class=\"notes\">\n", html::escape(heading));
+    for n in notes {
+        *md += &format!("- {n}\n");
+        *page += &format!("<li>{}</li>\n", html::inline(n));
+    }
+    *page += "</ul>\n";
+}
+
+/// Writes a study's `report.md`, `report.html` (the page around `page`) and `results.json`
+/// into `dir`, adding their paths to `written`.
+pub(crate) fn write_files(
+    dir: &Path,
+    title: &str,
+    md: &str,
+    page: &str,
+    results: &serde_json::Value,
+    written: &mut Vec<PathBuf>,
+) -> Result<(), ExperimentError> {
+    let report = dir.join("report.md");
+    std::fs::write(&report, md).map_err(|e| io_err(&report, e))?;
+    written.push(report);
+    let report = dir.join("report.html");
+    std::fs::write(&report, html::page(title, page)).map_err(|e| io_err(&report, e))?;
+    written.push(report);
+    let json = dir.join("results.json");
+    let text = serde_json::to_string_pretty(results).map_err(|e| io_err(&json, e))?;
     std::fs::write(&json, text).map_err(|e| io_err(&json, e))?;
     written.push(json);
-    Ok(written)
+    Ok(())
 }
