@@ -492,7 +492,13 @@ impl Harness<'_> {
             env: [
                 ("ROS_DOMAIN_ID", DOMAIN),
                 ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
-                ("PPT_LOG", "info,rustdds=warn,ros2_client=warn"),
+                // DDS warnings, but not RustDDS's line for every datagram above 1,500 bytes
+                // (150,000 lines and 44 MB of logs a half hour at 300 agents, written by the
+                // nodes being measured).
+                (
+                    "PPT_LOG",
+                    "info,rustdds=warn,rustdds::network::udp_sender=error,ros2_client=warn",
+                ),
                 ("NO_COLOR", "1"),
             ]
             .iter()

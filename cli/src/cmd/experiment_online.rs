@@ -32,6 +32,12 @@ pub fn run(config: &Path, text: &str, out: &Path, quick: bool) -> Result<()> {
     }
     let start = Instant::now();
     let work = out.join("work");
+    if work.exists() {
+        bail!(
+            "{} holds the work of an earlier run; choose a fresh --out (or remove it)",
+            work.display()
+        );
+    }
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let ppt = std::env::current_exe().context("locating the ppt binary")?;
     let runner = Runner { ppt, work };
