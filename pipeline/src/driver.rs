@@ -39,8 +39,9 @@ pub enum Output {
         log_time_ns: u64,
         /// The forecasts.
         predictions: PredictedObjects,
-        /// The model version that made them (as the forecaster node publishes it).
-        version: ppt_msgs::ppt_msgs::ModelVersion,
+        /// The model version that made them (as the forecaster node publishes it), unless the
+        /// forecaster's `model_topic` is empty.
+        version: Option<ppt_msgs::ppt_msgs::ModelVersion>,
     },
 }
 
@@ -81,8 +82,9 @@ pub struct BagDriver {
     detections: DetectionsStage,
     tracker: TrackerStage,
     forecaster: Option<ForecasterStage>,
-    /// The forecaster's `model` parameter, for the version messages.
-    model: String,
+    /// The forecaster's `model` parameter, for the version messages (none when its
+    /// `model_topic` is empty).
+    model: Option<String>,
     recorder: Option<RecorderStage>,
     /// Busy time and calls of detections, tracker, forecaster.
     busy: [Busy; 3],
@@ -124,7 +126,7 @@ impl BagDriver {
                 source,
             })?,
             forecaster,
-            model: cfg.forecaster.model.clone(),
+            model: (!cfg.forecaster.model_topic.is_empty()).then(|| cfg.forecaster.model.clone()),
             recorder,
             busy: [Busy::default(); 3],
             last_log_time: 0,
@@ -256,7 +258,7 @@ impl BagDriver {
                     self.busy[2].add(start);
                     p.into_iter()
                         .map(|p| {
-                            let v = f.version_msg(&p, &self.model);
+                            let v = self.model.as_deref().map(|m| f.version_msg(&p, m));
                             (p, v)
                         })
                         .collect()

@@ -3,8 +3,9 @@
 //! Each round takes the parts the recorder committed since the last round, holds back the
 //! newest `held_out_parts` of them, and finetunes the registry's live version on the rest plus
 //! `replay_parts` older ones, in a child `ppt train --init LIVE --val-data HELD` process
-//! (niced and in the idle scheduling class, with its own thread count and memory budget, so the live nodes keep their cores and a
-//! crash or kill of the training leaves the registry as it was). The gate then scores the
+//! (niced and in the idle scheduling class, with its own thread count and memory budget, and
+//! stopped while a live frame is in flight, so the live nodes keep their cores; a crash or kill
+//! of the training leaves the registry as it was). The gate then scores the
 //! candidate and the live version on the held-out parts; only a candidate better by `margin`
 //! becomes the next version ([`ppt_forecast::registry`]), which forecasters following the
 //! registry pick up between frames. Every round is a line of the registry's `decisions.jsonl`,
@@ -406,11 +407,6 @@ impl TrainerStage {
         }
     }
 
-    /// Whether the training process is stopped for a frame.
-    pub fn paused(&self) -> bool {
-        self.round.as_ref().is_some_and(|r| r.paused.is_some())
-    }
-
     /// Stops a round under way (its process is killed; the registry is unchanged).
     pub fn stop(&mut self) {
         if let Some(mut round) = self.round.take() {
@@ -500,6 +496,13 @@ mod tests {
     use crate::recorder::{RecorderConfig, RecorderStage};
     use nalgebra::Point3;
     use std::os::unix::fs::PermissionsExt;
+
+    impl TrainerStage {
+        /// Whether the training process is stopped for a frame.
+        fn paused(&self) -> bool {
+            self.round.as_ref().is_some_and(|r| r.paused.is_some())
+        }
+    }
 
     /// The state letter of process `pid` (`R`, `S`, `T` for stopped, ...), from /proc.
     fn state(pid: u32) -> char {

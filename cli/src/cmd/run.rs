@@ -69,8 +69,8 @@ enum ToBag {
     /// A message of the input bag, for the transforms and outlines the bag shows.
     Input(RawMessage),
     Tracks(TrackedObjects, Option<Pose>),
-    /// A frame of forecasts and the model version that made it.
-    Predictions(PredictedObjects, ModelVersion),
+    /// A frame of forecasts and the model version that made it (unless not recorded).
+    Predictions(PredictedObjects, Option<ModelVersion>),
 }
 
 impl RunArgs {
@@ -152,8 +152,8 @@ impl RunArgs {
                         ToBag::Predictions(p, v) => {
                             let stamp = stamp_of(&p.header.stamp);
                             writer.write(&predictions_topic, stamp, &p)?;
-                            if !model_topic.is_empty() {
-                                writer.write(&model_topic, stamp, &v)?;
+                            if let Some(v) = &v {
+                                writer.write(&model_topic, stamp, v)?;
                             }
                             markers.write_predictions(&mut writer, stamp, &p)?;
                         }
