@@ -188,6 +188,13 @@ pub(crate) fn decode_chunk(
     Ok(())
 }
 
+thread_local! {
+    /// One zstd decompression context per thread, reused across chunks: creating one costs
+    /// more than decoding a small chunk.
+    static ZSTD: std::cell::RefCell<Option<zstd::bulk::Decompressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
 /// Decompresses a whole chunk into a buffer of its declared size (already bounded by the
 /// caller), so records are only parsed from fully decoded, CRC-checked data.
 fn decompress(header: &mcap::records::ChunkHeader, data: &[u8]) -> mcap::McapResult<Vec<u8>> {
@@ -196,7 +203,14 @@ fn decompress(header: &mcap::records::ChunkHeader, data: &[u8]) -> mcap::McapRes
     match header.compression.as_str() {
         "" => Ok(data.to_vec()),
         "zstd" => {
-            let out = zstd::bulk::decompress(data, size)?;
+            let out = ZSTD.with(|cell| -> std::io::Result<Vec<u8>> {
+                let mut slot = cell.borrow_mut();
+                let decompressor = match slot.as_mut() {
+                    Some(d) => d,
+                    None => slot.insert(zstd::bulk::Decompressor::new()?),
+                };
+                decompressor.decompress(data, size)
+            })?;
             if out.len() != size {
                 return Err(mcap::McapError::DecompressionError(format!(
                     "chunk decompressed to {} bytes, header says {size}",

@@ -175,14 +175,25 @@ struct Limits {
     hard: Duration,
 }
 
-/// A per-run folder for the files the decoders read, removed on drop.
+/// A per-run folder for the files the bag decoders read (the other targets decode in memory),
+/// removed on drop.
 struct WorkDir {
     path: PathBuf,
 }
 
 impl WorkDir {
+    /// Under `/dev/shm` where it exists, otherwise under the temp dir: rewriting a file of a
+    /// disk file system costs a block write each time (ext4 flushes a truncated file), 13 times
+    /// the decoding itself.
     fn new() -> anyhow::Result<Self> {
-        let path = std::env::temp_dir().join(format!("ppt-fuzz-{}", std::process::id()));
+        let name = format!("ppt-fuzz-{}", std::process::id());
+        let shm = Path::new("/dev/shm");
+        let base = if shm.is_dir() && std::env::var_os("TMPDIR").is_none() {
+            shm.to_path_buf()
+        } else {
+            std::env::temp_dir()
+        };
+        let path = base.join(name);
         std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
         Ok(Self { path })
     }
@@ -704,10 +715,10 @@ pub fn build_target(name: &str, dir: &Path) -> anyhow::Result<Target> {
         "cdr" => Ok(cdr_target()),
         "mcap" => mcap_target(dir),
         "metadata" => metadata_target(dir),
-        "kitti" => Ok(kitti_target(dir)),
-        "table" => Ok(table_target(dir)),
+        "kitti" => Ok(kitti_target()),
+        "table" => Ok(table_target()),
         "toml" => Ok(toml_target()),
-        "model" => model_target(dir),
+        "model" => model_target(),
         other => bail!("unknown fuzz target {other:?}"),
     }
 }
@@ -908,7 +919,7 @@ fn metadata_target(dir: &Path) -> anyhow::Result<Target> {
 }
 
 /// `kitti`: detection, label, tracking-result, oxts and calib files through `ppt_kitti`.
-fn kitti_target(dir: &Path) -> Target {
+fn kitti_target() -> Target {
     let seed = |s: &str| vec![s.as_bytes().to_vec()];
     let variants = vec![
         Variant {
@@ -931,30 +942,32 @@ fn kitti_target(dir: &Path) -> Target {
             seeds: seed(include_str!("../../fuzz/seeds/kitti_calib.txt")),
         },
     ];
-    let file = dir.join("0000.txt");
+    // The parsers' text entry points: the file versions only add `read_to_string`, which
+    // refuses what is not UTF-8 as `from_utf8` does here.
+    let file = Path::new("0000.txt");
     Target {
         name: "kitti",
         variants,
         decode: Box::new(move |v, bytes| {
-            std::fs::write(&file, bytes).map_err(err)?;
+            let text = std::str::from_utf8(bytes).map_err(err)?;
             match v {
-                0 => ppt_kitti::parse_detections(&file).map(drop).map_err(err),
-                1 => ppt_kitti::parse_tracking_file(&file).map(drop).map_err(err),
+                0 => drop(ppt_kitti::parse_detections_text(text, file)),
+                1 => drop(ppt_kitti::parse_tracking_text(text, file)),
                 2 => {
-                    let parsed = ppt_kitti::parse_oxts(&file).map_err(err)?;
+                    let parsed = ppt_kitti::parse_oxts_text(text, file);
                     let _ = ppt_kitti::poses_from_oxts(&parsed.items);
-                    Ok(())
                 }
-                _ => ppt_kitti::Calib::load(&file).map(drop).map_err(err),
+                _ => return ppt_kitti::Calib::parse(text, file).map(drop).map_err(err),
             }
+            Ok(())
         }),
     }
 }
 
 /// `table`: CSV/TSV tables through `ppt_dataset::parse_table` and the cleaning of
 /// `ppt dataset from-table`.
-fn table_target(dir: &Path) -> Target {
-    let file = dir.join("table.csv");
+fn table_target() -> Target {
+    let file = Path::new("table.csv");
     let specs = [
         "frame,id,x,y,class",
         "frame,id,x,y",
@@ -977,7 +990,7 @@ fn table_target(dir: &Path) -> Target {
         name: "table",
         variants,
         decode: Box::new(move |v, bytes| {
-            std::fs::write(&file, bytes).map_err(err)?;
+            let text = std::str::from_utf8(bytes).map_err(err)?;
             let columns: ppt_dataset::ColumnSpec = specs
                 .get(v)
                 .copied()
@@ -991,7 +1004,7 @@ fn table_target(dir: &Path) -> Target {
                 log: "table".into(),
                 default_class: ppt_geometry::ObjectClass::Car,
             };
-            let table = ppt_dataset::parse_table(&file, &opts).map_err(err)?;
+            let table = ppt_dataset::parse_table_text(text, file, &opts).map_err(err)?;
             let _ = ppt_dataset::clean_table(&table, &ppt_dataset::CleanBounds::default());
             Ok(())
         }),
@@ -1054,7 +1067,7 @@ fn toml_target() -> Target {
 /// `model`: the forecaster checkpoint through `ppt_forecast::load_model`, with a mutated
 /// `config.json` (weights intact) or a mutated safetensors header (length prefix and JSON; the
 /// tensor bytes after it are the shipped ones).
-fn model_target(dir: &Path) -> anyhow::Result<Target> {
+fn model_target() -> anyhow::Result<Target> {
     let config = include_bytes!("../../../models/forecaster_small/config.json").to_vec();
     let weights: &'static [u8] =
         include_bytes!("../../../models/forecaster_small/model.safetensors");
@@ -1069,10 +1082,9 @@ fn model_target(dir: &Path) -> anyhow::Result<Target> {
         .filter(|&n| n <= weights.len())
         .context("the shipped weights' header is longer than the file")?;
     let (header, body) = weights.split_at(split);
-    let config_path = dir.join(ppt_forecast::CONFIG_FILE);
-    let weights_path = dir.join(ppt_forecast::WEIGHTS_FILE);
-    let model_dir = dir.to_path_buf();
-    let shipped_config = config.clone();
+    let config_path = Path::new(ppt_forecast::CONFIG_FILE);
+    let weights_path = Path::new(ppt_forecast::WEIGHTS_FILE);
+    let shipped_config = String::from_utf8(config.clone()).context("the shipped config")?;
     let mut file = Vec::with_capacity(weights.len() + 1024);
     Ok(Target {
         name: "model",
@@ -1086,18 +1098,20 @@ fn model_target(dir: &Path) -> anyhow::Result<Target> {
                 seeds: vec![header.to_vec()],
             },
         ],
+        // `load_model` of the two files' contents (it only adds the reads; the config is read
+        // with `read_to_string`, which refuses what is not UTF-8 as `from_utf8` does here).
         decode: Box::new(move |v, bytes| {
-            file.clear();
-            if v == 0 {
-                std::fs::write(&config_path, bytes).map_err(err)?;
-                file.extend_from_slice(weights);
+            let (text, weights) = if v == 0 {
+                (std::str::from_utf8(bytes).map_err(err)?, weights)
             } else {
-                std::fs::write(&config_path, &shipped_config).map_err(err)?;
+                file.clear();
                 file.extend_from_slice(bytes);
                 file.extend_from_slice(body);
-            }
-            std::fs::write(&weights_path, &file).map_err(err)?;
-            ppt_forecast::load_model(&model_dir).map(drop).map_err(err)
+                (shipped_config.as_str(), file.as_slice())
+            };
+            ppt_forecast::load_model_from(text, weights, config_path, weights_path)
+                .map(drop)
+                .map_err(err)
         }),
     })
 }

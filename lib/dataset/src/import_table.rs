@@ -135,13 +135,29 @@ pub fn parse_table(
     path: &Path,
     opts: &TableImportOptions,
 ) -> Result<TrajectoryTable, DatasetError> {
-    if !(opts.hz.is_finite() && opts.hz > 0.0) {
-        return Err(DatasetError::Argument(format!(
-            "rate must be positive, got {}",
-            opts.hz
-        )));
-    }
+    check_rate(opts)?;
     let text = std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))?;
+    parse_table_text(&text, path, opts)
+}
+
+/// A refused `--hz`.
+fn check_rate(opts: &TableImportOptions) -> Result<(), DatasetError> {
+    if opts.hz.is_finite() && opts.hz > 0.0 {
+        return Ok(());
+    }
+    Err(DatasetError::Argument(format!(
+        "rate must be positive, got {}",
+        opts.hz
+    )))
+}
+
+/// [`parse_table`] of a file's text; `path` only names it in errors.
+pub fn parse_table_text(
+    text: &str,
+    path: &Path,
+    opts: &TableImportOptions,
+) -> Result<TrajectoryTable, DatasetError> {
+    check_rate(opts)?;
     let cell = |line: usize, problem: String| DatasetError::Cell {
         path: path.to_path_buf(),
         line,

@@ -21,7 +21,9 @@ mod tree;
 
 pub use clean::{clean_table, CleanBounds, CleanReport};
 pub use error::DatasetError;
-pub use import_table::{parse_table, ColumnSpec, TableColumn, TableImportOptions};
+pub use import_table::{
+    parse_table, parse_table_text, ColumnSpec, TableColumn, TableImportOptions,
+};
 pub use kitti::{kitti_objects_to_tracks, KittiTrackSource};
 pub use manifest::{sha256_file, Manifest, Provenance, SCHEMA_VERSION};
 pub use parquet_io::{read_parquet, table_columns, write_parquet};

@@ -94,7 +94,7 @@ pub fn load_model(dir: &Path) -> Result<(ForecastModel, SavedConfig), ForecastEr
 }
 
 /// [`load_model`] from the contents of the two files; `path` and `weights` name them in errors.
-pub(crate) fn load_model_from(
+pub fn load_model_from(
     text: &str,
     bytes: &[u8],
     path: &Path,

@@ -32,7 +32,8 @@ pub use batch::{constant_velocity, Batch};
 /// The candle device type, re-exported so that callers need no candle dependency.
 pub use candle_core::Device;
 pub use checkpoint::{
-    load_model, save_model, SavedConfig, CONFIG_FILE, MAX_HZ, MAX_STEPS, WEIGHTS_FILE,
+    load_model, load_model_from, save_model, SavedConfig, CONFIG_FILE, MAX_HZ, MAX_STEPS,
+    WEIGHTS_FILE,
 };
 pub use choice::{
     shipped_model, ModelChoice, CONSTANT_VELOCITY, SHIPPED, SHIPPED_CONFIG, SHIPPED_METRICS,

@@ -22,10 +22,10 @@ mod sequence;
 pub use calib::{Calib, CamBox, IMAGE_HEIGHT, IMAGE_WIDTH};
 pub use error::{KittiError, Parsed, SkippedLine};
 pub use objects::{
-    parse_detections, parse_tracking_file, write_tracking_results, KittiObject, KittiType,
-    MAX_FRAME,
+    parse_detections, parse_detections_text, parse_tracking_file, parse_tracking_text,
+    write_tracking_results, KittiObject, KittiType, MAX_FRAME,
 };
-pub use oxts::{parse_oxts, poses_from_oxts, OxtsRecord};
+pub use oxts::{parse_oxts, parse_oxts_text, poses_from_oxts, OxtsRecord};
 pub use sequence::{KittiRoot, MapFrame, Sequence, LABELED_SEQUENCES};
 
 /// Frame interval of KITTI recordings (10 Hz), in nanoseconds.

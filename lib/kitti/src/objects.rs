@@ -159,7 +159,11 @@ fn skipped(path: &Path, line: usize, reason: impl Into<String>) -> SkippedLine {
 /// Parses a PointRCNN detection file as distributed with AB3DMOT:
 /// `frame,type,x1,y1,x2,y2,score,h,w,l,x,y,z,rot_y,alpha` with type 1 pedestrian, 2 car, 3 cyclist.
 pub fn parse_detections(path: &Path) -> Result<Parsed<KittiObject>, KittiError> {
-    let text = read_file(path)?;
+    Ok(parse_detections_text(&read_file(path)?, path))
+}
+
+/// [`parse_detections`] of a file's text; `path` only names it in the skipped lines.
+pub fn parse_detections_text(text: &str, path: &Path) -> Parsed<KittiObject> {
     let mut out = Parsed::default();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -215,7 +219,7 @@ pub fn parse_detections(path: &Path) -> Result<Parsed<KittiObject>, KittiError> 
             score: Some(v[6]),
         });
     }
-    Ok(out)
+    out
 }
 
 /// The largest frame number accepted (28 hours at 10 Hz; KITTI's longest sequence has 1,176
@@ -239,7 +243,11 @@ fn check_frame(v: f64) -> Result<(), String> {
 /// Parses a KITTI tracking label file (17 columns) or tracking result file (18, the last a score).
 /// Yaws are wrapped to (-pi, pi] (some trackers write them unwrapped).
 pub fn parse_tracking_file(path: &Path) -> Result<Parsed<KittiObject>, KittiError> {
-    let text = read_file(path)?;
+    Ok(parse_tracking_text(&read_file(path)?, path))
+}
+
+/// [`parse_tracking_file`] of a file's text; `path` only names it in the skipped lines.
+pub fn parse_tracking_text(text: &str, path: &Path) -> Parsed<KittiObject> {
     let mut out = Parsed::default();
     for (i, line) in text.lines().enumerate() {
         let fields: Vec<&str> = line.split_whitespace().collect();
@@ -300,7 +308,7 @@ pub fn parse_tracking_file(path: &Path) -> Result<Parsed<KittiObject>, KittiErro
             score: v.get(16).copied(),
         });
     }
-    Ok(out)
+    out
 }
 
 /// Writes objects in the KITTI tracking result format (label columns plus score), the input of

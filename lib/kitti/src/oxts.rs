@@ -36,7 +36,11 @@ pub struct OxtsRecord {
 /// Parses an oxts file (30 numbers a line). Bad lines are skipped and reported; the caller must
 /// decide whether a missing frame is acceptable.
 pub fn parse_oxts(path: &Path) -> Result<Parsed<OxtsRecord>, KittiError> {
-    let text = read_file(path)?;
+    Ok(parse_oxts_text(&read_file(path)?, path))
+}
+
+/// [`parse_oxts`] of a file's text; `path` only names it in the skipped lines.
+pub fn parse_oxts_text(text: &str, path: &Path) -> Parsed<OxtsRecord> {
     let mut out = Parsed::default();
     for (i, line) in text.lines().enumerate() {
         let fields: Vec<&str> = line.split_whitespace().collect();
@@ -69,7 +73,7 @@ pub fn parse_oxts(path: &Path) -> Result<Parsed<OxtsRecord>, KittiError> {
             Err(e) => out.skipped.push(skip(e)),
         }
     }
-    Ok(out)
+    out
 }
 
 /// `map <- base_link` poses from oxts records, as the KITTI devkit computes them (Mercator scale
