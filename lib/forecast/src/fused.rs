@@ -662,6 +662,197 @@ pub(crate) fn softmax(x: &Tensor) -> Result<Tensor> {
     Ok(x.contiguous()?.apply_op1(SoftmaxOp)?)
 }
 
+/// The trajectory terms of the training loss over `traj` `[B, A, K, F, 2]` in one pass, with
+/// a backward pass: `sum over (agent, mode) of winner * mean over steps of Smooth-L1(traj -
+/// future)` summed over x and y, plus `weight` times the plausibility penalty (per agent and
+/// mode, the mean over steps of `relu(|v| / v_max - 1)^2` for the speed `v` and, with two
+/// steps or more, the same for the acceleration; velocities by differences from the origin
+/// over `dt`, norms `sqrt(|.|^2 + 1e-6)`). Composed from candle ops (the test's reference)
+/// these are some thirty tensors of the trajectories' size per step, each with its own pass,
+/// allocation and gradient.
+pub(crate) struct TrajectoryLoss {
+    /// Ground-truth future `[B, A, F, 2]` (anything where `winner` is 0).
+    pub future: Vec<f32>,
+    /// `[B, A, K]`: 1 for a target's winning mode, 0 elsewhere.
+    pub winner: Vec<f32>,
+    /// `[B, A]`: 1 / the class's speed bound for targets, 0 for agents not scored.
+    pub inv_speed: Vec<f32>,
+    /// `[B, A]`: 1 / the class's acceleration bound for targets, 0 otherwise.
+    pub inv_acc: Vec<f32>,
+    /// Time step, s.
+    pub dt: f32,
+    /// Weight of the plausibility penalty.
+    pub weight: f32,
+    /// Modes.
+    pub modes: usize,
+    /// Future steps.
+    pub steps: usize,
+}
+
+/// Epsilon under the square root of the penalty's norms.
+const NORM_EPS: f32 = 1e-6;
+
+impl TrajectoryLoss {
+    /// Checks the sizes against a trajectory tensor of `n` values.
+    fn check(&self, n: usize) -> candle_core::Result<usize> {
+        let per_agent = self.modes * self.steps * 2;
+        let agents = self.inv_speed.len();
+        if per_agent == 0
+            || n != agents * per_agent
+            || self.future.len() != agents * self.steps * 2
+            || self.winner.len() != agents * self.modes
+            || self.inv_acc.len() != agents
+        {
+            candle_core::bail!("trajectory loss: sizes do not match the trajectories");
+        }
+        Ok(agents)
+    }
+
+    /// Velocities of one path `[F, 2]` into `vel`.
+    fn velocities(&self, path: &[f32], vel: &mut [[f32; 2]]) {
+        let mut prev = [0f32; 2];
+        for (v, p) in vel.iter_mut().zip(path.chunks_exact(2)) {
+            *v = [(p[0] - prev[0]) / self.dt, (p[1] - prev[1]) / self.dt];
+            prev = [p[0], p[1]];
+        }
+    }
+
+    /// One path's loss (winner weight `w`, bounds `inv_s`, `inv_a`) and, when `grad` is given,
+    /// its gradient times `scale` into it; `vel` and `gv` are `F`-long scratch.
+    #[allow(clippy::too_many_arguments)]
+    fn path(
+        &self,
+        path: &[f32],
+        future: &[f32],
+        (w, inv_s, inv_a): (f32, f32, f32),
+        vel: &mut [[f32; 2]],
+        gv: &mut [[f32; 2]],
+        grad: Option<(&mut [f32], f32)>,
+    ) -> f32 {
+        let f = self.steps;
+        let mut reg = 0f32;
+        if w != 0.0 {
+            for (p, t) in path.iter().zip(future) {
+                let e = (p - t).abs();
+                reg += if e < 1.0 { 0.5 * e * e } else { e - 0.5 };
+            }
+            reg *= w / f as f32;
+        }
+        let mut penalty = 0f32;
+        let with_grad = grad.is_some();
+        if inv_s != 0.0 || inv_a != 0.0 {
+            self.velocities(path, vel);
+            gv.iter_mut().for_each(|g| *g = [0.0; 2]);
+            let norm = |v: [f32; 2]| (v[0] * v[0] + v[1] * v[1] + NORM_EPS).sqrt();
+            let mut speed = 0f32;
+            for (v, g) in vel.iter().zip(gv.iter_mut()) {
+                let n = norm(*v);
+                let h = (n * inv_s - 1.0).max(0.0);
+                speed += h * h;
+                if with_grad && h > 0.0 {
+                    let c = 2.0 * h * inv_s / (n * f as f32);
+                    *g = [c * v[0], c * v[1]];
+                }
+            }
+            penalty += speed / f as f32;
+            if f >= 2 {
+                let mut acc = 0f32;
+                for t in 0..f - 1 {
+                    let a = [
+                        (vel[t + 1][0] - vel[t][0]) / self.dt,
+                        (vel[t + 1][1] - vel[t][1]) / self.dt,
+                    ];
+                    let n = norm(a);
+                    let h = (n * inv_a - 1.0).max(0.0);
+                    acc += h * h;
+                    if with_grad && h > 0.0 {
+                        let c = 2.0 * h * inv_a / (n * (f - 1) as f32 * self.dt);
+                        for d in 0..2 {
+                            gv[t + 1][d] += c * a[d];
+                            gv[t][d] -= c * a[d];
+                        }
+                    }
+                }
+                penalty += acc / (f - 1) as f32;
+            }
+        }
+        if let Some((grad, scale)) = grad {
+            let rs = scale * w / f as f32;
+            for (g, (p, t)) in grad.iter_mut().zip(path.iter().zip(future)) {
+                let e = p - t;
+                *g = if w == 0.0 {
+                    0.0
+                } else if e.abs() < 1.0 {
+                    rs * e
+                } else {
+                    rs * e.signum()
+                };
+            }
+            if inv_s != 0.0 || inv_a != 0.0 {
+                // v_t = (x_t - x_{t-1}) / dt: x_t gets gv_t / dt, x_{t-1} gets -gv_t / dt.
+                let ps = scale * self.weight / self.dt;
+                for t in 0..f {
+                    for d in 0..2 {
+                        let next = if t + 1 < f { gv[t + 1][d] } else { 0.0 };
+                        grad[2 * t + d] += ps * (gv[t][d] - next);
+                    }
+                }
+            }
+        }
+        reg + self.weight * penalty
+    }
+
+    /// Runs over every path: the loss, and the gradient times `scale` when `grad` is given.
+    fn run(&self, traj: &[f32], mut grad: Option<(&mut [f32], f32)>) -> candle_core::Result<f32> {
+        let agents = self.check(traj.len())?;
+        let (k, f) = (self.modes, self.steps);
+        let mut vel = vec![[0f32; 2]; f];
+        let mut gv = vec![[0f32; 2]; f];
+        let mut total = 0f64;
+        for ag in 0..agents {
+            let future = &self.future[ag * f * 2..(ag + 1) * f * 2];
+            for m in 0..k {
+                let at = (ag * k + m) * f * 2;
+                let path = &traj[at..at + f * 2];
+                let consts = (
+                    self.winner[ag * k + m],
+                    self.inv_speed[ag],
+                    self.inv_acc[ag],
+                );
+                let g = grad
+                    .as_mut()
+                    .map(|(g, scale)| (&mut g[at..at + f * 2], *scale));
+                total += f64::from(self.path(path, future, consts, &mut vel, &mut gv, g));
+            }
+        }
+        Ok(total as f32)
+    }
+}
+
+impl candle_core::CustomOp1 for TrajectoryLoss {
+    fn name(&self) -> &'static str {
+        "ppt-trajectory-loss"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let loss = self.run(contiguous_f32(s, l)?, None)?;
+        Ok((CpuStorage::F32(vec![loss]), Shape::from(())))
+    }
+
+    fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        let traj = host_f32(x)?;
+        let scale = grad.to_scalar::<f32>()?;
+        let mut dx = vec![0f32; traj.len()];
+        self.run(&traj, Some((&mut dx, scale)))?;
+        Ok(Some(Tensor::from_vec(dx, x.shape(), x.device())?))
+    }
+}
+
+/// [`TrajectoryLoss`] of `traj`, a scalar, differentiable.
+pub(crate) fn trajectory_loss(traj: &Tensor, terms: TrajectoryLoss) -> Result<Tensor> {
+    Ok(traj.contiguous()?.apply_op1(terms)?)
+}
+
 #[cfg(test)]
 mod tests {
     //! Every kernel against references composed the slow way, as candle tests its fused ops
@@ -882,6 +1073,110 @@ mod tests {
             }
         }
         eprintln!("gradients: worst relative difference {worst_err:.2e} against the composed ops");
+        Ok(())
+    }
+
+    /// [`TrajectoryLoss`] composed from candle ops, as the loss computed it before the kernel.
+    fn trajectory_loss_slow(traj: &Tensor, t: &TrajectoryLoss) -> candle_core::Result<Tensor> {
+        let (k, f) = (t.modes, t.steps);
+        let n = t.inv_speed.len();
+        let future = tensor(&t.future, &[n, 1, f, 2])?;
+        let w = tensor(&t.winner, &[n, k])?;
+        let traj = traj.reshape((n, k, f, 2))?;
+        let diff = traj.broadcast_sub(&future)?.abs()?;
+        let clipped = diff.clamp(0f32, 1f32)?;
+        let smooth = ((clipped.sqr()? * 0.5)? + (diff - clipped)?)?;
+        let reg = (smooth.sum(3)?.mean(2)? * &w)?.sum_all()?;
+        let inv_speed = tensor(&t.inv_speed, &[n, 1, 1])?;
+        let inv_acc = tensor(&t.inv_acc, &[n, 1, 1])?;
+        let start = Tensor::zeros((n, k, 1, 2), candle_core::DType::F32, traj.device())?;
+        let prev = Tensor::cat(&[&start, &traj.narrow(2, 0, f - 1)?], 2)?;
+        let dt = f64::from(t.dt);
+        let vel = ((&traj - prev)? / dt)?;
+        let norm = |v: &Tensor| (v.sqr()?.sum(3)? + f64::from(NORM_EPS))?.sqrt();
+        let excess = |x: Tensor, inv: &Tensor| {
+            (x.broadcast_mul(inv)? - 1.0)?
+                .relu()?
+                .sqr()?
+                .mean(2)?
+                .sum_all()
+        };
+        let mut penalty = excess(norm(&vel)?, &inv_speed)?;
+        if f >= 2 {
+            let acc = ((vel.narrow(2, 1, f - 1)? - vel.narrow(2, 0, f - 1)?)? / dt)?;
+            penalty = (penalty + excess(norm(&acc)?, &inv_acc)?)?;
+        }
+        reg + (penalty * f64::from(t.weight))?
+    }
+
+    /// The trajectory loss kernel gives the composed ops' value and gradient, over paths inside
+    /// and beyond the Smooth-L1 knee and the speed and acceleration bounds, with agents that are
+    /// not scored.
+    #[test]
+    fn trajectory_loss_matches_the_composed_ops() -> Result<()> {
+        let mut rng = Rng(23);
+        let mut worst = (0f64, 0f64);
+        for (agents, k, f) in [(1, 1, 1), (3, 2, 2), (7, 6, 5), (16, 6, 30)] {
+            let dt = 0.1f32;
+            let n = agents * k * f * 2;
+            // Paths of up to 40 m/s from the origin: some within the bounds, some beyond.
+            let mut traj = rng.uniform(n, -4.0, 4.0);
+            for (i, v) in traj.iter_mut().enumerate() {
+                *v *= 1.0 + ((i / 2) % f) as f32;
+            }
+            let future: Vec<f32> = traj
+                .iter()
+                .map(|v| v + rng.uniform(1, -2.0, 2.0)[0])
+                .collect();
+            let future: Vec<f32> = future
+                .chunks(k * f * 2)
+                .flat_map(|c| c[..f * 2].to_vec())
+                .collect();
+            let mut winner = vec![0f32; agents * k];
+            let (mut inv_speed, mut inv_acc) = (vec![0f32; agents], vec![0f32; agents]);
+            for ag in 0..agents {
+                if ag % 4 == 3 {
+                    continue; // not a target
+                }
+                winner[ag * k + ag % k] = 1.0;
+                inv_speed[ag] = 1.0 / [10.0, 20.0, 70.0][ag % 3];
+                inv_acc[ag] = 1.0 / [8.0, 12.0, 60.0][ag % 3];
+            }
+            let terms = || TrajectoryLoss {
+                future: future.clone(),
+                winner: winner.clone(),
+                inv_speed: inv_speed.clone(),
+                inv_acc: inv_acc.clone(),
+                dt,
+                weight: 1.5,
+                modes: k,
+                steps: f,
+            };
+            let dims = [agents, k, f, 2];
+            let value = |t: &Tensor| -> Result<f32> { Ok(t.to_scalar::<f32>()?) };
+            let x = tensor(&traj, &dims)?;
+            let (fast, slow) = (
+                value(&trajectory_loss(&x, terms())?)?,
+                value(&trajectory_loss_slow(&x, &terms())?)?,
+            );
+            let rel = f64::from((fast - slow).abs() / slow.abs().max(1.0));
+            assert!(rel < 1e-5, "{dims:?}: {fast} against {slow}");
+            assert!(slow > 0.0);
+            let fast = gradients(&[(&traj, &dims)], &[1.0], &|t| {
+                trajectory_loss(&t[0], terms()).map_err(|e| candle_core::Error::Msg(e.to_string()))
+            })?;
+            let slow = gradients(&[(&traj, &dims)], &[1.0], &|t| {
+                trajectory_loss_slow(&t[0], &terms())
+            })?;
+            let e = grad_err(&fast[0], &slow[0]);
+            assert!(e < 1e-5, "{dims:?}: gradient {e:.2e}");
+            assert!(slow[0].iter().any(|g| *g != 0.0));
+            worst = (worst.0.max(rel), worst.1.max(e));
+        }
+        eprintln!(
+            "trajectory loss: worst relative difference {:.2e} (value), {:.2e} (gradient)",
+            worst.0, worst.1
+        );
         Ok(())
     }
 

@@ -148,6 +148,27 @@ pub const ANCHORS: &str = "anchors";
 /// 0.457 m at 1, docs/forecaster.md) for no fewer implausible modes.
 const PLAUSIBILITY_WEIGHT: f64 = 1.0;
 
+/// Per agent `[B * A]`, 1 / its class's speed and acceleration bounds ([`crate::plausible`])
+/// for targets, 0 for agents not scored (which the penalty leaves out).
+fn inverse_bounds(batch: &Batch) -> (Vec<f32>, Vec<f32>) {
+    let n = batch.num_scenes * batch.num_agents;
+    let (mut inv_speed, mut inv_acc) = (vec![0f32; n], vec![0f32; n]);
+    for (idx, is_target) in batch.target_host.iter().enumerate() {
+        if !is_target {
+            continue;
+        }
+        let c = batch.class_host.get(idx).copied().unwrap_or(0);
+        let lim = limits(
+            ppt_geometry::ObjectClass::from_label(c).unwrap_or(ppt_geometry::ObjectClass::Unknown),
+        );
+        if let (Some(s), Some(ac)) = (inv_speed.get_mut(idx), inv_acc.get_mut(idx)) {
+            *s = (1.0 / lim.speed) as f32;
+            *ac = (1.0 / lim.acceleration) as f32;
+        }
+    }
+    (inv_speed, inv_acc)
+}
+
 /// Pre-norm residual block: attention then feed-forward.
 struct Block<A> {
     ln1: LayerNorm,
@@ -454,8 +475,8 @@ impl ForecastModel {
     /// The training loss, averaged over targets: winner-takes-all Smooth-L1 regression of the
     /// mode nearest to the truth ([`ForecastModel::winners`]), cross-entropy pushing the
     /// probabilities towards that mode, and a penalty on every mode of every target for speed and acceleration
-    /// beyond its class's bounds ([`crate::plausible`]). Returns the loss and the number of
-    /// targets.
+    /// beyond its class's bounds ([`crate::plausible`]); the regression and the penalty are one
+    /// kernel ([`crate::fused`]). Returns the loss and the number of targets.
     pub fn loss(&self, batch: &Batch, out: &ModelOutput) -> Result<(Tensor, usize)> {
         let (b, a) = (batch.num_scenes, batch.num_agents);
         let k = self.config.modes;
@@ -476,59 +497,24 @@ impl ForecastModel {
             ));
         }
         let dev = out.traj.device();
-        let w = Tensor::from_vec(winner, (b, a, k), dev)?;
-        let diff = out.traj.broadcast_sub(&batch.future.unsqueeze(2)?)?.abs()?; // [B,A,K,F,2]
-        let clipped = diff.clamp(0f32, 1f32)?;
-        let smooth = ((clipped.sqr()? * 0.5)? + (diff - clipped)?)?;
-        let reg = smooth.sum(4)?.mean(3)?; // [B, A, K]
-        let reg = (reg * &w)?.sum_all()?;
+        let w = Tensor::from_vec(winner.clone(), (b, a, k), dev)?;
         let ce = (log_softmax(&out.logits)? * &w)?.sum_all()?.neg()?;
-        let implausible = self.plausibility_penalty(batch, &out.traj)?;
-        let loss = (((reg + ce)? + (implausible * PLAUSIBILITY_WEIGHT)?)? / targets as f64)?;
+        let (inv_speed, inv_acc) = inverse_bounds(batch);
+        let trajectory = crate::fused::trajectory_loss(
+            &out.traj,
+            crate::fused::TrajectoryLoss {
+                future: batch.future_host.clone(),
+                winner,
+                inv_speed,
+                inv_acc,
+                dt: batch.dt.max(1e-6) as f32,
+                weight: PLAUSIBILITY_WEIGHT as f32,
+                modes: k,
+                steps: self.config.future_steps,
+            },
+        )?;
+        let loss = ((trajectory + ce)? / targets as f64)?;
         Ok((loss, targets))
-    }
-
-    /// Sum over targets and modes of the mean squared excess of speed and acceleration over the
-    /// class bounds, as a share of the bound (zero for paths within them).
-    fn plausibility_penalty(&self, batch: &Batch, traj: &Tensor) -> Result<Tensor> {
-        let (b, a) = (batch.num_scenes, batch.num_agents);
-        let (k, f) = (self.config.modes, self.config.future_steps);
-        let dev = traj.device();
-        let dt = batch.dt.max(1e-6);
-        let (mut inv_speed, mut inv_acc) = (vec![0f32; b * a], vec![0f32; b * a]);
-        for (idx, is_target) in batch.target_host.iter().enumerate() {
-            if !is_target {
-                continue;
-            }
-            let c = batch.class_host.get(idx).copied().unwrap_or(0);
-            let lim = limits(
-                ppt_geometry::ObjectClass::from_label(c)
-                    .unwrap_or(ppt_geometry::ObjectClass::Unknown),
-            );
-            if let (Some(s), Some(ac)) = (inv_speed.get_mut(idx), inv_acc.get_mut(idx)) {
-                *s = (1.0 / lim.speed) as f32;
-                *ac = (1.0 / lim.acceleration) as f32;
-            }
-        }
-        let inv_speed = Tensor::from_vec(inv_speed, (b, a, 1, 1), dev)?;
-        let inv_acc = Tensor::from_vec(inv_acc, (b, a, 1, 1), dev)?;
-        let start = Tensor::zeros((b, a, k, 1, 2), candle_core::DType::F32, dev)?;
-        let prev = Tensor::cat(&[&start, &traj.narrow(3, 0, f.saturating_sub(1))?], 3)?;
-        let vel = ((traj - prev)? / dt)?; // [B, A, K, F, 2] m/s
-        let norm = |v: &Tensor| -> Result<Tensor> { Ok((v.sqr()?.sum(4)? + 1e-6)?.sqrt()?) };
-        let excess = |x: Tensor, inv: &Tensor| -> Result<Tensor> {
-            Ok((x.broadcast_mul(inv)? - 1.0)?
-                .relu()?
-                .sqr()?
-                .mean(3)?
-                .sum_all()?)
-        };
-        let speed = excess(norm(&vel)?, &inv_speed)?;
-        if f < 2 {
-            return Ok(speed);
-        }
-        let acc = ((vel.narrow(3, 1, f - 1)? - vel.narrow(3, 0, f - 1)?)? / dt)?;
-        Ok((speed + excess(norm(&acc)?, &inv_acc)?)?)
     }
 
     /// Mode probabilities `[B, A, K]` from the logits.
