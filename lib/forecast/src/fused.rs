@@ -607,8 +607,9 @@ pub(crate) fn attention(
 }
 
 /// Softmax over the last dimension: per row `exp(x - max) / sum` (as candle's fused
-/// `softmax_last_dim`, which has no backward pass, with the sum in row order), with a backward
-/// pass.
+/// `softmax_last_dim`, which has no backward pass), with the attention kernel's polynomial
+/// exponential (libm's `expf` took half the time, most of it on masked entries, whose `-1e9`
+/// takes its underflow path) and sum, and a backward pass.
 struct SoftmaxOp;
 
 impl candle_core::CustomOp1 for SoftmaxOp {
@@ -622,14 +623,12 @@ impl candle_core::CustomOp1 for SoftmaxOp {
         let mut out = vec![0f32; x.len()];
         if d > 0 {
             for (row, o) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
-                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut total = 0f32;
-                for (o, v) in o.iter_mut().zip(row) {
-                    *o = (v - max).exp();
-                    total += *o;
-                }
+                let top = max(row);
+                o.copy_from_slice(row);
+                exp_shifted(o, top);
+                let inv = 1.0 / sum(o);
                 for o in o.iter_mut() {
-                    *o /= total;
+                    *o *= inv;
                 }
             }
         }
@@ -878,7 +877,7 @@ mod tests {
     const EXP_TOL: f64 = 1e-6; // 2.5e-7
     const LAYER_NORM_TOL: f64 = 2e-6; // 6.6e-7 against f64, 1.9e-7 against the composed ops
     const LINEAR_TOL: f64 = 1e-6; // 1.9e-7 against f64, 6.5e-8 against the composed ops
-    const SOFTMAX_TOL: f64 = 5e-7; // 1.4e-7 against f64, 0 against the composed ops
+    const SOFTMAX_TOL: f64 = 1e-6; // 2.2e-7 against f64, 2.3e-7 against the composed ops
     const ATTENTION_TOL: f64 = 2e-6; // 3.1e-7 against f64, 4.6e-7 against the composed ops
 
     #[test]
