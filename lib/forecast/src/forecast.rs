@@ -7,6 +7,7 @@ use ppt_geometry::ObjectClass;
 
 use crate::batch::{constant_velocity, Batch};
 use crate::model::ForecastModel;
+use crate::plausible::{bound_path, limits};
 use crate::scene::{Pose2, SampleConfig, Scene};
 use crate::ForecastError;
 
@@ -87,7 +88,8 @@ pub struct ModelForecaster<'a> {
 }
 
 impl ModelForecaster<'_> {
-    /// Forecasts one batch of scenes.
+    /// Forecasts one batch of scenes, every mode brought within its class's speed and
+    /// acceleration bounds ([`bound_path`]; the training penalty keeps this rare).
     fn forecast_batch(&self, scenes: &[&Scene]) -> Result<Vec<Vec<AgentForecast>>, ForecastError> {
         let batch = Batch::new(scenes, &self.sample, &Device::Cpu)?;
         let out = self.model.forward(&batch)?;
@@ -100,6 +102,7 @@ impl ModelForecaster<'_> {
             self.model.config.modes,
             self.model.config.future_steps,
         );
+        let dt = 1.0 / self.sample.hz;
         Ok(scenes
             .iter()
             .enumerate()
@@ -109,10 +112,12 @@ impl ModelForecaster<'_> {
                     .enumerate()
                     .map(|(ai, agent)| {
                         let idx = si * a + ai;
+                        let lim = limits(agent.class);
                         let modes = (0..k)
                             .map(|m| {
                                 let o = (idx * k + m) * f * 2;
-                                traj.get(o..o + f * 2)
+                                let mut path: Vec<[f64; 2]> = traj
+                                    .get(o..o + f * 2)
                                     .unwrap_or_default()
                                     .chunks(2)
                                     .map(|c| {
@@ -121,7 +126,9 @@ impl ModelForecaster<'_> {
                                             f64::from(c.get(1).copied().unwrap_or(0.0)),
                                         ]
                                     })
-                                    .collect()
+                                    .collect();
+                                bound_path(&mut path, dt, lim);
+                                path
                             })
                             .collect();
                         let probabilities = probs

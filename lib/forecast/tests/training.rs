@@ -250,6 +250,29 @@ fn trained_modes_cover_a_three_way_fork() {
     assert!(r.min_fde < 0.5 * cv.min_fde, "model {r:?}\ncv {cv:?}");
     assert!(r.diversity > 2.0, "{r:?}");
     assert_eq!(r.implausible, 0.0, "{r:?}");
+    // The forecasts are bounded ([`ppt_forecast::plausible::bound_path`]); the network's own
+    // paths, before that, are plausible too: the training penalty taught it.
+    let refs: Vec<&ppt_forecast::Scene> = va.iter().collect();
+    let batch = ppt_forecast::Batch::new(&refs, &sample, &Device::Cpu).unwrap();
+    let traj = m.forward(&batch).unwrap().traj;
+    let traj = traj.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let (k, f) = (m.config.modes, sample.future_steps);
+    let lim = ppt_forecast::plausible::limits(ppt_geometry::ObjectClass::Car);
+    let mut raw = 0;
+    for (idx, _) in batch.target_host.iter().enumerate().filter(|(_, t)| **t) {
+        for mode in traj[idx * k * f * 2..(idx + 1) * k * f * 2].chunks(f * 2) {
+            let path: Vec<[f64; 2]> = mode
+                .chunks(2)
+                .map(|c| [f64::from(c[0]), f64::from(c[1])])
+                .collect();
+            assert!(
+                ppt_forecast::plausible::is_plausible(&path, 1.0 / sample.hz, lim),
+                "{path:?}"
+            );
+            raw += 1;
+        }
+    }
+    assert!(raw > 50 * k, "{raw} modes checked");
     assert!(r.top_probability > 0.2 && r.top_probability < 0.75, "{r:?}");
     eprintln!("model {r:?}\ncv {cv:?}");
     let gap = r.brier_min_fde - r.min_fde;
