@@ -26,8 +26,11 @@ pub struct BenchFuzzArgs {
     #[arg(long, value_delimiter = ',')]
     targets: Vec<String>,
     /// Seconds per target.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, conflicts_with = "inputs")]
     seconds: f64,
+    /// Inputs per target instead of a time (the seeds count; every seed runs even beyond it).
+    #[arg(long)]
+    inputs: Option<u64>,
     /// Seed of the input generator.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -129,9 +132,13 @@ impl BenchFuzzArgs {
             std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             let mut target = build_target(name, &dir)?;
             let seed = self.seed.wrapping_add(i as u64);
+            let budget = match self.inputs {
+                Some(n) => Budget::Inputs(n),
+                None => Budget::Time(Duration::from_secs_f64(self.seconds)),
+            };
             let stats = fuzz(
                 &mut target,
-                Duration::from_secs_f64(self.seconds),
+                budget,
                 seed,
                 &crashes,
                 limits.slow,
@@ -351,11 +358,30 @@ fn run_one(
     }
 }
 
+/// How long a target runs.
+#[derive(Debug, Clone, Copy)]
+pub enum Budget {
+    /// For this long.
+    Time(Duration),
+    /// Until this many inputs were tried.
+    Inputs(u64),
+}
+
+impl Budget {
+    /// Whether a run that started at `start` and tried `inputs` may go on.
+    fn left(self, start: Instant, inputs: u64) -> bool {
+        match self {
+            Self::Time(t) => start.elapsed() < t,
+            Self::Inputs(n) => inputs < n,
+        }
+    }
+}
+
 /// Fuzzes `target` for `budget`: every seed once as it is, then mutated and random inputs.
 /// Failing inputs are written to `crashes` (created when the first one is found).
 pub fn fuzz(
     target: &mut Target,
-    budget: Duration,
+    budget: Budget,
     seed: u64,
     crashes: &Path,
     slow: Duration,
@@ -386,7 +412,7 @@ pub fn fuzz(
         .flat_map(|v| v.seeds.iter().cloned())
         .collect();
     let all_seeds: Vec<&[u8]> = seeds_owned.iter().map(Vec::as_slice).collect();
-    while start.elapsed() < budget || !first.is_empty() {
+    while budget.left(start, stats.inputs) || !first.is_empty() {
         let (variant, input) = match first.pop() {
             Some(seeded) => seeded,
             None => {
@@ -1145,7 +1171,7 @@ mod tests {
         let mut target = panicking_target();
         let stats = fuzz(
             &mut target,
-            Duration::from_millis(300),
+            Budget::Time(Duration::from_millis(300)),
             1,
             &crashes,
             Duration::from_secs(1),
@@ -1170,6 +1196,17 @@ mod tests {
             .to_str()
             .unwrap()
             .starts_with("test.bytes."));
+        // A budget of inputs tries exactly that many.
+        let stats = fuzz(
+            &mut target,
+            Budget::Inputs(500),
+            3,
+            &crashes,
+            Duration::from_secs(1),
+            None,
+        )
+        .unwrap();
+        assert_eq!(stats.inputs, 500, "{stats:?}");
         std::fs::remove_dir_all(&crashes).unwrap();
     }
 
@@ -1191,7 +1228,7 @@ mod tests {
         };
         let stats = fuzz(
             &mut target,
-            Duration::from_millis(300),
+            Budget::Time(Duration::from_millis(300)),
             2,
             &crashes,
             Duration::from_millis(20),

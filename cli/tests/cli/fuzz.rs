@@ -1,5 +1,5 @@
 //! `ppt bench fuzz` on a short budget (CI): every target runs, tries inputs and finds no failure.
-//! The long runs are `scripts/fuzz SECONDS`; docs/reliability.md gives their counts.
+//! The long runs are `scripts/fuzz [INPUTS]`; docs/reliability.md gives their counts.
 
 use std::process::Command;
 

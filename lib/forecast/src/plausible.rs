@@ -146,18 +146,26 @@ mod tests {
         assert_eq!(jump[..6], walk[..6]);
         assert!(jump[6][1] > 0.0 && jump[6][1] < 10.0);
         // Back on the walk a few steps after the wild one.
-        assert!(jump[9..].iter().zip(&walk[9..]).all(|(a, b)| (a[1] - b[1]).abs() < 1e-9));
+        assert!(jump[9..]
+            .iter()
+            .zip(&walk[9..])
+            .all(|(a, b)| (a[1] - b[1]).abs() < 1e-9));
         // Too fast from the first step (30 m/s for a pedestrian): 10 m/s along the same line.
         let mut fast: Vec<[f64; 2]> = (1..=5).map(|k| [12.0 * k as f64, 0.0]).collect();
         bound_path(&mut fast, 0.4, lim);
         assert!(is_plausible(&fast, 0.4, lim));
         for (k, p) in fast.iter().enumerate() {
-            assert!((p[0] - 4.0 * (k + 1) as f64).abs() < 1e-6 && p[1] == 0.0, "{p:?}");
+            assert!(
+                (p[0] - 4.0 * (k + 1) as f64).abs() < 1e-6 && p[1] == 0.0,
+                "{p:?}"
+            );
         }
         // Random paths of every class and rate end within the bounds.
         let mut seed = 7u64;
         let mut unit = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
         for class in [ObjectClass::Pedestrian, ObjectClass::Car, ObjectClass::Bus] {
