@@ -9,7 +9,10 @@ use clap::{Parser, Subcommand};
 
 /// mimalloc instead of the system allocator: the forecaster allocates megabyte-sized tensors on
 /// every frame, and glibc serves those with fresh `mmap`s whose page faults doubled inference
-/// latency at 64 agents (18 ms vs 9.7 ms single-threaded in `ppt bench forecaster`).
+/// latency at 64 agents (18 ms vs 9.7 ms single-threaded in `ppt bench forecaster`). Version 2
+/// (the `v2` feature), not the crate's default 3: under 3.3 the tracker node's memory grew
+/// 5.5 % in 25 minutes of `ppt bench soak` at 300 agents (mean anonymous memory 75.5 to
+/// 80.4 MB), under 2.3 it stayed flat and 17 MB lower (docs/reliability.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -119,7 +122,35 @@ fn no_transparent_huge_pages() {
     }
 }
 
+/// How long mimalloc keeps freed memory before returning it to the system, ms, unless
+/// `MIMALLOC_PURGE_DELAY` says otherwise. Its default, 10 ms, returns a training step's
+/// megabyte-sized tensors between the steps that reuse them: `ppt bench train --size base` was
+/// 669-787 samples/s at 10 ms, 817-831 at 1,000 ms (torch 825-895, same minutes). The memory
+/// kept is what was in use a second before, so it does not grow.
+const PURGE_DELAY_MS: std::ffi::c_long = 1000;
+
+/// `mi_option_purge_delay` in mimalloc 2's `mi_option_t` (its `include/mimalloc.h`; the sys
+/// crate names the options around it but not this one).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Sets mimalloc's options (before anything large is allocated); nothing when the linked
+/// mimalloc is not version 2, whose option numbers these are.
+fn allocator_options() {
+    // SAFETY: `mi_version` reads a constant; `mi_option_set` sets an integer option (mimalloc's
+    // options are atomics, safe to set at any time from any thread).
+    // (mimalloc reads its environment at start-up, before main, so `mi_option_set_default`
+    // would find the option set already: the variable is looked at here.)
+    unsafe {
+        if libmimalloc_sys::mi_version() / 10_000 == 2
+            && std::env::var_os("MIMALLOC_PURGE_DELAY").is_none()
+        {
+            libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_DELAY_MS);
+        }
+    }
+}
+
 fn main() -> std::process::ExitCode {
+    allocator_options();
     let cli = Cli::parse();
     default_single_threaded_candle();
     tracing_subscriber::fmt()
