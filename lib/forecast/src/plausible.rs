@@ -30,9 +30,11 @@ pub fn limits(class: ObjectClass) -> Limits {
     }
 }
 
-/// `value <= bound`, false for NaN.
-fn within(value: f64, bound: f64) -> bool {
-    value.is_finite() && value <= bound
+/// `|(x, y)| <= bound`, false for NaN, compared squared: `hypot` per step of every mode was a
+/// quarter of a live frame's time at 64 agents (the squares overflow only far beyond any bound).
+fn within(x: f64, y: f64, bound: f64) -> bool {
+    let squared = x * x + y * y;
+    squared.is_finite() && squared <= bound * bound
 }
 
 /// Whether a path of positions (metres, the agent's frame, origin at `t0`, one per `dt` seconds)
@@ -43,14 +45,11 @@ pub fn is_plausible(path: &[[f64; 2]], dt: f64, lim: Limits) -> bool {
     let mut prev_v: Option<[f64; 2]> = None;
     for p in path {
         let v = [(p[0] - prev[0]) / dt, (p[1] - prev[1]) / dt];
-        if !within(v[0].hypot(v[1]), lim.speed) {
+        if !within(v[0], v[1], lim.speed) {
             return false;
         }
         if let Some(u) = prev_v {
-            if !within(
-                ((v[0] - u[0]) / dt).hypot((v[1] - u[1]) / dt),
-                lim.acceleration,
-            ) {
+            if !within((v[0] - u[0]) / dt, (v[1] - u[1]) / dt, lim.acceleration) {
                 return false;
             }
         }
@@ -81,10 +80,11 @@ pub fn bound_path(path: &mut [[f64; 2]], dt: f64, lim: Limits) {
         return;
     }
     let shorten = |v: [f64; 2], bound: f64| {
-        let n = v[0].hypot(v[1]);
         let bound = bound * MARGIN;
-        if n > bound {
-            [v[0] * bound / n, v[1] * bound / n]
+        let squared = v[0] * v[0] + v[1] * v[1];
+        if squared > bound * bound {
+            let scale = bound / squared.sqrt();
+            [v[0] * scale, v[1] * scale]
         } else {
             v
         }
