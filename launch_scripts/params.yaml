@@ -177,7 +177,8 @@ trainer:
     # (ppt_msgs/ModelVersion, published right after its /predictions: a few bytes, where the
     # forecasts would cost the forecaster a large send to one more reader).
     resume_topic: "/predictions/model"
-    # Longest pause for one frame, milliseconds (a frame whose forecasts never come).
+    # Longest pause for one frame, milliseconds (a frame whose forecasts never come). It is
+    # checked on the node's 100 ms tick: such a pause ends up to 100 ms after it.
     max_pause_ms: 50.0
 
 echo:

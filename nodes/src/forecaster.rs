@@ -21,8 +21,8 @@ pub(super) struct ForecasterNode {
     stage: ForecasterStage,
     tracks: SubId,
     output: TypedPublisher<PredictedObjects>,
-    /// The model version of each frame, and the `model` parameter it names, unless turned off.
-    versions: Option<(TypedPublisher<ModelVersion>, String)>,
+    /// The publisher of each frame's model version, unless turned off.
+    versions: Option<TypedPublisher<ModelVersion>>,
     /// The markers publisher and the markers' lifetime, unless turned off.
     markers: super::Markers,
     /// Forecasts left out of the markers, by reason.
@@ -56,7 +56,7 @@ impl StageNode for ForecasterNode {
             let publisher = node
                 .publisher::<ModelVersion>(&p.model_topic, &q)
                 .map_err(node_err)?;
-            Some((publisher, p.model.clone()))
+            Some(publisher)
         };
         let markers = super::marker_publisher(node, p.markers_output()?)?;
         node.info(&format!(
@@ -90,8 +90,8 @@ impl StageNode for ForecasterNode {
             self.publish_times
                 .time(|| node.publish(output, &p))
                 .map_err(node_err)?;
-            if let Some((publisher, model)) = &self.versions {
-                node.publish(publisher, &stage.version_msg(&p, model))
+            if let Some(publisher) = &self.versions {
+                node.publish(publisher, &stage.version_msg(&p))
                     .map_err(node_err)?;
             }
             if let Some((publisher, lifetime_s)) = &self.markers {

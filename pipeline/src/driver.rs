@@ -82,9 +82,9 @@ pub struct BagDriver {
     detections: DetectionsStage,
     tracker: TrackerStage,
     forecaster: Option<ForecasterStage>,
-    /// The forecaster's `model` parameter, for the version messages (none when its
-    /// `model_topic` is empty).
-    model: Option<String>,
+    /// Whether frames of forecasts come with their version message (the forecaster's
+    /// `model_topic` is set).
+    versions: bool,
     recorder: Option<RecorderStage>,
     /// Busy time and calls of detections, tracker, forecaster.
     busy: [Busy; 3],
@@ -126,7 +126,7 @@ impl BagDriver {
                 source,
             })?,
             forecaster,
-            model: (!cfg.forecaster.model_topic.is_empty()).then(|| cfg.forecaster.model.clone()),
+            versions: !cfg.forecaster.model_topic.is_empty(),
             recorder,
             busy: [Busy::default(); 3],
             last_log_time: 0,
@@ -258,7 +258,7 @@ impl BagDriver {
                     self.busy[2].add(start);
                     p.into_iter()
                         .map(|p| {
-                            let v = self.model.as_deref().map(|m| f.version_msg(&p, m));
+                            let v = self.versions.then(|| f.version_msg(&p));
                             (p, v)
                         })
                         .collect()

@@ -46,6 +46,8 @@ pub struct ForecasterStage {
     pool: Option<rayon::ThreadPool>,
     /// The registry whose live version the stage follows, with the version it runs.
     follow: Option<Follow>,
+    /// The `model` parameter (or choice) the stage was made from, for its version messages.
+    model: String,
     counters: Counters,
 }
 
@@ -93,6 +95,7 @@ impl ForecasterStage {
         };
         let frozen = model.frozen().map_err(loading)?;
         let mut stage = Self::new(ForecastBackend::Model(Box::new(frozen)), saved.sample);
+        stage.model = choice.to_string();
         stage.set_parallelism(LIVE_SCENES_PER_BATCH, 0)?;
         if let Some(registry) = choice.registry() {
             let (version, _) = registry.current().map_err(loading)?;
@@ -116,6 +119,7 @@ impl ForecasterStage {
             source,
         })?;
         let mut stage = Self::from_choice(&choice)?;
+        stage.model.clone_from(&p.model);
         let horizon_s = p.horizon()?;
         let horizon_steps =
             (horizon_s > 0.0).then(|| ((horizon_s * stage.sample.hz).round() as usize).max(1));
@@ -149,6 +153,7 @@ impl ForecasterStage {
             scenes_per_batch: LIVE_SCENES_PER_BATCH,
             pool: None,
             follow: None,
+            model: ppt_forecast::CONSTANT_VELOCITY.into(),
             counters: Counters::default(),
         }
     }
@@ -159,17 +164,13 @@ impl ForecasterStage {
     }
 
     /// The `ppt_msgs/ModelVersion` of a frame of forecasts this stage just made: its header,
-    /// the registry version that made it (0 when not following a registry) and `model` (the
-    /// `model` parameter the stage was made from).
-    pub fn version_msg(
-        &self,
-        predictions: &PredictedObjects,
-        model: &str,
-    ) -> ppt_msgs::ppt_msgs::ModelVersion {
+    /// the registry version that made it (0 when not following a registry) and the `model`
+    /// parameter the stage was made from.
+    pub fn version_msg(&self, predictions: &PredictedObjects) -> ppt_msgs::ppt_msgs::ModelVersion {
         ppt_msgs::ppt_msgs::ModelVersion {
             header: predictions.header.clone(),
             version: self.model_version().unwrap_or(0),
-            model: model.into(),
+            model: self.model.clone(),
         }
     }
 
