@@ -52,18 +52,49 @@ pub(crate) fn parquet_err(
     }
 }
 
+/// Rows per record batch handed to the Parquet writer: what a write holds in Arrow arrays at
+/// once, whatever the size of the table.
+const ROWS_PER_BATCH: usize = 8192;
+/// Rows per Parquet row group: what the writer holds encoded before it writes them out.
+const ROWS_PER_ROW_GROUP: usize = 8 * ROWS_PER_BATCH;
+
 /// Writes a table to a Parquet file (Snappy-compressed), tagging it with [`SCHEMA_VERSION`].
+/// The rows go out [`ROWS_PER_BATCH`] at a time in row groups of [`ROWS_PER_ROW_GROUP`], so
+/// the memory a write takes beside the table stays bounded (a recorder's shard of a busy
+/// minute is hundreds of thousands of rows).
 pub fn write_parquet(path: &Path, table: &TrajectoryTable) -> Result<(), DatasetError> {
-    let rows = table
+    let schema = Arc::new(schema());
+    let mut rows = table
         .tracks
         .iter()
-        .flat_map(|t| t.states.iter().map(move |s| (t, s)));
-    let mut source = Vec::new();
-    let mut log = Vec::new();
-    let mut track_id = Vec::new();
-    let mut stamp = Vec::new();
-    let mut class = Vec::new();
-    let mut floats: Vec<Vec<f64>> = vec![Vec::new(); 10];
+        .flat_map(|t| t.states.iter().map(move |s| (t, s)))
+        .peekable();
+    let batches = std::iter::from_fn(|| {
+        rows.peek()?;
+        Some(row_batch(&schema, rows.by_ref().take(ROWS_PER_BATCH)))
+    });
+    write_batches(
+        path,
+        schema.clone(),
+        batches,
+        vec![KeyValue::new(
+            VERSION_KEY.to_string(),
+            SCHEMA_VERSION.to_string(),
+        )],
+    )
+}
+
+/// One record batch of [`schema`] holding `rows`.
+fn row_batch<'a>(
+    schema: &Arc<Schema>,
+    rows: impl Iterator<Item = (&'a Track, &'a State)>,
+) -> Result<RecordBatch, DatasetError> {
+    let mut source = Vec::with_capacity(ROWS_PER_BATCH);
+    let mut log = Vec::with_capacity(ROWS_PER_BATCH);
+    let mut track_id = Vec::with_capacity(ROWS_PER_BATCH);
+    let mut stamp = Vec::with_capacity(ROWS_PER_BATCH);
+    let mut class = Vec::with_capacity(ROWS_PER_BATCH);
+    let mut floats: Vec<Vec<f64>> = vec![Vec::with_capacity(ROWS_PER_BATCH); FLOAT_COLUMNS.len()];
     for (t, s) in rows {
         source.push(t.source.as_str());
         log.push(t.log.as_str());
@@ -87,17 +118,7 @@ pub fn write_parquet(path: &Path, table: &TrajectoryTable) -> Result<(), Dataset
             .into_iter()
             .map(|c| Arc::new(Float64Array::from(c)) as ArrayRef),
     );
-    let schema = Arc::new(schema());
-    let batch = RecordBatch::try_new(schema.clone(), columns)?;
-    write_batch(
-        path,
-        schema,
-        &batch,
-        vec![KeyValue::new(
-            VERSION_KEY.to_string(),
-            SCHEMA_VERSION.to_string(),
-        )],
-    )
+    Ok(RecordBatch::try_new(schema.clone(), columns)?)
 }
 
 /// Writes one record batch to a new Parquet file at `path` (Snappy-compressed), with
@@ -108,13 +129,28 @@ pub(crate) fn write_batch(
     batch: &RecordBatch,
     metadata: Vec<KeyValue>,
 ) -> Result<(), DatasetError> {
+    write_batches(path, schema, std::iter::once(Ok(batch.clone())), metadata)
+}
+
+/// Writes `batches` to a new Parquet file at `path` (Snappy-compressed) in row groups of at
+/// most [`ROWS_PER_ROW_GROUP`] rows, with `metadata` as the file's key-value metadata (none
+/// when empty).
+fn write_batches(
+    path: &Path,
+    schema: Arc<Schema>,
+    batches: impl Iterator<Item = Result<RecordBatch, DatasetError>>,
+    metadata: Vec<KeyValue>,
+) -> Result<(), DatasetError> {
     let props = WriterProperties::builder()
         .set_compression(parquet::basic::Compression::SNAPPY)
+        .set_max_row_group_row_count(Some(ROWS_PER_ROW_GROUP))
         .set_key_value_metadata((!metadata.is_empty()).then_some(metadata))
         .build();
     let file = std::fs::File::create(path).map_err(|e| DatasetError::io(path, e))?;
     let mut writer = ArrowWriter::try_new(file, schema, Some(props)).map_err(parquet_err(path))?;
-    writer.write(batch).map_err(parquet_err(path))?;
+    for batch in batches {
+        writer.write(&batch?).map_err(parquet_err(path))?;
+    }
     writer.close().map_err(parquet_err(path))?;
     Ok(())
 }
@@ -261,5 +297,43 @@ mod tests {
         let back = read_parquet(&p).unwrap();
         assert_eq!(back, table);
         assert_eq!(back.num_rows(), 3);
+    }
+
+    #[test]
+    fn a_large_table_goes_out_in_bounded_row_groups_and_reads_back_whole() {
+        // Three tracks whose rows straddle batch and row-group boundaries.
+        let lens = [
+            ROWS_PER_ROW_GROUP + 5,
+            ROWS_PER_BATCH - 1,
+            2 * ROWS_PER_BATCH + 3,
+        ];
+        let tracks: Vec<Track> = lens
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| Track {
+                source: "det+trk".into(),
+                log: "drive".into(),
+                track_id: i as i64,
+                class: ObjectClass::Car,
+                states: (0..n)
+                    .map(|k| state(k as f64 * 0.1, k as f64, i as f64))
+                    .collect(),
+            })
+            .collect();
+        let table = TrajectoryTable { tracks };
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.parquet");
+        write_parquet(&p, &table).unwrap();
+        let meta = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&p).unwrap())
+            .unwrap()
+            .metadata()
+            .clone();
+        let total: usize = lens.iter().sum();
+        assert_eq!(meta.num_row_groups(), total.div_ceil(ROWS_PER_ROW_GROUP));
+        assert!(meta
+            .row_groups()
+            .iter()
+            .all(|g| g.num_rows() as usize <= ROWS_PER_ROW_GROUP));
+        assert_eq!(read_parquet(&p).unwrap(), table);
     }
 }
