@@ -149,8 +149,16 @@ fn allocator_options() {
     }
 }
 
+/// Returns what the calling thread freed, and mimalloc's arenas what any thread freed, to the
+/// system now rather than on mimalloc's later activity ([`ppt_nodes::set_memory_release`]).
+fn release_freed_memory() {
+    // SAFETY: `mi_collect` only walks mimalloc's own structures; it takes no pointer of ours.
+    unsafe { libmimalloc_sys::mi_collect(true) }
+}
+
 fn main() -> std::process::ExitCode {
     allocator_options();
+    ppt_nodes::set_memory_release(release_freed_memory);
     let cli = Cli::parse();
     default_single_threaded_candle();
     tracing_subscriber::fmt()
@@ -189,5 +197,46 @@ fn main() -> std::process::ExitCode {
                 std::process::ExitCode::FAILURE
             }
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// Resident memory of this process, bytes (`/proc/self/statm`, in pages of 4 KiB).
+    fn rss_bytes() -> u64 {
+        let statm = std::fs::read_to_string("/proc/self/statm").expect("reading /proc/self/statm");
+        let pages: u64 = statm
+            .split_whitespace()
+            .nth(1)
+            .and_then(|v| v.parse().ok())
+            .expect("statm's second field");
+        pages * 4096
+    }
+
+    #[test]
+    fn release_freed_memory_returns_what_mimalloc_kept() {
+        // The node processes' purge delay, under which mimalloc keeps freed memory resident.
+        super::allocator_options();
+        const MB: u64 = 1 << 20;
+        // 64 MB in 64 KB blocks (the size of a recorder track's states), every page touched.
+        let blocks: Vec<Vec<u8>> = (0..1024).map(|_| vec![1u8; 64 << 10]).collect();
+        let held = rss_bytes();
+        drop(blocks);
+        let freed = rss_bytes();
+        super::release_freed_memory();
+        let released = rss_bytes();
+        let (on_its_own, returned) = (
+            held.saturating_sub(freed) / MB,
+            held.saturating_sub(released) / MB,
+        );
+        assert!(
+            on_its_own < 32,
+            "mimalloc returned {on_its_own} of 64 MB freed on its own: nothing for the release to do"
+        );
+        assert!(
+            returned >= 48,
+            "only {returned} of 64 MB freed went back to the system (held {} MB)",
+            held / MB
+        );
     }
 }

@@ -15,11 +15,33 @@ mod recorder;
 mod tracker;
 mod trainer;
 
+use std::sync::OnceLock;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use ppt_pipeline::config::{ParamValue, PipelineConfig, StageParams};
 use ppt_ros::{Incoming, ParamDecl, RosArgs, RosEnv, RosNode};
+
+/// How the binary, which chose the allocator, hands memory freed by the calling thread back to
+/// the system ([`set_memory_release`]).
+static MEMORY_RELEASE: OnceLock<fn()> = OnceLock::new();
+
+/// Sets how [`release_memory`] hands freed memory back to the system (the binary that chose the
+/// global allocator calls this once; later calls change nothing). Allocators keep freed memory
+/// for reuse and return it only on later activity: after freeing a recorder shard, mimalloc 2
+/// kept 20-50 MB of it resident for minutes at a time (`ppt bench soak`, docs/reliability.md).
+pub fn set_memory_release(release: fn()) {
+    let _ = MEMORY_RELEASE.set(release);
+}
+
+/// Hands what this thread freed back to the system, where the binary said how; called by a node
+/// right after it freed much at once (the recorder after committing a shard), off the
+/// per-frame path.
+fn release_memory() {
+    if let Some(release) = MEMORY_RELEASE.get() {
+        release();
+    }
+}
 
 /// Names `ppt node` accepts.
 pub const NODE_NAMES: &str = "detections, tracker, forecaster, recorder, trainer, echo or probe";

@@ -100,7 +100,12 @@ impl StageNode for RecorderNode {
                 return Ok(());
             };
             if let Some(stage) = self.stage.as_mut() {
+                let parts = stage.counters().get("parts");
                 stage.handle_tracks(&msg)?;
+                if stage.counters().get("parts") > parts {
+                    // The shard's rows were freed with the commit.
+                    crate::release_memory();
+                }
             }
         } else if node.decode::<Detection3DArray>(m).is_none() {
             // Counted as malformed by the decoder; not worth keeping in the bag either.
