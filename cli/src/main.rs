@@ -218,8 +218,9 @@ mod tests {
         // The node processes' purge delay, under which mimalloc keeps freed memory resident.
         super::allocator_options();
         const MB: u64 = 1 << 20;
-        // 64 MB in 64 KB blocks (the size of a recorder track's states), every page touched.
-        let blocks: Vec<Vec<u8>> = (0..1024).map(|_| vec![1u8; 64 << 10]).collect();
+        // 256 MB in 64 KB blocks (the size of a recorder track's states), every page touched;
+        // large beside what the tests running alongside allocate meanwhile.
+        let blocks: Vec<Vec<u8>> = (0..4096).map(|_| vec![1u8; 64 << 10]).collect();
         let held = rss_bytes();
         drop(blocks);
         let freed = rss_bytes();
@@ -230,12 +231,12 @@ mod tests {
             held.saturating_sub(released) / MB,
         );
         assert!(
-            on_its_own < 32,
-            "mimalloc returned {on_its_own} of 64 MB freed on its own: nothing for the release to do"
+            on_its_own < 128,
+            "mimalloc returned {on_its_own} of 256 MB freed on its own: nothing for the release to do"
         );
         assert!(
-            returned >= 48,
-            "only {returned} of 64 MB freed went back to the system (held {} MB)",
+            returned >= 192,
+            "only {returned} of 256 MB freed went back to the system (held {} MB)",
             held / MB
         );
     }
