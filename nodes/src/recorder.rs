@@ -100,9 +100,9 @@ impl StageNode for RecorderNode {
                 return Ok(());
             };
             if let Some(stage) = self.stage.as_mut() {
-                let parts = stage.counters().get("parts");
+                let parts = stage.parts_committed();
                 stage.handle_tracks(&msg)?;
-                if stage.counters().get("parts") > parts {
+                if stage.parts_committed() > parts {
                     // The shard's rows were freed with the commit.
                     crate::release_memory();
                 }

@@ -91,6 +91,11 @@ impl RecorderStage {
         &self.counters
     }
 
+    /// How many parts this stage has committed so far.
+    pub fn parts_committed(&self) -> usize {
+        self.shards.committed().len()
+    }
+
     /// Records one frame; commits the open shard first when this frame starts a new span.
     pub fn handle_tracks(&mut self, msg: &TrackedObjects) -> Result<()> {
         self.counters.inc("frames_in");
@@ -205,6 +210,7 @@ mod tests {
                 .count()
         };
         assert_eq!(on_disk(&part_dir), 2);
+        assert_eq!(rec.parts_committed(), 2);
         let (t, report) =
             ppt_dataset::read_dataset_tree(&part_dir.join("part-00000.parquet")).unwrap();
         assert_eq!((t.num_rows(), t.tracks.len(), report.parts), (20, 2, 1));
