@@ -202,15 +202,10 @@ fn main() -> std::process::ExitCode {
 
 #[cfg(test)]
 mod tests {
-    /// Resident memory of this process, bytes (`/proc/self/statm`, in pages of 4 KiB).
+    /// Resident memory of this process, bytes (`bench_pipeline`'s reading of `VmRSS`).
     fn rss_bytes() -> u64 {
-        let statm = std::fs::read_to_string("/proc/self/statm").expect("reading /proc/self/statm");
-        let pages: u64 = statm
-            .split_whitespace()
-            .nth(1)
-            .and_then(|v| v.parse().ok())
-            .expect("statm's second field");
-        pages * 4096
+        crate::cmd::bench_pipeline::rss_kb(std::process::id()).expect("VmRSS of this process")
+            * 1024
     }
 
     #[test]

@@ -709,7 +709,7 @@ pub(crate) fn reexec_in_netns(netns: Option<&Path>) -> Result<()> {
 }
 
 /// Resident set size of a process in kB (`VmRSS` of `/proc/PID/status`).
-fn rss_kb(pid: u32) -> Option<u64> {
+pub(crate) fn rss_kb(pid: u32) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     status
         .lines()
