@@ -73,8 +73,7 @@ fn baseline_windows(args: &EvalForecastArgs) -> anyhow::Result<SampleConfig> {
         hz: args.hz.unwrap_or(d.hz),
         past_steps: args.past_steps.unwrap_or(d.past_steps),
         future_steps: args.future_steps.unwrap_or(d.future_steps),
-        stride: 1,
-        ..d
+        ..d.for_evaluation()
     };
     anyhow::ensure!(
         sample.hz.is_finite() && sample.hz > 0.0 && sample.hz <= MAX_HZ,
@@ -130,10 +129,7 @@ fn model_windows(
              protocol of --model cv"
         );
     }
-    Ok(SampleConfig {
-        stride: 1,
-        ..*saved
-    })
+    Ok(saved.for_evaluation())
 }
 
 fn row(name: &str, r: &MetricsRow) -> String {

@@ -66,6 +66,12 @@ pub struct TrainArgs {
     /// Steps between consecutive training scenes.
     #[arg(long, default_value_t = 1)]
     stride: usize,
+    /// Grids to cut the training scenes on: with N > 1 each log is also cut on the grids
+    /// shifted by 1/N, 2/N, ... of a step, for N times the scenes when the tracks are denser
+    /// than `--hz` (10 Hz tracks at `--hz 2`: `--phases 5`, a scene every 0.1 s). Validation
+    /// and `ppt eval` cut on the one grid.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=ppt_forecast::MAX_PHASES as i64))]
+    phases: u16,
     /// Size of a new model: `small` (the live forecaster's, sized for the node's latency
     /// budget), `base` (about 1.4 M parameters, for offline pretraining) or `large`.
     #[arg(long, default_value = "small", conflicts_with = "init")]
@@ -109,9 +115,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                     );
                 }
             }
-            // Windows and rate come with the model; the scene stride is a data choice.
+            // Windows and rate come with the model; the scene stride and phases are data choices.
             let sample = SampleConfig {
                 stride: args.stride,
+                phases: args.phases.into(),
                 ..saved.sample
             };
             (m, sample, args.lr * 0.1, Some(dir.display().to_string()))
@@ -122,6 +129,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 past_steps: args.past_steps.unwrap_or(20),
                 future_steps: args.future_steps.unwrap_or(30),
                 stride: args.stride,
+                phases: args.phases.into(),
                 ..Default::default()
             };
             // The ranges a saved model must keep to load again (`load_model`).

@@ -28,8 +28,13 @@ pub struct ForecastSetup {
     pub finetune_lr_scale: f64,
 }
 
-/// Scenes of a table under a setup.
+/// Scenes of a table under a setup, as evaluation cuts them (every step, one grid phase).
 pub fn scenes(table: &TrajectoryTable, setup: &ForecastSetup) -> Vec<Scene> {
+    build_scenes(table, &setup.sample.for_evaluation())
+}
+
+/// Training scenes of a table under a setup: on its stride and grid phases.
+pub fn training_scenes(table: &TrajectoryTable, setup: &ForecastSetup) -> Vec<Scene> {
     build_scenes(table, &setup.sample)
 }
 

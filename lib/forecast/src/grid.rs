@@ -17,9 +17,19 @@ pub fn grid_step(stamp: i64, step_ns: i64) -> Option<(i64, i64)> {
 
 /// For every grid step that has one, the state nearest to it (the earlier one on a tie).
 pub fn nearest_states(states: &[State], step_ns: i64) -> BTreeMap<i64, &State> {
+    nearest_states_shifted(states, step_ns, 0)
+}
+
+/// [`nearest_states`] on the grid shifted by `offset_ns`: step `k` stands for the time
+/// `k * step_ns + offset_ns`.
+pub fn nearest_states_shifted(
+    states: &[State],
+    step_ns: i64,
+    offset_ns: i64,
+) -> BTreeMap<i64, &State> {
     let mut best: BTreeMap<i64, (i64, &State)> = BTreeMap::new();
     for s in states {
-        if let Some((idx, off)) = grid_step(s.stamp_ns, step_ns) {
+        if let Some((idx, off)) = grid_step(s.stamp_ns.saturating_sub(offset_ns), step_ns) {
             match best.get(&idx) {
                 Some((o, _)) if *o <= off => {}
                 _ => {

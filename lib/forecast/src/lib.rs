@@ -51,7 +51,7 @@ pub use metrics::{evaluate, MetricsReport, MetricsRow};
 pub use model::{ForecastModel, ModelConfig, ModelSize, DEFAULT_D_MODEL};
 pub use plot::plot_curves;
 pub use predictions::write_predictions;
-pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent};
+pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent, MAX_PHASES};
 pub use split::{pick_val_logs, select_tracks, split_by_logs};
 pub use stream::{DatasetStream, StreamOptions, StreamSummary};
 pub use train::{train, train_on, EpochStats, TrainConfig, TrainData, TrainReport};

@@ -10,6 +10,10 @@ use ppt_dataset::{State, TrajectoryTable};
 use ppt_geometry::{wrap_angle, ObjectClass, StampNs};
 use serde::{Deserialize, Serialize};
 
+/// Most grid phases a [`SampleConfig`] may cut on: each phase holds its own index of the
+/// tracks' states while scenes are cut.
+pub const MAX_PHASES: usize = 100;
+
 /// Per-step features of an agent's past: x, y, cos(dyaw), sin(dyaw), vx, vy in its own frame.
 pub const PAST_FEATURES: usize = 6;
 
@@ -32,6 +36,17 @@ pub struct SampleConfig {
     pub stride: usize,
     /// Fewest observed past steps (including `t0`) a target needs.
     pub min_past_observed: usize,
+    /// Grids the scenes are cut on. 1: the grid of multiples of the step. N > 1: also the
+    /// N - 1 grids shifted by 1/N, 2/N, ... of a step, so that tracks denser than `hz` give N
+    /// times the windows (10 Hz tracks cut at 2 Hz with 5 phases: a scene every 0.1 s, each
+    /// on its own 0.5 s grid). A phase's scenes hold only that phase's states. A training
+    /// choice, like `stride`: evaluation cuts on the one grid ([`SampleConfig::for_evaluation`]).
+    #[serde(default = "one_phase")]
+    pub phases: usize,
+}
+
+fn one_phase() -> usize {
+    1
 }
 
 impl Default for SampleConfig {
@@ -45,6 +60,7 @@ impl Default for SampleConfig {
             max_agents: 64,
             stride: 1,
             min_past_observed: 2,
+            phases: 1,
         }
     }
 }
@@ -58,6 +74,16 @@ impl SampleConfig {
     /// Seconds per step.
     pub fn dt(&self) -> f64 {
         1.0 / self.hz
+    }
+
+    /// These windows as evaluation cuts them: every step, on the one grid (no stride, one
+    /// phase), so that scores compare across models whatever they were trained on.
+    pub fn for_evaluation(&self) -> SampleConfig {
+        SampleConfig {
+            stride: 1,
+            phases: 1,
+            ..*self
+        }
     }
 }
 
@@ -198,7 +224,11 @@ impl Scene {
 pub(crate) type Grid<'a> = HashMap<i64, &'a State>;
 
 pub(crate) fn to_grid<'a>(states: &'a [State], step_ns: i64) -> Grid<'a> {
-    crate::grid::nearest_states(states, step_ns)
+    to_shifted_grid(states, step_ns, 0)
+}
+
+fn to_shifted_grid<'a>(states: &'a [State], step_ns: i64, offset_ns: i64) -> Grid<'a> {
+    crate::grid::nearest_states_shifted(states, step_ns, offset_ns)
         .into_iter()
         .collect()
 }
@@ -254,33 +284,38 @@ pub struct SceneCutter<'a> {
     logs: Vec<CutterLog<'a>>,
 }
 
-/// A log's name, its tracks' grids (with their index in the table), and its candidate times
-/// (every grid step a track of the log has, on the stride).
-type CutterLog<'a> = (&'a str, Vec<(usize, Grid<'a>)>, Vec<i64>);
+/// A log on one phase's grid: its name, the grid's offset (ns), its tracks' grids (with their
+/// index in the table), and its candidate times (every grid step a track of the log has, on
+/// the stride).
+type CutterLog<'a> = (&'a str, i64, Vec<(usize, Grid<'a>)>, Vec<i64>);
 
 impl<'a> SceneCutter<'a> {
-    /// Indexes `table`'s tracks by log and grid step.
+    /// Indexes `table`'s tracks by log, phase and grid step (log by log, phases in order).
     pub fn new(table: &'a TrajectoryTable, cfg: &SampleConfig) -> Self {
         let step = cfg.step_ns().max(1);
-        let mut by_log: BTreeMap<&str, Vec<(usize, Grid<'_>)>> = BTreeMap::new();
+        let phases = cfg.phases.max(1) as i64;
+        let mut by_log: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
         for (i, t) in table.tracks.iter().enumerate() {
-            by_log
-                .entry(t.log.as_str())
-                .or_default()
-                .push((i, to_grid(&t.states, step)));
+            by_log.entry(t.log.as_str()).or_default().push(i);
         }
         let stride = cfg.stride.max(1) as i64;
-        let logs = by_log
-            .into_iter()
-            .map(|(log, tracks)| {
+        let mut logs = Vec::with_capacity(by_log.len() * phases as usize);
+        for (log, members) in by_log {
+            for p in 0..phases {
+                let offset = p * step / phases;
+                let tracks: Vec<(usize, Grid<'_>)> = members
+                    .iter()
+                    .filter_map(|&i| table.tracks.get(i).map(|t| (i, t)))
+                    .map(|(i, t)| (i, to_shifted_grid(&t.states, step, offset)))
+                    .collect();
                 let mut times: Vec<i64> =
                     tracks.iter().flat_map(|(_, g)| g.keys().copied()).collect();
                 times.sort_unstable();
                 times.dedup();
                 times.retain(|t0| t0.rem_euclid(stride) == 0);
-                (log, tracks, times)
-            })
-            .collect();
+                logs.push((log, offset, tracks, times));
+            }
+        }
         Self {
             table,
             cfg: *cfg,
@@ -294,14 +329,14 @@ impl<'a> SceneCutter<'a> {
         self.logs
             .iter()
             .enumerate()
-            .flat_map(|(l, (_, _, times))| times.iter().map(move |&t0| (l, t0)))
+            .flat_map(|(l, (_, _, _, times))| times.iter().map(move |&t0| (l, t0)))
     }
 
-    /// The scene of log `log` at grid step `t0`: every agent observed then, targets first, or
-    /// `None` when no agent there has a complete future.
+    /// The scene of candidate log `log` (a log on one phase's grid) at grid step `t0`: every
+    /// agent observed then, targets first, or `None` when no agent there has a complete future.
     pub fn cut(&self, log: usize, t0: i64) -> Option<Scene> {
         let cfg = &self.cfg;
-        let (name, tracks, _) = self.logs.get(log)?;
+        let (name, offset, tracks, _) = self.logs.get(log)?;
         let step = cfg.step_ns().max(1);
         let past = cfg.past_steps.max(1) as i64;
         let fut = cfg.future_steps as i64;
@@ -350,7 +385,7 @@ impl<'a> SceneCutter<'a> {
         agents.truncate(cfg.max_agents.max(1));
         Some(Scene {
             log: name.to_string(),
-            t0_ns: t0 * step,
+            t0_ns: t0 * step + offset,
             agents,
         })
     }
@@ -450,6 +485,47 @@ pub(crate) mod tests {
         assert!((a.past[0][0] + 1.0).abs() < 1e-6, "past {:?}", a.past);
         let fut = a.future.as_ref().unwrap();
         assert!((fut[0][0] - 0.5).abs() < 1e-9 && (fut[1][0] - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn phases_cut_a_dense_track_at_every_state_on_its_own_coarse_grid() {
+        // 4 s of a 10 Hz track at 1 m/s, cut at 2 Hz (3 past, 2 future steps: 2 s a window).
+        let table = TrajectoryTable {
+            tracks: vec![straight_track(1, 40, 0.0, 0.0, 1.0, 0.0)],
+        };
+        let one = SampleConfig {
+            hz: 2.0,
+            ..small_cfg()
+        };
+        let five = SampleConfig { phases: 5, ..one };
+        let t0s = |cfg: &SampleConfig| -> Vec<i64> {
+            let mut t: Vec<i64> = build_scenes(&table, cfg)
+                .iter()
+                .map(|s| s.t0_ns / 100_000_000)
+                .collect();
+            t.sort_unstable();
+            t
+        };
+        // One grid: from 0.5 s (two observed steps) to 3.0 s (its last step, 4.0 s, stands
+        // for the state at 3.9 s, within a quarter step).
+        assert_eq!(t0s(&one), vec![5, 10, 15, 20, 25, 30]);
+        // Five: every state from 0.5 s to 2.9 s, and at either end one more whose first or
+        // last step stands for a state 0.1 s away (0.4 s: -0.1 s for 0.0 s; 3.0 s as above).
+        assert_eq!(t0s(&five), (4..=30).collect::<Vec<_>>());
+        for s in build_scenes(&table, &five) {
+            let a = &s.agents[0];
+            let t0 = s.t0_ns as f64 * 1e-9;
+            if !(1.0..2.95).contains(&t0) {
+                continue; // a masked first step, or the last step's stand-in above
+            }
+            // Each scene is on its own 0.5 s grid: origin at t0, past and future 0.5 s apart.
+            assert!((a.origin.x - t0).abs() < 1e-9, "t0 {t0}: {:?}", a.origin);
+            assert!((a.past[0][0] + 1.0).abs() < 1e-6 && (a.past[1][0] + 0.5).abs() < 1e-6);
+            let fut = a.future.as_ref().unwrap();
+            assert!((fut[0][0] - 0.5).abs() < 1e-9 && (fut[1][0] - 1.0).abs() < 1e-9);
+        }
+        // Evaluation cuts on the one grid whatever the training phases.
+        assert_eq!(t0s(&five.for_evaluation()), t0s(&one));
     }
 
     #[test]

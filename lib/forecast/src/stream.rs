@@ -136,7 +136,7 @@ pub struct DatasetStream {
 impl DatasetStream {
     /// Lists the tables of `roots` (each any layout [`ppt_dataset::read_dataset_tree`] reads)
     /// and makes the first pass. `sample` cuts the training scenes (its stride included);
-    /// validation scenes are cut at stride 1.
+    /// validation scenes as evaluation cuts them ([`SampleConfig::for_evaluation`]).
     pub fn open(
         roots: &[std::path::PathBuf],
         sample: &SampleConfig,
@@ -252,10 +252,7 @@ impl DatasetStream {
     }
 
     fn val_sample(&self) -> SampleConfig {
-        SampleConfig {
-            stride: 1,
-            ..self.sample
-        }
+        self.sample.for_evaluation()
     }
 
     /// The (train, validation) tracks of some groups, pieces of split tracks joined and the

@@ -365,6 +365,32 @@ fn streamed_training_matches_in_memory_and_windows_see_every_scene() {
         s.train_targets,
         tr.iter().map(|x| x.num_targets()).sum::<usize>()
     );
+    // Cut at 5 Hz, these 10 Hz tracks give twice the training scenes on two grid phases;
+    // validation stays on the one grid.
+    let coarse = SampleConfig { hz: 5.0, ..sample };
+    let two = SampleConfig {
+        phases: 2,
+        ..coarse
+    };
+    let s2 = DatasetStream::open(
+        &roots,
+        &two,
+        StreamOptions {
+            val_logs: Some(val_logs.clone()),
+            seed: 3,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .summary()
+    .clone();
+    let one_phase = build_scenes(&tr_table, &coarse).len();
+    assert_eq!(s2.train_scenes, build_scenes(&tr_table, &two).len());
+    assert!(s2.train_scenes > one_phase * 3 / 2, "{s2:?} {one_phase}");
+    assert_eq!(
+        s2.val_scenes,
+        build_scenes(&va_table, &coarse.for_evaluation()).len()
+    );
 
     let mut in_memory = ForecastModel::new(small(&sample), 3, &Device::Cpu).unwrap();
     let r_mem = train(&mut in_memory, &sample, &tr, &va, &cfg, &mut |_| {}).unwrap();

@@ -105,6 +105,14 @@ pub struct ForecastParams {
     pub patience: usize,
     /// Distance between scene times, steps.
     pub stride: usize,
+    /// Grid phases the training scenes are cut on (`ppt_forecast::SampleConfig::phases`;
+    /// default 1). Evaluation always cuts on the one grid.
+    #[serde(default = "one")]
+    pub phases: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl ForecastParams {
@@ -218,6 +226,15 @@ impl StudyConfig {
             return Err(ExperimentError::InvalidInput {
                 what: format!(
                     "{origin}: the study needs a [sim] and/or [kitti] section for its domain"
+                ),
+            });
+        }
+        let phases = cfg.forecast.phases;
+        if !(1..=ppt_forecast::MAX_PHASES).contains(&phases) {
+            return Err(ExperimentError::InvalidInput {
+                what: format!(
+                    "{origin}: [forecast] phases {phases} must be in 1..={}",
+                    ppt_forecast::MAX_PHASES
                 ),
             });
         }

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 
 use crate::e2e::{self, E2eConfig, Profile};
 use crate::e2e_tables::{e2e_frames, tracked_forecasts};
-use crate::forecasting::{fit, scenes, score, ForecastSetup};
+use crate::forecasting::{fit, scenes, score, training_scenes, ForecastSetup};
 use crate::kitti_data::build_kitti;
 use crate::quality::{pseudo_label_quality, tracking_metrics, QualityConfig};
 use crate::smoothing::{smooth_table, SmootherConfig, SmoothingMode};
@@ -48,6 +48,7 @@ pub fn setup(cfg: &StudyConfig) -> ForecastSetup {
         past_steps: f.past_steps,
         future_steps: f.future_steps,
         stride: f.stride,
+        phases: f.phases,
         ..Default::default()
     };
     ForecastSetup {
@@ -95,7 +96,7 @@ fn train_on(
     init: Option<&ForecastModel>,
     seed: u64,
 ) -> Result<ForecastModel, ExperimentError> {
-    let s = scenes(table, setup);
+    let s = training_scenes(table, setup);
     fit(&s, &dev(&s), setup, init, seed)
 }
 
