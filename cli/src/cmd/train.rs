@@ -8,8 +8,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use ppt_forecast::train::Progress;
 use ppt_forecast::{
-    load_model, plot_curves, save_model, train_on, DatasetStream, Device, ForecastModel, ModelSize,
-    SampleConfig, SavedConfig, StreamOptions, TrainConfig,
+    distill_on, load_model, plot_curves, save_model, DatasetStream, Device, ForecastModel,
+    ModelSize, SampleConfig, SavedConfig, StreamOptions, TrainConfig,
 };
 
 /// Arguments of `ppt train`.
@@ -82,6 +82,11 @@ pub struct TrainArgs {
     /// in memory; memory grows with this, not with the dataset.
     #[arg(long, default_value_t = ppt_forecast::stream::DEFAULT_WINDOW_ROWS)]
     window_rows: usize,
+    /// Distil from this trained model (any size, the same windows and modes): each step also
+    /// pulls the forecasts towards the teacher's on the same scenes, mode for mode (the new
+    /// model takes the teacher's anchors).
+    #[arg(long)]
+    teacher: Option<PathBuf>,
 }
 
 /// Runs `ppt train`.
@@ -158,6 +163,28 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             )
         }
     };
+    let teacher = match &args.teacher {
+        Some(dir) => {
+            let (t, saved) =
+                load_model(dir).with_context(|| format!("loading teacher {}", dir.display()))?;
+            let ts = &saved.sample;
+            anyhow::ensure!(
+                (ts.hz, ts.past_steps, ts.future_steps)
+                    == (sample.hz, sample.past_steps, sample.future_steps),
+                "teacher {} forecasts {} + {} steps at {} Hz, this model {} + {} at {} Hz: \
+                 they must agree (--hz, --past-steps, --future-steps)",
+                dir.display(),
+                ts.past_steps,
+                ts.future_steps,
+                ts.hz,
+                sample.past_steps,
+                sample.future_steps,
+                sample.hz
+            );
+            Some(t)
+        }
+        None => None,
+    };
     let mut data = DatasetStream::open(
         &args.data,
         &sample,
@@ -208,27 +235,34 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps  loss {msg}  ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let report = train_on(&mut model, &sample, &mut data, &cfg, &mut |p| {
-        match p {
-            Progress::Step { done, total, loss } => {
-                bar.set_length(total as u64);
-                bar.set_position(done as u64);
-                bar.set_message(format!("{loss:.3}"));
-            }
-            Progress::Epoch(e) => {
-                let line = format!(
+    let report = distill_on(
+        &mut model,
+        teacher.as_ref(),
+        &sample,
+        &mut data,
+        &cfg,
+        &mut |p| {
+            match p {
+                Progress::Step { done, total, loss } => {
+                    bar.set_length(total as u64);
+                    bar.set_position(done as u64);
+                    bar.set_message(format!("{loss:.3}"));
+                }
+                Progress::Epoch(e) => {
+                    let line = format!(
             "epoch {:>3}: train loss {:.3}  val minADE6 {:.3} m  minFDE6 {:.3} m  lr {:.2e}  {:.0} samples/s",
             e.epoch, e.train_loss, e.val_min_ade, e.val_min_fde, e.lr, e.samples_per_s
         );
-                // A hidden bar (no terminal) drops println, so logs get the line on stderr.
-                if bar.is_hidden() {
-                    eprintln!("{line}");
-                } else {
-                    bar.println(line);
+                    // A hidden bar (no terminal) drops println, so logs get the line on stderr.
+                    if bar.is_hidden() {
+                        eprintln!("{line}");
+                    } else {
+                        bar.println(line);
+                    }
                 }
             }
-        }
-    })?;
+        },
+    )?;
     bar.finish_and_clear();
     let saved = SavedConfig {
         model: model.config,
@@ -236,6 +270,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         train: cfg,
         data: args.data.iter().map(|d| d.display().to_string()).collect(),
         init,
+        teacher: args.teacher.as_ref().map(|d| d.display().to_string()),
         labeled_fraction: args.labeled_fraction,
         best_epoch: report.best_epoch,
     };

@@ -29,6 +29,9 @@ pub struct SavedConfig {
     pub data: Vec<String>,
     /// Model folder it was initialised from (finetuning), if any.
     pub init: Option<String>,
+    /// Model folder it was distilled from ([`crate::train::distill_on`]), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<String>,
     /// Share of labeled tracks used.
     pub labeled_fraction: f64,
     /// Epoch whose weights were kept.
@@ -44,6 +47,7 @@ impl SavedConfig {
             train: TrainConfig::default(),
             data: Vec::new(),
             init: None,
+            teacher: None,
             labeled_fraction: 1.0,
             best_epoch: 0,
         }

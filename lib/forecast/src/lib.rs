@@ -54,4 +54,6 @@ pub use predictions::write_predictions;
 pub use scene::{build_scenes, MapFrame, Pose2, SampleConfig, Scene, SceneAgent, MAX_PHASES};
 pub use split::{pick_val_logs, select_tracks, split_by_logs};
 pub use stream::{DatasetStream, StreamOptions, StreamSummary};
-pub use train::{train, train_on, EpochStats, TrainConfig, TrainData, TrainReport};
+pub use train::{
+    distill, distill_on, train, train_on, EpochStats, TrainConfig, TrainData, TrainReport,
+};

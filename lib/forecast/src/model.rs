@@ -517,6 +517,52 @@ impl ForecastModel {
         Ok((loss, targets))
     }
 
+    /// The distillation loss of this model's output `out` against a teacher's output on the
+    /// same batch, per target: the cross-entropy of this model's mode probabilities to the
+    /// teacher's, plus the mean absolute distance (x and y summed, averaged over the steps) of
+    /// each of its paths to the teacher's path of the same mode, weighted by the teacher's
+    /// probability of that mode. Modes correspond only between models with the same anchors
+    /// ([`crate::train::distill_on`] gives the student the teacher's).
+    pub fn distillation_loss(
+        &self,
+        batch: &Batch,
+        out: &ModelOutput,
+        teacher: &ModelOutput,
+    ) -> Result<Tensor> {
+        let (b, a) = (batch.num_scenes, batch.num_agents);
+        let targets = batch.target_host.iter().filter(|t| **t).count();
+        if targets == 0 {
+            return Err(ForecastError::Data(
+                "batch has no forecasting target".into(),
+            ));
+        }
+        if out.traj.dims() != teacher.traj.dims() {
+            return Err(ForecastError::Data(format!(
+                "the teacher's forecasts {:?} are not shaped as the student's {:?}",
+                teacher.traj.dims(),
+                out.traj.dims()
+            )));
+        }
+        let dev = out.traj.device();
+        let mask: Vec<f32> = batch
+            .target_host
+            .iter()
+            .map(|t| if *t { 1.0 } else { 0.0 })
+            .collect();
+        let mask = Tensor::from_vec(mask, (b, a, 1), dev)?;
+        // [B, A, K]: the teacher's mode probabilities on targets, zero elsewhere.
+        let w = softmax(&teacher.logits.detach())?
+            .detach()
+            .broadcast_mul(&mask)?;
+        let ce = (log_softmax(&out.logits)? * &w)?.sum_all()?.neg()?;
+        let gap = (&out.traj - teacher.traj.detach())?
+            .abs()?
+            .sum(4)?
+            .mean(3)?;
+        let paths = (gap * &w)?.sum_all()?;
+        Ok(((ce + paths)? / targets as f64)?)
+    }
+
     /// Mode probabilities `[B, A, K]` from the logits.
     pub fn probabilities(out: &ModelOutput) -> Result<Tensor> {
         softmax(&out.logits)
@@ -588,6 +634,91 @@ mod tests {
                 norm > 0.0 && norm.is_finite(),
                 "{name}: gradient norm {norm}"
             );
+        }
+    }
+
+    /// The distillation loss against a plain reference on the host: cross-entropy to the
+    /// teacher's probabilities plus their weighting of the mean absolute path gaps, per target;
+    /// against itself only the entropy is left. Every parameter learns from it.
+    #[test]
+    fn distillation_loss_matches_its_reference_and_reaches_every_parameter() {
+        let (cfg, scenes) = tiny_setup();
+        let config = ModelConfig {
+            temporal_layers: 1,
+            social_layers: 2,
+            ..ModelConfig::for_samples(&cfg)
+        };
+        let student = ForecastModel::new(config, 1, &Device::Cpu).unwrap();
+        let teacher = ForecastModel::new(config, 2, &Device::Cpu).unwrap();
+        let anchors = crate::anchors::fit_anchors(&scenes, &cfg, config.modes, 0);
+        student.set_anchors(&anchors).unwrap();
+        teacher.set_anchors(&anchors).unwrap();
+        // Scenes of different sizes, so that padding agents must be left out.
+        let refs: Vec<&crate::Scene> = scenes.iter().take(5).collect();
+        let batch = Batch::new(&refs, &cfg, &Device::Cpu).unwrap();
+        let (s, t) = (
+            student.forward(&batch).unwrap(),
+            teacher.forward(&batch).unwrap(),
+        );
+        let host = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let (k, f) = (config.modes, config.future_steps);
+        let reference = |s: &ModelOutput, t: &ModelOutput| -> f64 {
+            let (sl, tl, sp, tp) = (
+                host(&s.logits),
+                host(&t.logits),
+                host(&s.traj),
+                host(&t.traj),
+            );
+            let (mut total, mut n) = (0f64, 0usize);
+            for (i, _) in batch.target_host.iter().enumerate().filter(|(_, t)| **t) {
+                n += 1;
+                let probs = |l: &[f32]| -> Vec<f64> {
+                    let top = l.iter().fold(f32::MIN, |m, v| m.max(*v));
+                    let e: Vec<f64> = l.iter().map(|v| f64::from(v - top).exp()).collect();
+                    let z: f64 = e.iter().sum();
+                    e.iter().map(|v| v / z).collect()
+                };
+                let (ps, pt) = (probs(&sl[i * k..][..k]), probs(&tl[i * k..][..k]));
+                for m in 0..k {
+                    let base = (i * k + m) * f * 2;
+                    let gap: f64 = (0..f * 2)
+                        .map(|j| f64::from((sp[base + j] - tp[base + j]).abs()))
+                        .sum::<f64>()
+                        / f as f64;
+                    total += pt[m] * (gap - ps[m].ln());
+                }
+            }
+            total / n as f64
+        };
+        let scalar = |x: &Tensor| f64::from(x.to_scalar::<f32>().unwrap());
+        let loss = student.distillation_loss(&batch, &s, &t).unwrap();
+        let want = reference(&s, &t);
+        assert!(
+            (scalar(&loss) - want).abs() < 1e-4 * want.max(1.0),
+            "{} {want}",
+            scalar(&loss)
+        );
+        let own = scalar(&student.distillation_loss(&batch, &s, &s).unwrap());
+        assert!((own - reference(&s, &s)).abs() < 1e-4, "{own}");
+        assert!(own < scalar(&loss), "a model is its own best teacher");
+        let grads = loss.backward().unwrap();
+        for (name, var) in student
+            .params
+            .named()
+            .filter(|(n, _)| n.as_str() != ANCHORS)
+        {
+            let g = grads
+                .get(var.as_tensor())
+                .unwrap_or_else(|| panic!("{name} has no gradient"));
+            let norm = scalar(&g.sqr().unwrap().sum_all().unwrap());
+            assert!(
+                norm > 0.0 && norm.is_finite(),
+                "{name}: gradient norm {norm}"
+            );
+        }
+        // The teacher's output is a constant of the student's loss.
+        for (_, var) in teacher.params.named() {
+            assert!(grads.get(var.as_tensor()).is_none());
         }
     }
 

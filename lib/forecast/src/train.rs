@@ -265,12 +265,25 @@ pub fn train(
     cfg: &TrainConfig,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrainReport, ForecastError> {
+    distill(model, None, sample, train, val, cfg, progress)
+}
+
+/// [`train`] with a teacher to distil from ([`distill_on`]).
+pub fn distill(
+    model: &mut ForecastModel,
+    teacher: Option<&ForecastModel>,
+    sample: &SampleConfig,
+    train: &[Scene],
+    val: &[Scene],
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, ForecastError> {
     let mut data = InMemory {
         sample: *sample,
         train,
         val,
     };
-    train_on(model, sample, &mut data, cfg, progress)
+    distill_on(model, teacher, sample, &mut data, cfg, progress)
 }
 
 /// [`train`] on any [`TrainData`]: the same steps, schedule, validation and early stopping.
@@ -281,10 +294,52 @@ pub fn train_on(
     cfg: &TrainConfig,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TrainReport, ForecastError> {
+    distill_on(model, None, sample, data, cfg, progress)
+}
+
+/// [`train_on`], and with a `teacher` (a trained model of the same windows and modes, any
+/// size) distillation: each step's loss adds [`ForecastModel::distillation_loss`] of the
+/// model's forecasts against the teacher's on the same batch to the loss on the data. The
+/// model takes the teacher's anchors (one without anchors) so that its modes are the
+/// teacher's; a model with other anchors is refused.
+pub fn distill_on(
+    model: &mut ForecastModel,
+    teacher: Option<&ForecastModel>,
+    sample: &SampleConfig,
+    data: &mut dyn TrainData,
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, ForecastError> {
     if data.train_targets() == 0 {
         return Err(ForecastError::Data(
             "no training scene has a forecasting target".into(),
         ));
+    }
+    if let Some(t) = teacher {
+        let (mc, tc) = (&model.config, &t.config);
+        if (mc.modes, mc.past_steps, mc.future_steps) != (tc.modes, tc.past_steps, tc.future_steps)
+        {
+            return Err(ForecastError::Data(format!(
+                "the teacher forecasts {} modes over {} past + {} future steps, the model {} over \
+                 {} + {}: they must agree",
+                tc.modes, tc.past_steps, tc.future_steps, mc.modes, mc.past_steps, mc.future_steps
+            )));
+        }
+        if !t.has_anchors()? {
+            return Err(ForecastError::Data(
+                "the teacher has no anchors: it was never trained".into(),
+            ));
+        }
+        let anchors = t.anchors()?;
+        if !model.has_anchors()? {
+            model.set_anchors(&anchors)?;
+        } else if model.anchors()? != anchors {
+            return Err(ForecastError::Data(
+                "the model's anchors are not the teacher's, so their modes do not correspond: \
+                 distil into a new model or one trained with this teacher"
+                    .into(),
+            ));
+        }
     }
     if !model.has_anchors()? {
         let anchors = data.fit_anchors(model.config.modes, cfg.seed)?;
@@ -343,7 +398,11 @@ pub fn train_on(
                 return Ok(());
             }
             let out = model.forward(&batch)?;
-            let (loss, n) = model.loss(&batch, &out)?;
+            let (mut loss, n) = model.loss(&batch, &out)?;
+            if let Some(t) = teacher {
+                let taught = t.forward(&batch)?;
+                loss = (loss + model.distillation_loss(&batch, &out, &taught)?)?;
+            }
             let mut grads = loss.backward()?;
             clip_gradients(&mut grads, &vars, cfg.clip_norm)?;
             opt.step(&grads)?;

@@ -451,3 +451,96 @@ fn streamed_training_matches_in_memory_and_windows_see_every_scene() {
     assert_eq!(streamed_val.count, whole_val.count);
     assert!((streamed_val.min_ade - whole_val.min_ade).abs() < 1e-9);
 }
+
+/// Distillation: a student trained with a teacher takes its anchors and forecasts much nearer
+/// to it than the same student trained on the same data alone; a student whose modes cannot
+/// correspond to the teacher's is refused.
+#[test]
+fn a_distilled_student_forecasts_as_its_teacher() {
+    use ppt_forecast::distill;
+    let sample = SampleConfig {
+        past_steps: 10,
+        future_steps: 20,
+        ..Default::default()
+    };
+    let cfg = TrainConfig {
+        epochs: 8,
+        batch_scenes: 8,
+        lr: 3e-3,
+        patience: 8,
+        ..Default::default()
+    };
+    let va = build_scenes(&fork_table(30, 1), &sample);
+    let mut teacher = ForecastModel::new(small(&sample), 4, &Device::Cpu).unwrap();
+    let tr = build_scenes(&fork_table(60, 0), &sample);
+    train(&mut teacher, &sample, &tr, &va, &cfg, &mut |_| {}).unwrap();
+    // The students see a few cars only, and for fewer epochs.
+    let few = build_scenes(&fork_table(9, 2), &sample);
+    let student_cfg = TrainConfig { epochs: 4, ..cfg };
+    let student = |with: Option<&ForecastModel>| {
+        let mut m = ForecastModel::new(small(&sample), 9, &Device::Cpu).unwrap();
+        distill(&mut m, with, &sample, &few, &va, &student_cfg, &mut |_| {}).unwrap();
+        m
+    };
+    let (taught, alone) = (student(Some(&teacher)), student(None));
+    assert_eq!(taught.anchors().unwrap(), teacher.anchors().unwrap());
+    // Per validation target, each teacher mode's distance to the nearest student mode (mean
+    // over steps), weighted by the teacher's probability.
+    let refs: Vec<&ppt_forecast::Scene> = va.iter().collect();
+    let batch = ppt_forecast::Batch::new(&refs, &sample, &Device::Cpu).unwrap();
+    let host = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let t_out = teacher.forward(&batch).unwrap();
+    let (t_traj, t_p) = (
+        host(&t_out.traj),
+        host(&ForecastModel::probabilities(&t_out).unwrap()),
+    );
+    let (k, f) = (teacher.config.modes, sample.future_steps);
+    let gap = |m: &ForecastModel| -> f64 {
+        let s = host(&m.forward(&batch).unwrap().traj);
+        let (mut total, mut n) = (0f64, 0usize);
+        for (i, _) in batch.target_host.iter().enumerate().filter(|(_, t)| **t) {
+            n += 1;
+            for a in 0..k {
+                let tp = &t_traj[(i * k + a) * f * 2..][..f * 2];
+                let nearest = (0..k)
+                    .map(|b| {
+                        let sp = &s[(i * k + b) * f * 2..][..f * 2];
+                        tp.chunks(2)
+                            .zip(sp.chunks(2))
+                            .map(|(x, y)| f64::from((x[0] - y[0]).hypot(x[1] - y[1])))
+                            .sum::<f64>()
+                            / f as f64
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                total += f64::from(t_p[i * k + a]) * nearest;
+            }
+        }
+        total / n as f64
+    };
+    let (g_taught, g_alone) = (gap(&taught), gap(&alone));
+    eprintln!("gap to the teacher: distilled {g_taught:.3} m, alone {g_alone:.3} m");
+    assert!(g_taught < 0.7 * g_alone, "{g_taught} {g_alone}");
+
+    // Four modes cannot be six.
+    let mut other = ForecastModel::new(
+        ModelConfig {
+            modes: 4,
+            ..small(&sample)
+        },
+        1,
+        &Device::Cpu,
+    )
+    .unwrap();
+    let e = distill(
+        &mut other,
+        Some(&teacher),
+        &sample,
+        &few,
+        &va,
+        &cfg,
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("must agree"), "{e}");
+}
