@@ -4,7 +4,7 @@
 
 use ppt_dataset::TrajectoryTable;
 use ppt_forecast::metrics::MetricsRow;
-use ppt_forecast::train::{train, Progress};
+use ppt_forecast::train::{distill, Progress};
 use ppt_forecast::{
     build_scenes, evaluate, Device, ForecastModel, ModelConfig, ModelForecaster, SampleConfig,
     Scene, TrainConfig,
@@ -26,6 +26,9 @@ pub struct ForecastSetup {
     pub finetune_epochs: usize,
     /// Learning-rate factor of finetuning (the paper: 0.1).
     pub finetune_lr_scale: f64,
+    /// Finetune with the pretrained model as a teacher ([`ppt_forecast::distill`]), so that a
+    /// few labels refine the pretrained forecasts instead of pulling the model away from them.
+    pub finetune_distill: bool,
 }
 
 /// Scenes of a table under a setup, as evaluation cuts them (every step, one grid phase).
@@ -39,7 +42,8 @@ pub fn training_scenes(table: &TrajectoryTable, setup: &ForecastSetup) -> Vec<Sc
 }
 
 /// Trains a model: from scratch (`init = None`) with the setup's epochs and learning rate, or
-/// finetuned from `init` with `finetune_epochs` and `lr * finetune_lr_scale`. With no
+/// finetuned from `init` with `finetune_epochs` and `lr * finetune_lr_scale` (and `init` as
+/// the teacher with `finetune_distill`). With no
 /// forecasting target at all in `train_scenes` (a tiny label share of short tracks) there is
 /// nothing to learn from: the model is returned as initialised (random, or `init`'s weights).
 pub fn fit(
@@ -67,8 +71,10 @@ pub fn fit(
         return Ok(model);
     }
     let mut quiet = |_: Progress| {};
-    train(
+    let teacher = init.filter(|_| setup.finetune_distill);
+    distill(
         &mut model,
+        teacher,
         &setup.sample,
         train_scenes,
         val_scenes,

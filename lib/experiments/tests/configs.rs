@@ -41,6 +41,7 @@ fn every_experiment_config_parses() {
         names,
         [
             "annotation_efficiency_kitti",
+            "annotation_efficiency_kitti_base",
             "annotation_efficiency_sim",
             "cross_domain",
             "diversity_sim",
@@ -62,4 +63,24 @@ fn fewer_than_three_seeds_is_refused() {
     .unwrap()
     .replace("seeds = [1, 2, 3]", "seeds = [1, 2]");
     assert!(StudyConfig::from_toml(&text, "quality.toml").is_err());
+}
+
+#[test]
+fn grid_phases_out_of_range_are_refused() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../experiments/annotation_efficiency_kitti_base.toml"),
+    )
+    .unwrap();
+    let cfg = StudyConfig::from_toml(&text, "base").unwrap();
+    assert_eq!(
+        (cfg.forecast.phases, cfg.forecast.finetune_distill),
+        (5, true)
+    );
+    for bad in ["phases = 0", "phases = 101"] {
+        let e = StudyConfig::from_toml(&text.replace("phases = 5", bad), "base")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("phases"), "{bad}: {e}");
+    }
 }

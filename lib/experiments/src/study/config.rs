@@ -99,6 +99,10 @@ pub struct ForecastParams {
     pub lr: f64,
     /// Learning-rate factor when finetuning.
     pub finetune_lr_scale: f64,
+    /// Finetune with the pretrained model as a teacher (distillation; default false, the
+    /// paper's plain finetuning).
+    #[serde(default)]
+    pub finetune_distill: bool,
     /// Scenes per step.
     pub batch_scenes: usize,
     /// Early-stopping patience, epochs.

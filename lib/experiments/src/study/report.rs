@@ -69,7 +69,7 @@ fn intro(cfg: &StudyConfig, seconds: f64) -> Vec<String> {
     let mut out = vec![format!(
         "Seeds: {:?} (simulated worlds, label subsets and initialisations are drawn from \
          each; KITTI data is the same for every seed). Forecaster: {} Hz, {} past / {} future \
-         steps, model {:?} (d_model {}), {} modes, {} epochs (finetuning {} epochs at lr x{}). Wall time {:.0} s.",
+         steps, model {:?} (d_model {}), {} modes, {} epochs (finetuning {} epochs at lr x{}{}), training scenes on {} grid phase(s). Wall time {:.0} s.",
         cfg.seeds,
         cfg.forecast.hz,
         cfg.forecast.past_steps,
@@ -82,6 +82,12 @@ fn intro(cfg: &StudyConfig, seconds: f64) -> Vec<String> {
         cfg.forecast.epochs,
         cfg.forecast.finetune_epochs,
         cfg.forecast.finetune_lr_scale,
+        if cfg.forecast.finetune_distill {
+            ", distilled from the pretrained model"
+        } else {
+            ""
+        },
+        cfg.forecast.phases,
         seconds,
     )];
     if let Some(sim) = &cfg.sim {

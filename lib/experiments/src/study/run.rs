@@ -63,6 +63,7 @@ pub fn setup(cfg: &StudyConfig) -> ForecastSetup {
         },
         finetune_epochs: f.finetune_epochs,
         finetune_lr_scale: f.finetune_lr_scale,
+        finetune_distill: f.finetune_distill,
     }
 }
 
