@@ -35,7 +35,8 @@ pub fn run(args: BenchForecasterArgs) -> anyhow::Result<()> {
     let (model, sample) = match &args.model {
         Some(dir) => {
             let (m, saved) = load_model(dir)?;
-            (m, saved.sample)
+            // Timed on the scenes evaluation cuts, whatever the model was trained on.
+            (m, saved.sample.for_evaluation())
         }
         None => {
             let sample = SampleConfig::default();

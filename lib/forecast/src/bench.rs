@@ -26,6 +26,13 @@ use serde::{Deserialize, Serialize};
 /// `agents` vehicles on smooth random paths within 60 m of each other, `steps` steps at 10 Hz,
 /// in one log: every scene has all of them.
 pub fn synthetic_table(agents: usize, steps: usize, seed: u64) -> TrajectoryTable {
+    synthetic_table_at(agents, steps, 100_000_000, seed)
+}
+
+/// [`synthetic_table`] with `step_ns` between states (the same paths at 0.1 s), so that a model
+/// of any rate finds its windows in `steps` states.
+pub fn synthetic_table_at(agents: usize, steps: usize, step_ns: i64, seed: u64) -> TrajectoryTable {
+    let dt = step_ns.max(1) as f64 / 1e9;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let tracks = (0..agents)
         .map(|id| {
@@ -35,11 +42,11 @@ pub fn synthetic_table(agents: usize, steps: usize, seed: u64) -> TrajectoryTabl
             let turn: f64 = rng.random_range(-0.3..0.3);
             let states = (0..steps)
                 .map(|k| {
-                    yaw += turn * 0.1;
-                    x += speed * yaw.cos() * 0.1;
-                    y += speed * yaw.sin() * 0.1;
+                    yaw += turn * dt;
+                    x += speed * yaw.cos() * dt;
+                    y += speed * yaw.sin() * dt;
                     State {
-                        stamp_ns: k as i64 * 100_000_000,
+                        stamp_ns: k as i64 * step_ns,
                         x,
                         y,
                         z: 0.0,
@@ -96,7 +103,7 @@ pub fn frame_latency(
     (scenes_per_batch, threads): (usize, usize),
     iters: usize,
 ) -> Result<(Latency, Vec<usize>), ForecastError> {
-    let table = synthetic_table(tracks.max(1), sample.past_steps + 1, 1);
+    let table = synthetic_table_at(tracks.max(1), sample.past_steps + 1, sample.step_ns(), 1);
     let refs: Vec<&Track> = table.tracks.iter().collect();
     let t0 = sample.past_steps as i64 * sample.step_ns();
     let scenes = live_scenes("bench", &refs, t0, sample);
@@ -133,7 +140,12 @@ pub fn inference_latency(
         max_agents: agents.max(1),
         ..*sample
     };
-    let table = synthetic_table(agents.max(1), cfg.past_steps + cfg.future_steps + 1, 1);
+    let table = synthetic_table_at(
+        agents.max(1),
+        cfg.past_steps + cfg.future_steps + 1,
+        cfg.step_ns(),
+        1,
+    );
     let scenes = build_scenes(&table, &cfg);
     let scene = scenes
         .into_iter()
@@ -167,9 +179,10 @@ pub fn training_throughput(
     steps: usize,
 ) -> Result<f64, ForecastError> {
     use candle_nn::Optimizer;
-    let table = synthetic_table(
+    let table = synthetic_table_at(
         agents,
         sample.past_steps + sample.future_steps + batch_scenes,
+        sample.step_ns(),
         2,
     );
     let scenes: Vec<Scene> = build_scenes(&table, sample);
@@ -207,9 +220,10 @@ pub fn synthetic_training_scenes(
     count: usize,
     seed: u64,
 ) -> Vec<Scene> {
-    let table = synthetic_table(
+    let table = synthetic_table_at(
         agents.max(1),
         sample.past_steps + sample.future_steps + count.max(1),
+        sample.step_ns(),
         seed,
     );
     build_scenes(&table, sample)
@@ -704,5 +718,45 @@ mod tests {
         let sum = p.forward + p.loss + p.backward + p.clip + p.optimizer;
         assert!((sum - t.seconds).abs() < 1e-6 && t.samples_per_s() > 0.0);
         assert!(t.last_loss.is_finite());
+    }
+
+    /// A model of any rate finds its windows in the synthetic scenes: a 2 Hz model (4 past, 6
+    /// future steps: 5 s) is timed like a 10 Hz one (the 10 Hz table had 1.1 s for it).
+    #[test]
+    fn a_2_hz_model_is_timed() {
+        let sample = SampleConfig {
+            hz: 2.0,
+            past_steps: 4,
+            future_steps: 6,
+            ..Default::default()
+        };
+        let model = ForecastModel::new(
+            ModelConfig {
+                d_model: 16,
+                ..ModelSize::Small.config(&sample)
+            },
+            0,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let lat = inference_latency(&model, &sample, 8, 1).unwrap();
+        assert!(lat.median_ms > 0.0);
+        let (frame, sizes) = frame_latency(&model, &sample, 8, (4, 1), 1).unwrap();
+        assert!(
+            frame.median_ms > 0.0 && sizes.iter().sum::<usize>() == 8,
+            "{sizes:?}"
+        );
+        assert!(training_throughput(&model, &sample, 4, 2, 1).unwrap() > 0.0);
+        assert_eq!(synthetic_training_scenes(&sample, 4, 3, 0).len(), 3);
+        // At 10 Hz the table is the one of before: states 0.1 s apart.
+        let t = synthetic_table(1, 3, 0);
+        assert_eq!(
+            t.tracks[0]
+                .states
+                .iter()
+                .map(|s| s.stamp_ns)
+                .collect::<Vec<_>>(),
+            vec![0, 100_000_000, 200_000_000]
+        );
     }
 }
