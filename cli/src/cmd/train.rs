@@ -89,6 +89,22 @@ pub struct TrainArgs {
     teacher: Option<PathBuf>,
 }
 
+/// A note when the tracks are at least twice as dense as the windows' grid and one phase is
+/// cut: how many phases would start a window at every state.
+fn phases_hint(sample: &SampleConfig, state_step_ns: Option<i64>) -> Option<String> {
+    let state = state_step_ns.filter(|s| *s > 0)?;
+    let ratio = (sample.step_ns() as f64 / state as f64).round() as usize;
+    (sample.phases == 1 && ratio >= 2).then(|| {
+        let n = ratio.min(ppt_forecast::MAX_PHASES);
+        format!(
+            "note: the tracks' states are {:.3} s apart, the windows' steps {:.3} s: --phases {n} \
+             would cut a training window at every state ({n}x the scenes)",
+            state as f64 * 1e-9,
+            sample.dt()
+        )
+    })
+}
+
 /// Runs `ppt train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     super::fresh::ensure_fresh(&args.out, "--out")?;
@@ -221,6 +237,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         s.val_targets > 0,
         "validation logs {val_logs:?} have no forecasting target"
     );
+    if let Some(hint) = phases_hint(&sample, s.state_step_ns) {
+        eprintln!("{hint}");
+    }
     let cfg = TrainConfig {
         epochs: args.epochs,
         lr,
@@ -296,4 +315,27 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         report.best_val_min_ade
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_phases_hint_names_the_tracks_rate_over_the_windows() {
+        let at = |hz: f64, phases: usize| SampleConfig {
+            hz,
+            phases,
+            ..Default::default()
+        };
+        let hint = phases_hint(&at(2.0, 1), Some(100_000_000)).unwrap();
+        assert!(hint.contains("--phases 5"), "{hint}");
+        assert!(phases_hint(&at(2.5, 1), Some(100_000_000))
+            .unwrap()
+            .contains("--phases 4"));
+        // Tracks as dense as the grid, phases already chosen, or no rate known: nothing.
+        assert_eq!(phases_hint(&at(10.0, 1), Some(100_000_000)), None);
+        assert_eq!(phases_hint(&at(2.0, 5), Some(100_000_000)), None);
+        assert_eq!(phases_hint(&at(2.0, 1), None), None);
+    }
 }

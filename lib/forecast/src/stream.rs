@@ -117,7 +117,13 @@ pub struct StreamSummary {
     pub val_targets: usize,
     /// Pieces of tracks split over several tables that were joined.
     pub joined_pieces: usize,
+    /// Median interval between consecutive states of the training tracks (over at most
+    /// [`STEP_SAMPLES`] intervals, the first met), ns; `None` without two states in a track.
+    pub state_step_ns: Option<i64>,
 }
+
+/// Most state intervals [`StreamSummary::state_step_ns`] is taken over.
+pub const STEP_SAMPLES: usize = 100_000;
 
 /// A dataset streamed table by table for [`crate::train::train_on`].
 pub struct DatasetStream {
@@ -216,11 +222,24 @@ impl DatasetStream {
             anchors: AnchorSamples::new(sample, options.seed),
             options,
         };
-        // Pass 1b: scene and target counts, the anchors' residuals.
+        // Pass 1b: scene and target counts, the anchors' residuals, the tracks' rate.
+        let mut steps: Vec<i64> = Vec::new();
         for g in 0..stream.groups.len() {
             let Loaded { train, val, joined } = stream.load(&[g])?;
             stream.summary.joined_pieces += joined;
             stream.summary.train_tracks += train.tracks.len();
+            for t in &train.tracks {
+                let room = STEP_SAMPLES.saturating_sub(steps.len());
+                steps.extend(
+                    t.states
+                        .windows(2)
+                        .filter_map(|w| match w {
+                            [a, b] if b.stamp_ns > a.stamp_ns => Some(b.stamp_ns - a.stamp_ns),
+                            _ => None,
+                        })
+                        .take(room),
+                );
+            }
             let cutter = SceneCutter::new(&train, &stream.sample);
             for (log, t0) in cutter.candidates() {
                 if let Some(scene) = cutter.cut(log, t0) {
@@ -238,6 +257,8 @@ impl DatasetStream {
                 }
             }
         }
+        steps.sort_unstable();
+        stream.summary.state_step_ns = steps.get(steps.len() / 2).copied();
         Ok(stream)
     }
 

@@ -359,6 +359,7 @@ fn streamed_training_matches_in_memory_and_windows_see_every_scene() {
     let s = whole.summary().clone();
     assert_eq!((s.tables, s.groups), (6, 5), "{s:?}");
     assert_eq!(s.joined_pieces, 5, "the split log's five tracks joined");
+    assert_eq!(s.state_step_ns, Some(100_000_000), "10 Hz tracks");
     assert_eq!(s.train_scenes, tr.len());
     assert_eq!(s.val_scenes, va.len());
     assert_eq!(
