@@ -219,6 +219,7 @@ def build_modules():
                 self.social.append(getattr(self, f"social{i}"))
             self.mode_queries = nn.Parameter(torch.empty(k, d))
             self.register_buffer("anchors", torch.zeros(num_classes, k * f * 2))
+            self.register_buffer("class_input", torch.eye(num_classes))
             self.anchor_embedding = Linear(f * 2, d)
             self.decoder = Block(d, heads, True)
             degree = max(min(5, f), 1)
@@ -229,8 +230,10 @@ def build_modules():
         def forward(self, bt):
             b, a, p = bt["past"].shape[:3]
             d, k, f = self.d, self.k, self.f
+            c = self.num_classes
+            given = (bt["class"].reshape(b * a, c) @ self.class_input).reshape(b, a, c)
             x = self.input(bt["past"]) + self.time_embedding
-            cls = self.class_embedding(bt["class"]).unsqueeze(2)
+            cls = self.class_embedding(given).unsqueeze(2)
             x = (x + cls).reshape(b * a, p, d)
             for blk in self.temporal:
                 n = blk.ln1(x)
@@ -249,7 +252,7 @@ def build_modules():
             h_flat = h.reshape(b * a, 1, d)
             ctx = torch.cat([x, h_flat], 1)
             ctx_bias = torch.cat([bt["past_bias"], torch.zeros(b * a, 1, 1)], 2)
-            anchor = (bt["class"].reshape(b * a, self.num_classes) @ self.anchors).reshape(
+            anchor = (given.reshape(b * a, c) @ self.anchors).reshape(
                 b * a, k, f * 2
             )
             anchor_emb = self.anchor_embedding(anchor / self.pos_scale)

@@ -87,6 +87,12 @@ pub struct TrainArgs {
     /// model takes the teacher's anchors).
     #[arg(long)]
     teacher: Option<PathBuf>,
+    /// Share of the training agents given to the network as of no known class, which trains
+    /// the class-agnostic forecast given to every class with too few training targets for
+    /// anchors of its own (a class the training data lacks: trucks in pseudo-labels of a
+    /// detector that finds cars, pedestrians and cyclists). 0 to 1.
+    #[arg(long, default_value_t = 0.1)]
+    class_dropout: f64,
 }
 
 /// A note when the tracks are at least twice as dense as the windows' grid and one phase is
@@ -109,6 +115,11 @@ fn phases_hint(sample: &SampleConfig, state_step_ns: Option<i64>) -> Option<Stri
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     super::fresh::ensure_fresh(&args.out, "--out")?;
     anyhow::ensure!(args.window_rows > 0, "--window-rows must be at least 1");
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.class_dropout),
+        "--class-dropout {} is not in 0..=1",
+        args.class_dropout
+    );
     let (mut model, sample, lr, init) = match &args.init {
         Some(dir) => {
             let (m, saved) =
@@ -246,6 +257,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         batch_scenes: args.batch_scenes,
         seed: args.seed,
         patience: args.patience,
+        class_dropout: args.class_dropout,
         ..Default::default()
     };
     std::fs::create_dir_all(&args.out)?;
@@ -283,6 +295,14 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         },
     )?;
     bar.finish_and_clear();
+    let as_unknown = model.anchors()?.as_unknown();
+    if !as_unknown.is_empty() {
+        let names: Vec<&str> = as_unknown.iter().map(|c| c.name()).collect();
+        println!(
+            "forecast as of no known class (too few training targets for anchors of their own): {}",
+            names.join(", ")
+        );
+    }
     let saved = SavedConfig {
         model: model.config,
         sample,

@@ -12,6 +12,7 @@
 //! truth instead of the nearest prediction (MTR's rule, with 64 anchors) was measured worse with
 //! 6: KITTI minADE6 0.925 against 0.755 m (docs/forecaster.md).
 
+use ppt_geometry::ObjectClass;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -35,13 +36,39 @@ fn residual(gt: &[[f64; 2]], cv: &[[f64; 2]]) -> Vec<f32> {
         .collect()
 }
 
+/// A model's anchors and the classes it is given as themselves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Anchors {
+    /// `[NUM_CLASSES, modes, F, 2]` flattened, metres.
+    pub values: Vec<f32>,
+    /// Per class label, whether the network is given the class as itself: it had targets
+    /// enough for anchors of its own, or is [`ObjectClass::Unknown`]. Every other class is given
+    /// as unknown (its embedding and anchors), so a class the training data lacked gets the
+    /// class-agnostic forecast that class dropout ([`crate::train::TrainConfig::class_dropout`])
+    /// trains, not an embedding that was never trained.
+    pub own_class: [bool; NUM_CLASSES],
+}
+
+impl Anchors {
+    /// The classes forecast as unknown.
+    pub fn as_unknown(&self) -> Vec<ObjectClass> {
+        ObjectClass::ALL
+            .iter()
+            .zip(self.own_class)
+            .filter(|(_, own)| !own)
+            .map(|(c, _)| *c)
+            .collect()
+    }
+}
+
 /// Anchors `[NUM_CLASSES, modes, F, 2]` (flattened, metres) fitted on the smoothed residuals of
 /// the targets of `scenes` and their mirror images (left and right turns are equally likely a
 /// priori). Futures whose smoothed path leaves their class's bounds
 /// ([`crate::plausible::is_plausible`]: a track that jumped to another object) are left out,
 /// since k-means would give them a mode of their own. A class with too few targets gets the
-/// anchors of all classes pooled; with no target at all every anchor is zero.
-pub fn fit_anchors(scenes: &[Scene], sample: &SampleConfig, modes: usize, seed: u64) -> Vec<f32> {
+/// anchors of all classes pooled (and is forecast as unknown, [`Anchors::own_class`]); with no
+/// target at all every anchor is zero.
+pub fn fit_anchors(scenes: &[Scene], sample: &SampleConfig, modes: usize, seed: u64) -> Anchors {
     let mut samples = AnchorSamples::new(sample, seed);
     for s in scenes {
         samples.add(s);
@@ -127,19 +154,22 @@ impl AnchorSamples {
     }
 
     /// The anchors of the residuals taken, as [`fit_anchors`] returns them.
-    pub fn fit(&self, modes: usize, seed: u64) -> Vec<f32> {
+    pub fn fit(&self, modes: usize, seed: u64) -> Anchors {
         let dim = self.sample.future_steps * 2;
         let pooled: Vec<&Vec<f32>> = self.by_class.iter().flatten().collect();
         let pooled_anchors = kmeans(&pooled, modes, dim, seed);
-        let mut out = Vec::with_capacity(NUM_CLASSES * modes * dim);
-        for (c, list) in self.by_class.iter().enumerate() {
+        let mut values = Vec::with_capacity(NUM_CLASSES * modes * dim);
+        let mut own_class = [false; NUM_CLASSES];
+        for ((c, list), own) in self.by_class.iter().enumerate().zip(&mut own_class) {
             if list.len() >= MIN_SAMPLES_PER_MODE * modes {
-                out.extend(kmeans(list, modes, dim, seed.wrapping_add(c as u64 + 1)));
+                values.extend(kmeans(list, modes, dim, seed.wrapping_add(c as u64 + 1)));
+                *own = true;
             } else {
-                out.extend_from_slice(&pooled_anchors);
+                values.extend_from_slice(&pooled_anchors);
+                *own = c == ObjectClass::Unknown.label() as usize;
             }
         }
-        out
+        Anchors { values, own_class }
     }
 }
 

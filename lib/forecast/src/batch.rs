@@ -2,6 +2,7 @@
 
 use candle_core::{Device, Tensor};
 use ppt_geometry::ObjectClass;
+use rand::Rng;
 
 use crate::scene::{Scene, PAST_FEATURES};
 use crate::{ForecastError, SampleConfig};
@@ -103,6 +104,31 @@ pub fn constant_velocity(agent: &crate::SceneAgent, cfg: &SampleConfig) -> Vec<[
 }
 
 impl Batch {
+    /// Gives each agent, with probability `rate` (clamped to 0..=1; NaN is 0), to the network
+    /// as unknown: its class one-hot only, while `class_host`, which the plausibility bounds
+    /// read, keeps the class. This trains the class-agnostic forecast that a class missing from
+    /// the training data is given ([`crate::anchors::Anchors::own_class`]).
+    pub fn drop_classes(&mut self, rate: f64, rng: &mut impl Rng) -> Result<(), ForecastError> {
+        if rate.is_nan() || rate <= 0.0 {
+            return Ok(());
+        }
+        let rate = rate.min(1.0);
+        let unknown = ObjectClass::Unknown.label();
+        let mut class = vec![0f32; self.class_host.len() * NUM_CLASSES];
+        for (i, c) in self.class_host.iter().enumerate() {
+            let given = if rng.random_bool(rate) { unknown } else { *c };
+            if let Some(v) = class.get_mut(i * NUM_CLASSES + given as usize) {
+                *v = 1.0;
+            }
+        }
+        self.class = Tensor::from_slice(
+            &class,
+            (self.num_scenes, self.num_agents, NUM_CLASSES),
+            self.class.device(),
+        )?;
+        Ok(())
+    }
+
     /// Pads scenes into tensors on `device`.
     pub fn new(
         scenes: &[&Scene],
@@ -287,5 +313,45 @@ mod tests {
         // Only t0: the state's velocity.
         let cv = constant_velocity(&agent(&[(9, 0.0, 0.0)], 10), &cfg);
         assert!((cv[0][0] - 0.7).abs() < 1e-6);
+    }
+
+    /// Class dropout changes the one-hot the network sees, never `class_host` (which the
+    /// plausibility bounds read): none at rate 0 (or NaN), all at 1, about the rate between.
+    #[test]
+    fn dropped_classes_reach_the_one_hot_only() {
+        use crate::scene::{build_scenes, tests::straight_track};
+        use rand::SeedableRng;
+        let cfg = SampleConfig {
+            past_steps: 4,
+            future_steps: 3,
+            ..Default::default()
+        };
+        let tracks = (0..40)
+            .map(|i| straight_track(i, 8, 0.0, 3.0 * i as f64, 2.0, 0.0))
+            .collect();
+        let scenes = build_scenes(&ppt_dataset::TrajectoryTable { tracks }, &cfg);
+        let refs: Vec<&Scene> = scenes.iter().take(1).collect();
+        let fresh = Batch::new(&refs, &cfg, &Device::Cpu).unwrap();
+        let agents = fresh.class_host.len();
+        assert!(agents >= 40);
+        let car = ObjectClass::Car.label() as usize;
+        let unknown = ObjectClass::Unknown.label() as usize;
+        let share = |rate: f64| -> f64 {
+            let mut b = fresh.clone();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            b.drop_classes(rate, &mut rng).unwrap();
+            assert_eq!(b.class_host, fresh.class_host);
+            let one_hot = b.class.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let rows: Vec<&[f32]> = one_hot.chunks(NUM_CLASSES).collect();
+            assert!(rows.iter().all(|r| r.iter().sum::<f32>() == 1.0));
+            assert!(rows.iter().all(|r| r[car] == 1.0 || r[unknown] == 1.0));
+            rows.iter().filter(|r| r[unknown] == 1.0).count() as f64 / agents as f64
+        };
+        assert_eq!(share(0.0), 0.0);
+        assert_eq!(share(f64::NAN), 0.0);
+        assert_eq!(share(1.0), 1.0);
+        assert_eq!(share(7.0), 1.0);
+        let half = share(0.5);
+        assert!((0.25..0.75).contains(&half), "{half}");
     }
 }

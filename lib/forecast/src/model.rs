@@ -11,6 +11,9 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use ppt_geometry::ObjectClass;
+
+use crate::anchors::Anchors;
 use crate::batch::{Batch, NUM_CLASSES, PAIR_FEATURES, POS_SCALE, STEP_INPUT};
 use crate::nn::{
     log_softmax, softmax, Attention, LayerNorm, Linear, Mlp, PairAttention, PairTerms,
@@ -143,10 +146,29 @@ pub(crate) fn bernstein_basis(n: usize, future_steps: usize) -> Vec<f32> {
 
 /// Name of the (not trained) anchor tensor among the parameters.
 pub const ANCHORS: &str = "anchors";
+/// Name of the (not trained) `[NUM_CLASSES, NUM_CLASSES]` class map among the parameters: row
+/// c is the one-hot of the class the network is given for class c, set with the anchors
+/// ([`crate::anchors::Anchors::own_class`]); the identity in a new model and in models saved before
+/// it existed.
+pub const CLASS_INPUT: &str = "class_input";
 /// Weight of the penalty on modes beyond their class's speed and acceleration bounds. At 10 it
 /// dominated the loss on noisy pseudo-labels and cost accuracy (pedestrian minADE6 0.484 against
 /// 0.457 m at 1, docs/forecaster.md) for no fewer implausible modes.
 const PLAUSIBILITY_WEIGHT: f64 = 1.0;
+
+/// The class map ([`CLASS_INPUT`]) that gives each class marked in `own_class` as itself and
+/// every other as unknown. `[NUM_CLASSES, NUM_CLASSES]` flattened.
+fn class_map(own_class: &[bool; NUM_CLASSES]) -> Vec<f32> {
+    let unknown = ObjectClass::Unknown.label() as usize;
+    let mut map = vec![0f32; NUM_CLASSES * NUM_CLASSES];
+    for (c, own) in own_class.iter().enumerate() {
+        let to = if *own { c } else { unknown };
+        if let Some(v) = map.get_mut(c * NUM_CLASSES + to) {
+            *v = 1.0;
+        }
+    }
+    map
+}
 
 /// Per agent `[B * A]`, 1 / its class's speed and acceleration bounds ([`crate::plausible`])
 /// for targets, 0 for agents not scored (which the penalty leaves out).
@@ -222,6 +244,7 @@ pub struct ForecastModel {
     social: Vec<Block<PairAttention>>,
     mode_queries: Tensor,
     anchors: Tensor,
+    class_input: Tensor,
     anchor_embedding: Linear,
     decoder: Block<Attention>,
     traj_head: Mlp,
@@ -279,6 +302,11 @@ impl ForecastModel {
         let mode_queries = p.uniform("mode_queries", &[config.modes, d], 1.0)?;
         let path = config.future_steps * 2;
         let anchors = p.constant(ANCHORS, &[NUM_CLASSES, config.modes * path], 0.0)?;
+        let class_input = p.optional(
+            CLASS_INPUT,
+            class_map(&[true; NUM_CLASSES]),
+            &[NUM_CLASSES, NUM_CLASSES],
+        )?;
         let anchor_embedding = Linear::new(&mut p, "anchor_embedding", path, d)?;
         let dec_att = Attention::new(&mut p, "decoder.att", d, config.heads)?;
         let decoder = Block::parts(&mut p, "decoder", d, dec_att, true)?;
@@ -301,6 +329,7 @@ impl ForecastModel {
             social,
             mode_queries,
             anchors,
+            class_input,
             anchor_embedding,
             decoder,
             traj_head,
@@ -318,10 +347,18 @@ impl ForecastModel {
             self.config.future_steps,
         );
         let p = self.config.past_steps.max(1);
+        // The class the network is given (unknown for a class without anchors of its own).
+        let class = batch
+            .class
+            .reshape((b * a, NUM_CLASSES))?
+            .matmul(&self.class_input.detach())?;
         // Per-step encoding plus time and class embeddings.
         let x = self.input.forward(&batch.past)?; // [B, A, P, d]
         let x = x.broadcast_add(&self.time)?;
-        let cls = self.class.forward(&batch.class)?.unsqueeze(2)?; // [B, A, 1, d]
+        let cls = self
+            .class
+            .forward(&class.reshape((b, a, NUM_CLASSES))?)?
+            .unsqueeze(2)?; // [B, A, 1, d]
         let mut x = x.broadcast_add(&cls)?.reshape((b * a, p, d))?;
         for blk in &self.temporal {
             let n = blk.ln1.forward(&x)?;
@@ -352,7 +389,6 @@ impl ForecastModel {
         )?;
         // Each agent's class anchors, [B*A, K, F*2] metres, and their embeddings, computed per
         // class ([NUM_CLASSES, K, d]) and picked by the class one-hot.
-        let class = batch.class.reshape((b * a, NUM_CLASSES))?;
         let anchors = self.anchors.detach();
         let anchor = class.matmul(&anchors)?.reshape((b * a, k, f * 2))?;
         let per_class = self
@@ -391,39 +427,51 @@ impl ForecastModel {
         Ok(ModelOutput { traj, logits })
     }
 
-    /// The variables the optimiser updates: every parameter but the anchors, which
-    /// [`ForecastModel::set_anchors`] sets from data.
+    /// The variables the optimiser updates: every parameter but the anchors and the class map,
+    /// which [`ForecastModel::set_anchors`] sets from data.
     pub fn trainable_vars(&self) -> Vec<candle_core::Var> {
         self.params
             .named()
-            .filter(|(name, _)| name.as_str() != ANCHORS)
+            .filter(|(name, _)| name.as_str() != ANCHORS && name.as_str() != CLASS_INPUT)
             .map(|(_, v)| v.clone())
             .collect()
     }
 
-    /// The anchors, `[NUM_CLASSES, K, F, 2]` flattened, metres.
-    pub fn anchors(&self) -> Result<Vec<f32>> {
-        Ok(self.anchors.flatten_all()?.to_vec1::<f32>()?)
+    /// The anchors and the classes given as themselves (read back from the class map).
+    pub fn anchors(&self) -> Result<Anchors> {
+        let values = self.anchors.flatten_all()?.to_vec1::<f32>()?;
+        let map = self.class_input.flatten_all()?.to_vec1::<f32>()?;
+        let mut own_class = [false; NUM_CLASSES];
+        for (c, f) in own_class.iter_mut().enumerate() {
+            *f = map.get(c * NUM_CLASSES + c).is_some_and(|v| *v > 0.5);
+        }
+        Ok(Anchors { values, own_class })
     }
 
     /// Whether anchors were set (a new model has none: all zero).
     pub fn has_anchors(&self) -> Result<bool> {
-        Ok(self.anchors()?.iter().any(|v| *v != 0.0))
+        Ok(self.anchors()?.values.iter().any(|v| *v != 0.0))
     }
 
-    /// Sets the anchors (`[NUM_CLASSES, K, F, 2]` flattened, metres, as
-    /// [`crate::anchors::fit_anchors`] returns them).
-    pub fn set_anchors(&self, values: &[f32]) -> Result<()> {
+    /// Sets the anchors (as [`crate::anchors::fit_anchors`] returns them) and the class map:
+    /// a class not marked [`Anchors::own_class`] is given to the network as unknown.
+    pub fn set_anchors(&self, anchors: &Anchors) -> Result<()> {
+        self.set_constant(ANCHORS, &anchors.values)?;
+        self.set_constant(CLASS_INPUT, &class_map(&anchors.own_class))
+    }
+
+    /// Sets the untrained tensor `name` to `values` (its shape, all finite).
+    fn set_constant(&self, name: &str, values: &[f32]) -> Result<()> {
         let var = self
             .params
             .named()
-            .find(|(name, _)| name.as_str() == ANCHORS)
+            .find(|(n, _)| n.as_str() == name)
             .map(|(_, v)| v.clone())
-            .ok_or_else(|| ForecastError::Data("model has no anchor tensor".into()))?;
+            .ok_or_else(|| ForecastError::Data(format!("model has no tensor {name:?}")))?;
         let shape = var.as_tensor().shape().clone();
         if values.len() != shape.elem_count() || values.iter().any(|v| !v.is_finite()) {
             return Err(ForecastError::Data(format!(
-                "anchors: {} values for shape {shape:?}, or not all finite",
+                "{name}: {} values for shape {shape:?}, or not all finite",
                 values.len()
             )));
         }
@@ -610,7 +658,7 @@ mod tests {
         .unwrap();
         // Anchors fitted as training fits them, so the anchor embedding has an input.
         let anchors = crate::anchors::fit_anchors(&scenes, &cfg, model.config.modes, 0);
-        assert!(anchors.iter().any(|v| *v != 0.0));
+        assert!(anchors.values.iter().any(|v| *v != 0.0));
         model.set_anchors(&anchors).unwrap();
         let refs: Vec<&crate::Scene> = scenes.iter().take(3).collect();
         let batch = Batch::new(&refs, &cfg, &Device::Cpu).unwrap();
@@ -619,7 +667,11 @@ mod tests {
         let (loss, n) = model.loss(&batch, &out).unwrap();
         assert!(n >= 3);
         let grads = loss.backward().unwrap();
-        for (name, var) in model.params.named().filter(|(n, _)| n.as_str() != ANCHORS) {
+        for (name, var) in model
+            .params
+            .named()
+            .filter(|(n, _)| n.as_str() != ANCHORS && n.as_str() != CLASS_INPUT)
+        {
             let g = grads
                 .get(var.as_tensor())
                 .unwrap_or_else(|| panic!("{name} has no gradient"));
@@ -635,6 +687,88 @@ mod tests {
                 "{name}: gradient norm {norm}"
             );
         }
+    }
+
+    /// Anchors fitted on many cars and a few trucks: cars keep their own, trucks (and every
+    /// class without targets) are given to the network as unknown, so a truck's forecast is
+    /// exactly that of the same agent marked unknown; with trucks given as themselves (the
+    /// identity map of a model saved before the map) it is not. The map reads back, travels
+    /// with the weights, and a weights file without it loads as the identity.
+    #[test]
+    fn a_class_without_anchors_of_its_own_is_forecast_as_unknown() {
+        let cfg = SampleConfig {
+            past_steps: 4,
+            future_steps: 3,
+            ..Default::default()
+        };
+        let mut tracks: Vec<_> = (0..12)
+            .map(|i| straight_track(i, 12, 0.0, 6.0 * i as f64, 2.0 + 0.3 * i as f64, 0.0))
+            .collect();
+        let mut truck = straight_track(99, 12, 5.0, -8.0, 1.0, 0.5);
+        truck.class = ObjectClass::Truck;
+        tracks.push(truck);
+        let scenes = build_scenes(&TrajectoryTable { tracks }, &cfg);
+        let anchors = crate::anchors::fit_anchors(&scenes, &cfg, 6, 0);
+        let car = ObjectClass::Car.label() as usize;
+        let truck = ObjectClass::Truck.label() as usize;
+        assert!(anchors.own_class[car] && !anchors.own_class[truck]);
+        assert!(anchors.own_class[ObjectClass::Unknown.label() as usize]);
+        assert!(anchors.as_unknown().contains(&ObjectClass::Truck));
+        assert!(!anchors.as_unknown().contains(&ObjectClass::Car));
+        assert!(!anchors.as_unknown().contains(&ObjectClass::Unknown));
+
+        let model = ForecastModel::new(ModelConfig::for_samples(&cfg), 3, &Device::Cpu).unwrap();
+        let scene = scenes
+            .iter()
+            .find(|s| s.agents.iter().any(|a| a.class == ObjectClass::Truck))
+            .expect("a scene with the truck")
+            .clone();
+        let mut unknown = scene.clone();
+        for a in &mut unknown.agents {
+            if a.class == ObjectClass::Truck {
+                a.class = ObjectClass::Unknown;
+            }
+        }
+        let traj = |m: &ForecastModel, s: &crate::Scene| -> Vec<f32> {
+            let batch = Batch::new(&[s], &cfg, &Device::Cpu).unwrap();
+            let out = m.forward(&batch).unwrap();
+            out.traj.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        };
+        // Given as itself (identity map), a truck is not an unknown agent.
+        let mut as_itself = anchors.clone();
+        as_itself.own_class = [true; NUM_CLASSES];
+        model.set_anchors(&as_itself).unwrap();
+        assert_ne!(traj(&model, &scene), traj(&model, &unknown));
+        model.set_anchors(&anchors).unwrap();
+        assert_eq!(model.anchors().unwrap(), anchors);
+        assert_eq!(traj(&model, &scene), traj(&model, &unknown));
+        // The frozen (fused) model applies the same map.
+        let frozen = model.frozen().unwrap();
+        let (a, b) = (traj(&frozen, &scene), traj(&model, &scene));
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-4));
+
+        // Saved and loaded, the map comes back; without its tensor, a file loads as identity.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.safetensors");
+        model.params.save(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let loaded = ForecastModel::new(model.config, 0, &Device::Cpu).unwrap();
+        loaded.params.load_buffer(&bytes, &path).unwrap();
+        assert_eq!(loaded.anchors().unwrap(), anchors);
+        let mut old: std::collections::HashMap<String, Tensor> = model.params.snapshot().unwrap();
+        old.remove(CLASS_INPUT);
+        candle_core::safetensors::save(&old, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let loaded = ForecastModel::new(model.config, 0, &Device::Cpu).unwrap();
+        loaded.params.load_buffer(&bytes, &path).unwrap();
+        assert_eq!(loaded.anchors().unwrap().own_class, [true; NUM_CLASSES]);
+        assert_eq!(loaded.anchors().unwrap().values, anchors.values);
+        // Any other tensor missing is still refused.
+        old.remove(ANCHORS);
+        candle_core::safetensors::save(&old, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let err = loaded.params.load_buffer(&bytes, &path).unwrap_err();
+        assert!(err.to_string().contains("\"anchors\" is missing"), "{err}");
     }
 
     /// The distillation loss against a plain reference on the host: cross-entropy to the
@@ -705,7 +839,7 @@ mod tests {
         for (name, var) in student
             .params
             .named()
-            .filter(|(n, _)| n.as_str() != ANCHORS)
+            .filter(|(n, _)| n.as_str() != ANCHORS && n.as_str() != CLASS_INPUT)
         {
             let g = grads
                 .get(var.as_tensor())

@@ -2,7 +2,7 @@
 //! keeps variables in hash order, so two runs differ; here every tensor is drawn from a ChaCha
 //! stream in creation order and exposed sorted by name.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor, Var};
@@ -14,6 +14,8 @@ use crate::ForecastError;
 /// Named trainable tensors plus the RNG that initialised them.
 pub struct ParamStore {
     vars: BTreeMap<String, Var>,
+    /// Tensors that weights written before they existed lack ([`ParamStore::optional`]).
+    optional: BTreeSet<String>,
     rng: ChaCha8Rng,
     device: Device,
     frozen: bool,
@@ -24,6 +26,7 @@ impl ParamStore {
     pub fn new(seed: u64, device: &Device) -> Self {
         Self {
             vars: BTreeMap::new(),
+            optional: BTreeSet::new(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             device: device.clone(),
             frozen: false,
@@ -86,6 +89,18 @@ impl ParamStore {
         self.insert(name, vec![value; n], shape)
     }
 
+    /// A tensor holding `data`, added to the model after weights were first saved: restoring
+    /// from weights that lack it keeps `data`, so older model files still load.
+    pub fn optional(
+        &mut self,
+        name: &str,
+        data: Vec<f32>,
+        shape: &[usize],
+    ) -> Result<Tensor, ForecastError> {
+        self.optional.insert(name.to_string());
+        self.insert(name, data, shape)
+    }
+
     /// The variables sorted by name, for the optimiser.
     pub fn vars(&self) -> Vec<Var> {
         self.vars.values().cloned().collect()
@@ -109,7 +124,8 @@ impl ParamStore {
             .collect()
     }
 
-    /// Sets every variable from `values`, which must hold exactly the same names and shapes.
+    /// Sets every variable from `values`, which must hold exactly the same names and shapes
+    /// (an [`ParamStore::optional`] tensor may be missing: it keeps its value).
     pub fn restore(
         &self,
         values: &HashMap<String, Tensor>,
@@ -120,9 +136,12 @@ impl ParamStore {
             problem,
         };
         for (name, var) in &self.vars {
-            let t = values
-                .get(name)
-                .ok_or_else(|| mismatch(format!("tensor {name:?} is missing")))?;
+            let Some(t) = values.get(name) else {
+                if self.optional.contains(name) {
+                    continue;
+                }
+                return Err(mismatch(format!("tensor {name:?} is missing")));
+            };
             if t.dims() != var.as_tensor().dims() {
                 return Err(mismatch(format!(
                     "tensor {name:?} has shape {:?}, the config needs {:?}",

@@ -415,7 +415,11 @@ impl TrainData for DatasetStream {
         self.summary.train_targets
     }
 
-    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Vec<f32>, ForecastError> {
+    fn fit_anchors(
+        &mut self,
+        modes: usize,
+        seed: u64,
+    ) -> Result<crate::anchors::Anchors, ForecastError> {
         Ok(self.anchors.fit(modes, seed))
     }
 

@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::anchors::fit_anchors;
+use crate::anchors::{fit_anchors, Anchors};
 use crate::batch::Batch;
 use crate::forecast::{Forecaster, ModelForecaster};
 use crate::metrics::{evaluate, MetricsReport};
@@ -43,6 +43,11 @@ pub struct TrainConfig {
     /// Train each scene mirrored with probability one half ([`Scene::mirrored`]).
     #[serde(default = "yes")]
     pub mirror: bool,
+    /// Share of training agents given to the network as unknown ([`Batch::drop_classes`]), so
+    /// that the class-agnostic forecast, which a class missing from the training data gets
+    /// ([`crate::anchors::Anchors::own_class`]), is trained. Models saved before it: 0.
+    #[serde(default)]
+    pub class_dropout: f64,
 }
 
 fn yes() -> bool {
@@ -62,6 +67,7 @@ impl Default for TrainConfig {
             seed: 0,
             patience: 10,
             mirror: true,
+            class_dropout: 0.1,
         }
     }
 }
@@ -188,7 +194,7 @@ pub trait TrainData {
 
     /// Anchors for a new model, fitted on the training targets
     /// ([`crate::anchors::fit_anchors`]).
-    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Vec<f32>, ForecastError>;
+    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Anchors, ForecastError>;
 
     /// Hands one epoch's batches to `step` in training order, with `rng` (the trainer draws
     /// its mirror flips from it).
@@ -221,7 +227,7 @@ impl TrainData for InMemory<'_> {
         self.train.iter().map(Scene::num_targets).sum()
     }
 
-    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Vec<f32>, ForecastError> {
+    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Anchors, ForecastError> {
         Ok(fit_anchors(self.train, &self.sample, modes, seed))
     }
 
@@ -393,15 +399,17 @@ pub fn distill_on(
             let lr = learning_rate(cfg, step, total);
             opt.set_learning_rate(lr);
             step += 1;
-            let batch = Batch::new(&scenes, sample, &Device::Cpu)?;
+            let mut batch = Batch::new(&scenes, sample, &Device::Cpu)?;
             if !batch.target_host.iter().any(|t| *t) {
                 return Ok(());
             }
+            // The teacher sees every class; the model some as unknown.
+            let taught = teacher.map(|t| t.forward(&batch)).transpose()?;
+            batch.drop_classes(cfg.class_dropout, rng)?;
             let out = model.forward(&batch)?;
             let (mut loss, n) = model.loss(&batch, &out)?;
-            if let Some(t) = teacher {
-                let taught = t.forward(&batch)?;
-                loss = (loss + model.distillation_loss(&batch, &out, &taught)?)?;
+            if let Some(taught) = &taught {
+                loss = (loss + model.distillation_loss(&batch, &out, taught)?)?;
             }
             let mut grads = loss.backward()?;
             clip_gradients(&mut grads, &vars, cfg.clip_norm)?;
