@@ -226,6 +226,21 @@ pub fn run(args: EvalForecastArgs) -> anyhow::Result<()> {
     for (class, r) in &report.per_class {
         println!("{}", row(class.name(), r));
     }
+    if let Some((m, _)) = &loaded {
+        let as_unknown = m.anchors()?.as_unknown();
+        let scored: Vec<&str> = report
+            .per_class
+            .iter()
+            .filter(|(c, r)| r.count > 0 && as_unknown.contains(c))
+            .map(|(c, _)| c.name())
+            .collect();
+        if !scored.is_empty() {
+            eprintln!(
+                "forecast as of no known class (too few targets in the model's training data): {}",
+                scored.join(", ")
+            );
+        }
+    }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")?;
     }

@@ -1,7 +1,8 @@
 //! `ppt eval forecast` on a small table of walkers: `--model cv` scores any windowing protocol
 //! (`--hz`, `--past-steps`, `--future-steps`), a model folder keeps its own windows and refuses
 //! other ones, and a model with NaN weights or a config that does not fit its weights is refused
-//! with an error naming the file instead of scoring "0 targets".
+//! with an error naming the file instead of scoring "0 targets"; classes a model forecasts as of
+//! no known class are named.
 
 use crate::common;
 
@@ -186,7 +187,7 @@ fn a_model_keeps_its_windows_and_bad_models_are_refused() {
     let model_arg = model.to_str().expect("utf-8 path");
 
     // Repeating the model's own windows is accepted; it scores what the default cv scores.
-    let (own, _) = eval(
+    let (own, own_stderr) = eval(
         &[
             "--model",
             model_arg,
@@ -204,6 +205,35 @@ fn a_model_keeps_its_windows_and_bad_models_are_refused() {
         &dir.path().join("cv.json"),
     );
     assert_eq!(targets(&own), targets(&cv));
+
+    // A model that forecasts the walkers' class as of no known class says so.
+    assert!(
+        !own_stderr.contains("forecast as of no known class"),
+        "{own_stderr}"
+    );
+    let (m, saved) = ppt_forecast::load_model(&model).expect("load");
+    let mut anchors = m.anchors().expect("anchors");
+    anchors.own_class = [false; ppt_forecast::batch::NUM_CLASSES];
+    anchors.own_class[ppt_geometry::ObjectClass::Unknown.label() as usize] = true;
+    m.set_anchors(&anchors).expect("set anchors");
+    let as_unknown = dir.path().join("as_unknown");
+    save_model(&as_unknown, &m, &saved).expect("save");
+    let (_, stderr) = eval(
+        &[
+            "--model",
+            as_unknown.to_str().expect("utf-8"),
+            "--data",
+            data,
+        ],
+        &dir.path().join("unknown.json"),
+    );
+    assert!(
+        stderr.contains(
+            "forecast as of no known class (too few targets in the model's training data): \
+             pedestrian"
+        ),
+        "{stderr}"
+    );
 
     // Other windows are refused: the model carries its own.
     let stderr = eval_fails(&["--model", model_arg, "--data", data, "--past-steps", "8"]);
