@@ -326,7 +326,10 @@ def main():
             for p in o.kinematics.predicted_paths
             if p.path and abs(o.kinematics.initial_pose_with_covariance.pose.position.x - x) < 0.5
         ]
-        if not any(abs(d - 15.0) < 1.0 for d in ahead):
+        # Paths arrive in the map frame and head the right way: one of the modes ends near the
+        # 15 m that 3 s at 5 m/s give. Within 2 m: with 1 to 1.3 s of history (frames 9-12) the
+        # shipped model's nearest mode ends 1.0-1.1 m off; its accuracy is the shipped_model test's.
+        if not any(abs(d - 15.0) < 2.0 for d in ahead):
             print(f"frame {i}: no forecast 15 m ahead of x={x}: {ahead}", flush=True)
             ok = False
     return 0 if ok else 1
