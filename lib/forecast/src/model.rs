@@ -621,6 +621,7 @@ impl ForecastModel {
 mod tests {
     use super::*;
     use crate::scene::{build_scenes, tests::straight_track};
+    use candle_core::backprop::GradStore;
     use ppt_dataset::TrajectoryTable;
 
     pub(crate) fn tiny_setup() -> (SampleConfig, Vec<crate::Scene>) {
@@ -666,7 +667,11 @@ mod tests {
         assert_eq!(out.traj.dims(), &[3, 3, 6, 3, 2]);
         let (loss, n) = model.loss(&batch, &out).unwrap();
         assert!(n >= 3);
-        let grads = loss.backward().unwrap();
+        every_trainable_parameter_learns(&model, &loss.backward().unwrap());
+    }
+
+    /// Every parameter but the anchors and the class map has a finite, non-zero gradient.
+    fn every_trainable_parameter_learns(model: &ForecastModel, grads: &GradStore) {
         for (name, var) in model
             .params
             .named()
@@ -836,20 +841,7 @@ mod tests {
         assert!((own - reference(&s, &s)).abs() < 1e-4, "{own}");
         assert!(own < scalar(&loss), "a model is its own best teacher");
         let grads = loss.backward().unwrap();
-        for (name, var) in student
-            .params
-            .named()
-            .filter(|(n, _)| n.as_str() != ANCHORS && n.as_str() != CLASS_INPUT)
-        {
-            let g = grads
-                .get(var.as_tensor())
-                .unwrap_or_else(|| panic!("{name} has no gradient"));
-            let norm = scalar(&g.sqr().unwrap().sum_all().unwrap());
-            assert!(
-                norm > 0.0 && norm.is_finite(),
-                "{name}: gradient norm {norm}"
-            );
-        }
+        every_trainable_parameter_learns(&student, &grads);
         // The teacher's output is a constant of the student's loss.
         for (_, var) in teacher.params.named() {
             assert!(grads.get(var.as_tensor()).is_none());
