@@ -573,7 +573,7 @@ pub fn write_twin_inputs(
     for (name, var) in model
         .params
         .named()
-        .filter(|(n, _)| n.as_str() != crate::model::ANCHORS)
+        .filter(|(n, _)| crate::model::is_trained(n))
     {
         if let Some(g) = grads.get(var.as_tensor()) {
             reference.insert(format!("grad.{name}"), g.copy()?);

@@ -151,6 +151,12 @@ pub const ANCHORS: &str = "anchors";
 /// ([`crate::anchors::Anchors::own_class`]); the identity in a new model and in models saved before
 /// it existed.
 pub const CLASS_INPUT: &str = "class_input";
+
+/// Whether the parameter `name` is trained: all are but the anchors and the class map, which
+/// [`ForecastModel::set_anchors`] sets from data.
+pub fn is_trained(name: &str) -> bool {
+    name != ANCHORS && name != CLASS_INPUT
+}
 /// Weight of the penalty on modes beyond their class's speed and acceleration bounds. At 10 it
 /// dominated the loss on noisy pseudo-labels and cost accuracy (pedestrian minADE6 0.484 against
 /// 0.457 m at 1, docs/forecaster.md) for no fewer implausible modes.
@@ -432,7 +438,7 @@ impl ForecastModel {
     pub fn trainable_vars(&self) -> Vec<candle_core::Var> {
         self.params
             .named()
-            .filter(|(name, _)| name.as_str() != ANCHORS && name.as_str() != CLASS_INPUT)
+            .filter(|(name, _)| is_trained(name))
             .map(|(_, v)| v.clone())
             .collect()
     }
@@ -672,11 +678,7 @@ mod tests {
 
     /// Every parameter but the anchors and the class map has a finite, non-zero gradient.
     fn every_trainable_parameter_learns(model: &ForecastModel, grads: &GradStore) {
-        for (name, var) in model
-            .params
-            .named()
-            .filter(|(n, _)| n.as_str() != ANCHORS && n.as_str() != CLASS_INPUT)
-        {
+        for (name, var) in model.params.named().filter(|(n, _)| is_trained(n)) {
             let g = grads
                 .get(var.as_tensor())
                 .unwrap_or_else(|| panic!("{name} has no gradient"));

@@ -29,7 +29,7 @@ use rand_chacha::ChaCha8Rng;
 
 use ppt_dataset::{list_dataset_tables, TableRef, TrajectoryTable};
 
-use crate::anchors::AnchorSamples;
+use crate::anchors::{AnchorSamples, Anchors};
 use crate::forecast::Forecaster;
 use crate::metrics::{Evaluator, MetricsReport};
 use crate::scene::{SampleConfig, Scene, SceneCutter};
@@ -415,11 +415,7 @@ impl TrainData for DatasetStream {
         self.summary.train_targets
     }
 
-    fn fit_anchors(
-        &mut self,
-        modes: usize,
-        seed: u64,
-    ) -> Result<crate::anchors::Anchors, ForecastError> {
+    fn fit_anchors(&mut self, modes: usize, seed: u64) -> Result<Anchors, ForecastError> {
         Ok(self.anchors.fit(modes, seed))
     }
 

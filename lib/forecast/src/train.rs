@@ -351,6 +351,8 @@ pub fn distill_on(
         let anchors = data.fit_anchors(model.config.modes, cfg.seed)?;
         model.set_anchors(&anchors)?;
     }
+    // The teacher only infers: its frozen copy records no graph and runs the fused kernels.
+    let teacher = teacher.map(ForecastModel::frozen).transpose()?;
     let vars = model.trainable_vars();
     let mut opt = AdamW::new(
         vars.clone(),
@@ -404,7 +406,7 @@ pub fn distill_on(
                 return Ok(());
             }
             // The teacher sees every class; the model some as unknown.
-            let taught = teacher.map(|t| t.forward(&batch)).transpose()?;
+            let taught = teacher.as_ref().map(|t| t.forward(&batch)).transpose()?;
             batch.drop_classes(cfg.class_dropout, rng)?;
             let out = model.forward(&batch)?;
             let (mut loss, n) = model.loss(&batch, &out)?;
